@@ -1,0 +1,8 @@
+//! One file per subcommand: argument parsing and file handling over the library's stages.
+
+pub mod demo;
+pub mod flow;
+pub mod gas;
+pub mod run;
+pub mod simulate;
+pub mod tomo;

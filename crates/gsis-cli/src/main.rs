@@ -1,0 +1,52 @@
+//! `gsis`: the command line over the `gsis` library (DATASET.md section 7).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// Tomographic background-oriented schlieren: camera images to the 3D density of a gas plume
+/// and the absorption path length of remote-emission-sensing laser beams.
+#[derive(Parser)]
+#[command(name = "gsis", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The whole pipeline on a dataset: displacement, alignment, line integrals, tomography,
+    /// volume, plume figures.
+    Run(cmd::run::Args),
+    /// Write a synthetic dataset (images, rig.toml, truth/) of a built-in or user scene.
+    Simulate(cmd::simulate::Args),
+    /// Simulate the built-in lab scene, run it and print the result against the truth.
+    Demo(cmd::demo::Args),
+    /// Displacement w of one image pair (content at q of REFERENCE is at q + w(q) in FLOW).
+    Flow(cmd::flow::Args),
+    /// One cross-section from a sinogram of line-integrated density.
+    Tomo(cmd::tomo::Args),
+    /// Densities, refractive index and Gladstone–Dale constants of ambient air and CO₂.
+    Gas(cmd::gas::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(a) => cmd::run::run(a),
+        Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Flow(a) => cmd::flow::run(a),
+        Command::Tomo(a) => cmd::tomo::run(a),
+        Command::Gas(a) => cmd::gas::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("gsis: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
