@@ -1,1 +1,5 @@
 //! Ray-traced forward model: phantoms of Δρ, BOS images with known truth, built-in scenes (Sect. 2.8 of the paper).
+
+pub mod background;
+pub mod rng;
+pub mod special;
