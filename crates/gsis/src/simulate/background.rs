@@ -171,7 +171,7 @@ impl DotBackground {
 /// Gaussian sensor noise of `noise_rms_counts`, rounds and clamps to the bit depth.
 pub fn to_counts(intensity: &Array2<f64>, pattern: &DotPattern, seed: u64) -> Array2<f32> {
     let full = pattern.full_scale();
-    let mut rng = Rng::new(seed ^ 0x5EED_0F_401CE);
+    let mut rng = Rng::new(seed ^ 0x05EE_D0F4_01CE);
     intensity.mapv(|x| {
         let noisy = x * full
             + if pattern.noise_rms_counts > 0.0 { pattern.noise_rms_counts * rng.normal() } else { 0.0 };
