@@ -1,1 +1,119 @@
-//! Plume figures: per-slice mask, diameter and centre, and each laser beam's path length and column density (DATASET.md section 6).
+//! Plume figures: per-slice mask, diameter and centre, and each laser beam's path length and
+//! column density (DATASET.md section 6; the paper's Sect. 3.3).
+//!
+//! [`slice_figures`] reads one cross-section, [`frame_figures`] a whole volume and its beams;
+//! the serialised [`FrameFigures`] is one entry of summary.json's `frames` with exactly the
+//! contract's keys (a few extra keys are added, as the contract allows).
+
+mod beam;
+mod slice;
+#[cfg(test)]
+mod tests;
+
+use ndarray::ArrayView3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+pub use beam::BeamFigures;
+pub use slice::{fill_holes, slice_figures, SliceFigures, PLUME_SIGMA};
+
+use crate::error::{Error, Result};
+use crate::geometry::{Beam, Grid};
+
+/// The contract's default mask threshold, a fraction of the slice peak (`--threshold`).
+pub const DEFAULT_FRAC: f64 = 0.5;
+
+/// One plume slice in summary.json (`frames[].slices[]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SliceSummary {
+    /// Z of the slice, mm.
+    pub z_mm: f64,
+    /// `2·√(N_mask·h²/π)`, mm.
+    pub diameter_mm: f64,
+    /// Mean (X, Y) of the mask, mm.
+    pub centre_mm: [f64; 2],
+    /// The slice's signed peak Δρ, kg/m³.
+    pub peak_delta_density_kg_m3: f64,
+    /// Extra key: mask area, mm².
+    pub area_mm2: f64,
+}
+
+/// One frame's figures (`frames[]` of summary.json, without `frame`, which the caller adds
+/// by setting [`FrameFigures::frame`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameFigures {
+    /// The frame's name; left out of the JSON while empty.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub frame: String,
+    /// Signed Δρ of largest magnitude over the plume slices, kg/m³ (`null` without plume).
+    pub peak_delta_density_kg_m3: Option<f64>,
+    /// `ρ0 + peak`, kg/m³ (`null` without plume).
+    pub peak_density_kg_m3: Option<f64>,
+    /// The plume slices, in increasing Z.
+    pub slices: Vec<SliceSummary>,
+    /// One entry per beam, in the order given.
+    pub beams: Vec<BeamFigures>,
+    /// Every slice's figures and masks, index `iz` (not serialised; for pictures and reuse).
+    #[serde(skip)]
+    pub slice_figures: Vec<SliceFigures>,
+}
+
+/// The figures of one reconstructed frame: `volume` is Δρ `(nz, n, n)` `[iz, iy, ix]` in
+/// kg/m³ on `grid`, `frac` the mask threshold (0.5 by default), `rho0_kg_m3` the ambient
+/// density. Beams that miss the volume or the plume are reported with a path length of 0.
+pub fn frame_figures(
+    volume: ArrayView3<f32>,
+    grid: &Grid,
+    beams: &[Beam],
+    frac: f64,
+    rho0_kg_m3: f64,
+) -> Result<FrameFigures> {
+    let want = [grid.nz, grid.n, grid.n];
+    if volume.shape() != want {
+        return Err(Error::Shape {
+            what: "plume volume (nz, n, n)".into(),
+            expected: want.to_vec(),
+            found: volume.shape().to_vec(),
+        });
+    }
+    if !(frac > 0.0 && frac <= 1.0) {
+        return Err(Error::param("threshold", format!("must lie in (0, 1], got {frac}")));
+    }
+    if !(grid.voxel_mm > 0.0) || !(grid.dz_mm > 0.0 || grid.nz == 1) {
+        return Err(Error::param(
+            "grid",
+            format!("voxel_mm {} and dz_mm {} must be positive", grid.voxel_mm, grid.dz_mm),
+        ));
+    }
+    let slices: Vec<SliceFigures> = (0..grid.nz)
+        .into_par_iter()
+        .map(|iz| slice_figures(volume.index_axis(ndarray::Axis(0), iz), grid, frac))
+        .collect();
+    let plume: Vec<usize> = (0..grid.nz).filter(|&iz| slices[iz].plume).collect();
+    let mut peak: Option<f64> = None;
+    let mut summaries = Vec::with_capacity(plume.len());
+    for &iz in &plume {
+        let s = &slices[iz];
+        let p = s.peak_delta_density_kg_m3;
+        if peak.is_none_or(|q| p.abs() > q.abs()) {
+            peak = Some(p);
+        }
+        summaries.push(SliceSummary {
+            z_mm: grid.z_mm(iz),
+            diameter_mm: s.diameter_mm,
+            centre_mm: s.centre_mm.unwrap_or([0.0, 0.0]),
+            peak_delta_density_kg_m3: p,
+            area_mm2: s.area_mm2,
+        });
+    }
+    let field = beam::Field { volume, grid, slices: &slices, plume, frac };
+    let beams = beams.iter().map(|b| beam::beam_figures(&field, b)).collect();
+    Ok(FrameFigures {
+        frame: String::new(),
+        peak_delta_density_kg_m3: peak,
+        peak_density_kg_m3: peak.map(|p| rho0_kg_m3 + p),
+        slices: summaries,
+        beams,
+        slice_figures: slices,
+    })
+}

@@ -1,0 +1,314 @@
+//! One cross-section's plume figures: signed peak, robust noise σ, half-maximum mask with holes
+//! filled, diameter and centre (DATASET.md section 6; the paper's threshold-and-fill mask of
+//! Sect. 2.7 and the diameter of Sect. 3.3.1).
+
+use ndarray::{Array2, ArrayView2};
+
+use crate::geometry::Grid;
+
+/// A slice has a plume when its peak is at least this many robust σ above the noise.
+pub const PLUME_SIGMA: f64 = 5.0;
+
+/// Scale from the median absolute deviation to the σ of a normal distribution.
+const MAD_TO_SIGMA: f64 = 1.4826;
+
+/// Figures of one cross-section, with the mask kept for beams and pictures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SliceFigures {
+    /// Disc voxel of largest |Δρ|, signed, kg/m³ (0 for an empty slice).
+    pub peak_delta_density_kg_m3: f64,
+    /// Robust noise `σ = 1.4826·median|Δρ − median Δρ|` over the disc voxels, kg/m³.
+    pub sigma_kg_m3: f64,
+    /// Whether `|peak| ≥ 5σ` (and the peak is not 0).
+    pub plume: bool,
+    /// Voxels in the (filled) mask.
+    pub n_mask: usize,
+    /// Mask area `N_mask·h²`, mm².
+    pub area_mm2: f64,
+    /// `2·√(N_mask·h²/π)`, mm (0 for an empty mask).
+    pub diameter_mm: f64,
+    /// Mean (X, Y) of the mask voxels, mm (`None` for an empty mask).
+    pub centre_mm: Option<[f64; 2]>,
+    /// `(n, n)` `[iy, ix]`: disc voxels with `sign(peak)·Δρ ≥ frac·|peak|`, holes filled.
+    pub mask: Array2<bool>,
+    /// `(n, n)` `[iy, ix]`: the voxels the hole filling added (in `mask`, below threshold).
+    pub holes: Array2<bool>,
+}
+
+/// Median of `v` (mean of the two middle values for an even count); `v` is reordered.
+fn median(v: &mut [f64]) -> f64 {
+    let n = v.len();
+    if n == 0 {
+        return 0.0;
+    }
+    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        hi
+    } else {
+        // The lower middle value is the largest of the lower half.
+        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lo + hi)
+    }
+}
+
+/// Robust σ of the disc voxels: `1.4826·median|x − median x|`.
+fn robust_sigma(values: &mut [f64]) -> f64 {
+    let m = median(values);
+    for x in values.iter_mut() {
+        *x = (*x - m).abs();
+    }
+    MAD_TO_SIGMA * median(values)
+}
+
+/// Fills the 2-D holes of `mask`: every non-mask voxel that the slice border cannot reach
+/// through 4-connected non-mask voxels (so a diagonal chain of mask voxels already closes a
+/// ring, as in scipy's `binary_fill_holes`). Returns the voxels added.
+pub fn fill_holes(mask: &mut Array2<bool>) -> Array2<bool> {
+    let (ny, nx) = mask.dim();
+    let mut outside = Array2::from_elem((ny, nx), false);
+    let mut stack: Vec<(usize, usize)> = Vec::new();
+    let seed = |iy: usize, ix: usize, outside: &mut Array2<bool>, stack: &mut Vec<_>| {
+        if !mask[[iy, ix]] && !outside[[iy, ix]] {
+            outside[[iy, ix]] = true;
+            stack.push((iy, ix));
+        }
+    };
+    for ix in 0..nx {
+        seed(0, ix, &mut outside, &mut stack);
+        seed(ny - 1, ix, &mut outside, &mut stack);
+    }
+    for iy in 0..ny {
+        seed(iy, 0, &mut outside, &mut stack);
+        seed(iy, nx - 1, &mut outside, &mut stack);
+    }
+    while let Some((iy, ix)) = stack.pop() {
+        let mut visit = |y: usize, x: usize| {
+            if !mask[[y, x]] && !outside[[y, x]] {
+                outside[[y, x]] = true;
+                stack.push((y, x));
+            }
+        };
+        if iy > 0 {
+            visit(iy - 1, ix);
+        }
+        if iy + 1 < ny {
+            visit(iy + 1, ix);
+        }
+        if ix > 0 {
+            visit(iy, ix - 1);
+        }
+        if ix + 1 < nx {
+            visit(iy, ix + 1);
+        }
+    }
+    let mut holes = Array2::from_elem((ny, nx), false);
+    ndarray::Zip::from(&mut holes).and(&mut *mask).and(&outside).for_each(|h, m, &o| {
+        if !*m && !o {
+            *h = true;
+            *m = true;
+        }
+    });
+    holes
+}
+
+/// The plume figures of one Δρ cross-section `(n, n)` `[iy, ix]` (kg/m³) on `grid`, with the
+/// mask threshold `frac` of the peak (DATASET.md section 6; `frac` = 0.5 by default).
+///
+/// Voxels outside the disc and non-finite values are ignored. A slice of a shape other than
+/// `(n, n)` is read on its own shape with the grid's voxel size.
+pub fn slice_figures(slice: ArrayView2<f32>, grid: &Grid, frac: f64) -> SliceFigures {
+    let (ny, nx) = slice.dim();
+    let h = grid.voxel_mm;
+    let cx = (nx as f64 - 1.0) / 2.0;
+    let cy = (ny as f64 - 1.0) / 2.0;
+    let r2 = (0.5 * grid.diameter_mm).powi(2);
+    let in_disc = |iy: usize, ix: usize| {
+        let (x, y) = ((ix as f64 - cx) * h, (iy as f64 - cy) * h);
+        x * x + y * y <= r2
+    };
+
+    let mut disc_values = Vec::with_capacity(nx * ny);
+    let mut peak = 0.0f64;
+    for ((iy, ix), &v) in slice.indexed_iter() {
+        if in_disc(iy, ix) && v.is_finite() {
+            let v = v as f64;
+            disc_values.push(v);
+            if v.abs() > peak.abs() {
+                peak = v;
+            }
+        }
+    }
+    let sigma = robust_sigma(&mut disc_values);
+    let plume = peak != 0.0 && peak.abs() >= PLUME_SIGMA * sigma;
+
+    let mut mask = Array2::from_elem((ny, nx), false);
+    if peak != 0.0 {
+        let sign = peak.signum();
+        let level = frac * peak.abs();
+        for ((iy, ix), m) in mask.indexed_iter_mut() {
+            let v = slice[[iy, ix]];
+            *m = v.is_finite() && in_disc(iy, ix) && sign * v as f64 >= level;
+        }
+    }
+    let holes = fill_holes(&mut mask);
+
+    let (mut n_mask, mut sx, mut sy) = (0usize, 0.0f64, 0.0f64);
+    for ((iy, ix), &m) in mask.indexed_iter() {
+        if m {
+            n_mask += 1;
+            sx += (ix as f64 - cx) * h;
+            sy += (iy as f64 - cy) * h;
+        }
+    }
+    let area_mm2 = n_mask as f64 * h * h;
+    SliceFigures {
+        peak_delta_density_kg_m3: peak,
+        sigma_kg_m3: sigma,
+        plume,
+        n_mask,
+        area_mm2,
+        diameter_mm: 2.0 * (area_mm2 / std::f64::consts::PI).sqrt(),
+        centre_mm: (n_mask > 0).then(|| [sx / n_mask as f64, sy / n_mask as f64]),
+        mask,
+        holes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(n: usize, h: f64) -> Grid {
+        Grid { voxel_mm: h, n, diameter_mm: n as f64 * h, z0_mm: 0.0, dz_mm: h, nz: 1 }
+    }
+
+    /// Area-fraction (partial volume) image of a disc of radius `r` at `(x0, y0)`, by 8×8
+    /// supersampling: the exact area inside is `π r²` up to the sampling error.
+    fn disc(g: &Grid, x0: f64, y0: f64, r: f64, amp: f32) -> Array2<f32> {
+        let s = 8;
+        Array2::from_shape_fn((g.n, g.n), |(iy, ix)| {
+            let mut k = 0;
+            for a in 0..s {
+                for b in 0..s {
+                    let x = g.coord_mm(ix) + ((a as f64 + 0.5) / s as f64 - 0.5) * g.voxel_mm;
+                    let y = g.coord_mm(iy) + ((b as f64 + 0.5) / s as f64 - 0.5) * g.voxel_mm;
+                    if (x - x0).powi(2) + (y - y0).powi(2) <= r * r {
+                        k += 1;
+                    }
+                }
+            }
+            amp * k as f32 / (s * s) as f32
+        })
+    }
+
+    #[test]
+    fn median_and_sigma_of_known_values() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        // |x - 3| = 2,1,0,1,2 -> median 1.
+        assert!((robust_sigma(&mut [1.0, 2.0, 3.0, 4.0, 5.0]) - 1.4826).abs() < 1e-12);
+    }
+
+    #[test]
+    fn disc_area_gives_its_diameter() {
+        let g = grid(120, 0.5);
+        for r in [5.0, 11.0, 20.0] {
+            let f = slice_figures(disc(&g, 0.0, 0.0, r, 0.6).view(), &g, 0.5);
+            assert!(f.plume);
+            assert!((f.peak_delta_density_kg_m3 - 0.6).abs() < 1e-6);
+            // The half-area contour of a partial-volume disc is the disc itself, so the
+            // voxel count estimates π r² to about a voxel's share of the perimeter.
+            let rel = (f.diameter_mm - 2.0 * r).abs() / (2.0 * r);
+            assert!(rel < 0.01, "r {r}: diameter {} mm", f.diameter_mm);
+            let c = f.centre_mm.unwrap();
+            assert!(c[0].abs() < 1e-9 && c[1].abs() < 1e-9, "{c:?}");
+            assert!(!f.holes.iter().any(|&h| h));
+        }
+    }
+
+    #[test]
+    fn off_centre_disc_has_its_centre() {
+        let g = grid(100, 0.5);
+        let f = slice_figures(disc(&g, 7.3, -4.1, 6.0, -0.2).view(), &g, 0.5);
+        assert!(f.plume);
+        assert!(f.peak_delta_density_kg_m3 < 0.0, "negative plume keeps its sign");
+        let c = f.centre_mm.unwrap();
+        assert!((c[0] - 7.3).abs() < 0.05 && (c[1] + 4.1).abs() < 0.05, "{c:?}");
+        assert!((f.diameter_mm - 12.0).abs() < 0.12, "{}", f.diameter_mm);
+    }
+
+    #[test]
+    fn ring_hole_is_filled() {
+        let g = grid(100, 0.5);
+        let outer = disc(&g, 0.0, 0.0, 10.0, 1.0);
+        let inner = disc(&g, 0.0, 0.0, 5.0, 1.0);
+        let ring = &outer - &inner;
+        let f = slice_figures(ring.view(), &g, 0.5);
+        assert!(f.plume);
+        // Filled: the outer disc's diameter, not the ring's area.
+        assert!((f.diameter_mm - 20.0).abs() < 0.2, "{}", f.diameter_mm);
+        let n_holes = f.holes.iter().filter(|&&h| h).count() as f64;
+        let hole_area = n_holes * 0.25;
+        assert!((hole_area - std::f64::consts::PI * 25.0).abs() < 2.0, "{hole_area}");
+        // The centre voxel region is a hole, not above threshold.
+        assert!(f.holes[[50, 50]] && f.mask[[50, 50]]);
+    }
+
+    #[test]
+    fn two_parts_both_count() {
+        let g = grid(100, 0.5);
+        let left = disc(&g, -10.0, 0.0, 6.0, 1.0);
+        let right = disc(&g, 10.0, 0.0, 6.0, 1.0);
+        let (nl, nr) =
+            (slice_figures(left.view(), &g, 0.5).n_mask, slice_figures(right.view(), &g, 0.5).n_mask);
+        let f = slice_figures((&left + &right).view(), &g, 0.5);
+        // All connected parts count: the mask is the union of both discs' masks.
+        assert_eq!(f.n_mask, nl + nr);
+        let want = 2.0 * ((nl + nr) as f64 * 0.25 / std::f64::consts::PI).sqrt();
+        assert!((f.diameter_mm - want).abs() < 1e-12);
+        assert!((f.diameter_mm - 2.0 * 72.0f64.sqrt()).abs() < 0.15, "{}", f.diameter_mm);
+        assert!(f.centre_mm.unwrap()[0].abs() < 1e-9);
+    }
+
+    /// Deterministic pseudo-normal noise (sum of 12 uniforms, Irwin–Hall).
+    fn noise(n: usize, sigma: f32, seed: u64) -> Array2<f32> {
+        let mut s = seed;
+        let mut uni = move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        Array2::from_shape_fn((n, n), |_| {
+            let z: f64 = (0..12).map(|_| uni()).sum::<f64>() - 6.0;
+            sigma * z as f32
+        })
+    }
+
+    #[test]
+    fn noise_alone_has_no_plume_and_sigma_is_measured() {
+        let g = grid(100, 0.5);
+        for seed in 1..4 {
+            let f = slice_figures(noise(100, 0.01, seed).view(), &g, 0.5);
+            assert!(!f.plume, "seed {seed}: peak {} σ {}", f.peak_delta_density_kg_m3, f.sigma_kg_m3);
+            assert!((f.sigma_kg_m3 - 0.01).abs() < 0.0006, "σ {}", f.sigma_kg_m3);
+        }
+        // The same noise with a plume 20σ high is found.
+        let with = noise(100, 0.01, 1) + disc(&g, 0.0, 0.0, 8.0, 0.2);
+        assert!(slice_figures(with.view(), &g, 0.5).plume);
+    }
+
+    #[test]
+    fn empty_and_outside_disc_are_ignored() {
+        let mut g = grid(40, 1.0);
+        let z = Array2::<f32>::zeros((40, 40));
+        let f = slice_figures(z.view(), &g, 0.5);
+        assert!(!f.plume && f.n_mask == 0 && f.diameter_mm == 0.0 && f.centre_mm.is_none());
+        // A spike in the corner, outside a disc of diameter 20, does not count.
+        g.diameter_mm = 20.0;
+        let mut a = Array2::<f32>::zeros((40, 40));
+        a[[0, 0]] = 5.0;
+        a[[20, 20]] = f32::NAN;
+        let f = slice_figures(a.view(), &g, 0.5);
+        assert_eq!(f.peak_delta_density_kg_m3, 0.0);
+        assert!(!f.plume);
+    }
+}
