@@ -1,1 +1,43 @@
-//! Slices stacked to a volume and the files people open: VTK ImageData, iso-surfaces, pictures (Sect. 2.7 of the paper).
+//! Slices stacked to a volume and the files people open: VTK ImageData, iso-surfaces, STL,
+//! pictures and an index page (Sect. 2.7 of the paper; DATASET.md section 6).
+//!
+//! Everything here takes arrays and a [`Grid`] and either returns owned data or writes one
+//! file atomically through [`crate::io::atomic_write`].
+
+pub mod mesh;
+pub mod vtk;
+
+pub use mesh::{iso_surface, write_stl, Mesh};
+pub use vtk::{write_vti, write_vtp};
+
+use ndarray::{Array3, ArrayView2};
+
+use crate::error::{Error, Result};
+use crate::geometry::Grid;
+
+/// Stacks reconstructed cross-sections `(n, n)` `[iy, ix]`, in increasing Z, into the volume
+/// `(nz, n, n)` `[iz, iy, ix]` of `grid` (the paper's Fig. 8).
+pub fn stack(slices: &[ArrayView2<f32>], grid: &Grid) -> Result<Array3<f32>> {
+    if slices.len() != grid.nz {
+        return Err(Error::Shape {
+            what: "slices to stack".into(),
+            expected: vec![grid.nz],
+            found: vec![slices.len()],
+        });
+    }
+    let mut v = Array3::zeros((grid.nz, grid.n, grid.n));
+    for (iz, s) in slices.iter().enumerate() {
+        if s.dim() != (grid.n, grid.n) {
+            return Err(Error::Shape {
+                what: format!("slice {iz}"),
+                expected: vec![grid.n, grid.n],
+                found: s.shape().to_vec(),
+            });
+        }
+        v.index_axis_mut(ndarray::Axis(0), iz).assign(s);
+    }
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests;

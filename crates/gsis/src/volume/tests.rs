@@ -1,0 +1,116 @@
+//! Tests of stacking and of the iso-surface against a sphere's analytic volume and area.
+
+use ndarray::{Array2, Array3};
+
+use super::*;
+
+#[test]
+fn stack_puts_slices_in_order() {
+    let g = Grid { voxel_mm: 1.0, n: 3, diameter_mm: 3.0, z0_mm: 0.0, dz_mm: 1.0, nz: 2 };
+    let a = Array2::from_elem((3, 3), 1.0f32);
+    let b = Array2::from_elem((3, 3), 2.0f32);
+    let v = stack(&[a.view(), b.view()], &g).unwrap();
+    assert_eq!(v[[0, 1, 2]], 1.0);
+    assert_eq!(v[[1, 2, 0]], 2.0);
+    assert!(stack(&[a.view()], &g).is_err());
+    let c = Array2::from_elem((2, 3), 2.0f32);
+    assert!(stack(&[a.view(), c.view()], &g).is_err());
+}
+
+/// A field linear in the distance from `c`: `Δρ = amp·(1 − r/(2R))`, so the half-amplitude
+/// iso-surface is the sphere of radius `R`.
+fn sphere(g: &Grid, c: [f64; 3], r0: f64, amp: f64) -> Array3<f32> {
+    Array3::from_shape_fn((g.nz, g.n, g.n), |(z, y, x)| {
+        let p = [g.coord_mm(x) - c[0], g.coord_mm(y) - c[1], g.z_mm(z) - c[2]];
+        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        (amp * (1.0 - r / (2.0 * r0))) as f32
+    })
+}
+
+fn check_sphere(g: &Grid, c: [f64; 3], r0: f64, amp: f64) {
+    let v = sphere(g, c, r0, amp);
+    let m = iso_surface(v.view(), g, 0.5 * amp).unwrap();
+    let vol = 4.0 / 3.0 * std::f64::consts::PI * r0.powi(3);
+    let area = 4.0 * std::f64::consts::PI * r0 * r0;
+    let (mv, ma) = (m.enclosed_volume_mm3(), m.area_mm2());
+    assert!((mv - vol).abs() / vol < 0.01, "volume {mv} vs {vol}");
+    assert!((ma - area).abs() / area < 0.01, "area {ma} vs {area}");
+    assert_closed(&m);
+    // Outward normals and vertices on the sphere.
+    for (p, n) in m.vertices.iter().zip(&m.normals) {
+        let d = [p[0] as f64 - c[0], p[1] as f64 - c[1], p[2] as f64 - c[2]];
+        let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        assert!((r - r0).abs() < 0.02 * r0, "vertex at r {r}");
+        let cosang = (d[0] * n[0] as f64 + d[1] * n[1] as f64 + d[2] * n[2] as f64) / r;
+        assert!(cosang > 0.9, "normal not outward: {cosang}");
+    }
+}
+
+/// Closed and consistently oriented: every directed edge once, its reverse once.
+fn assert_closed(m: &Mesh) {
+    let mut edges = std::collections::HashMap::new();
+    for t in &m.triangles {
+        for k in 0..3 {
+            *edges.entry((t[k], t[(k + 1) % 3])).or_insert(0) += 1;
+        }
+    }
+    for (&(a, b), &n) in &edges {
+        assert_eq!(n, 1, "directed edge {a}->{b} used {n} times");
+        assert_eq!(edges.get(&(b, a)), Some(&1), "edge {a}-{b} open");
+    }
+}
+
+#[test]
+fn sphere_volume_and_area() {
+    let g = Grid { voxel_mm: 1.0, n: 32, diameter_mm: 32.0, z0_mm: -15.5, dz_mm: 1.0, nz: 32 };
+    check_sphere(&g, [0.3, -0.2, 0.1], 10.0, 0.6);
+    // Anisotropic spacing, a negative (lighter than ambient) plume.
+    let g = Grid { voxel_mm: 0.5, n: 56, diameter_mm: 28.0, z0_mm: -12.0, dz_mm: 0.8, nz: 31 };
+    check_sphere(&g, [1.0, 0.5, 0.0], 9.0, -0.3);
+}
+
+#[test]
+fn surface_is_closed_at_the_grid_edge() {
+    // A cylinder through every slice: capped half a slice beyond the first and last.
+    let g = Grid { voxel_mm: 1.0, n: 24, diameter_mm: 24.0, z0_mm: 0.0, dz_mm: 1.0, nz: 10 };
+    let v = Array3::from_shape_fn((10, 24, 24), |(_, y, x)| {
+        let r = (g.coord_mm(x).powi(2) + g.coord_mm(y).powi(2)).sqrt();
+        (1.0 - r / 16.0) as f32
+    });
+    let m = iso_surface(v.view(), &g, 0.5).unwrap();
+    assert_closed(&m);
+    // Radius 8 over the 9 mm between the end slices, plus two caps: towards the zero padding
+    // one slice out, Δρ − 0.5 = (1 − s)(0.5 − r/16) − 0.5 s vanishes at s = (8 − r)/(16 − r),
+    // and ∫₀⁸ s(r)·2πr dr = 45.724 mm³ (numerical quadrature).
+    let want = std::f64::consts::PI * 64.0 * 9.0 + 2.0 * 45.7238;
+    assert!((m.enclosed_volume_mm3() - want).abs() / want < 0.01, "{}", m.enclosed_volume_mm3());
+    assert!(iso_surface(v.view(), &g, 0.0).is_err());
+    assert!(iso_surface(v.view(), &Grid { nz: 3, ..g }, 0.5).is_err());
+}
+
+#[test]
+fn stl_has_its_triangles() {
+    let g = Grid { voxel_mm: 1.0, n: 16, diameter_mm: 16.0, z0_mm: -7.5, dz_mm: 1.0, nz: 16 };
+    let m = iso_surface(sphere(&g, [0.0; 3], 5.0, 1.0).view(), &g, 0.5).unwrap();
+    let dir = vtk::tests::tempfile_dir("stl");
+    let p = dir.join("iso.stl");
+    write_stl(&p, &m).unwrap();
+    let b = std::fs::read(&p).unwrap();
+    let n = u32::from_le_bytes(b[80..84].try_into().unwrap()) as usize;
+    assert_eq!(n, m.triangles.len());
+    assert_eq!(b.len(), 84 + 50 * n);
+    // Recompute the enclosed volume from the STL bytes alone.
+    let f = |o: usize| f32::from_le_bytes(b[o..o + 4].try_into().unwrap()) as f64;
+    let mut vol = 0.0;
+    for k in 0..n {
+        let o = 84 + 50 * k + 12;
+        let v: Vec<[f64; 3]> =
+            (0..3).map(|j| [f(o + 12 * j), f(o + 12 * j + 4), f(o + 12 * j + 8)]).collect();
+        vol += (v[0][0] * (v[1][1] * v[2][2] - v[1][2] * v[2][1])
+            - v[0][1] * (v[1][0] * v[2][2] - v[1][2] * v[2][0])
+            + v[0][2] * (v[1][0] * v[2][1] - v[1][1] * v[2][0]))
+            / 6.0;
+    }
+    assert!((vol - m.enclosed_volume_mm3()).abs() < 1e-3 * vol);
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,155 @@
+//! VTK XML files for ParaView: the density volume as ImageData (`.vti`, DATASET.md section 6)
+//! and iso-surfaces as PolyData (`.vtp`), both with raw appended little-endian binary data.
+
+use std::io::Write;
+use std::path::Path;
+
+use ndarray::ArrayView3;
+
+use super::mesh::Mesh;
+use crate::error::{Error, Result};
+use crate::geometry::Grid;
+
+/// One array of the appended block: its XML attributes and its little-endian bytes.
+struct Appended {
+    xml_attrs: String,
+    bytes: Vec<u8>,
+}
+
+fn f32_bytes(values: impl Iterator<Item = f32>, len: usize) -> Vec<u8> {
+    let mut b = Vec::with_capacity(4 * len);
+    for v in values {
+        b.extend_from_slice(&v.to_le_bytes());
+    }
+    b
+}
+
+/// Writes `<DataArray .../>` tags into `xml`; `offset` runs over the appended block, where
+/// each array is a UInt64 byte count followed by its bytes, in the order of the tags.
+fn appended_tags(arrays: &[&Appended], xml: &mut String, indent: &str, offset: &mut usize) {
+    for a in arrays {
+        xml.push_str(&format!(
+            "{indent}<DataArray {} format=\"appended\" offset=\"{offset}\"/>\n",
+            a.xml_attrs
+        ));
+        *offset += 8 + a.bytes.len();
+    }
+}
+
+fn write_file(path: &Path, xml: &str, arrays: &[&Appended]) -> Result<()> {
+    crate::io::atomic_write_with(path, |tmp| {
+        let file = std::fs::File::create(tmp).map_err(|e| Error::io(path, e))?;
+        let mut w = std::io::BufWriter::new(file);
+        let mut go = || -> std::io::Result<()> {
+            w.write_all(xml.as_bytes())?;
+            w.write_all(b"  <AppendedData encoding=\"raw\">\n   _")?;
+            for a in arrays {
+                w.write_all(&(a.bytes.len() as u64).to_le_bytes())?;
+                w.write_all(&a.bytes)?;
+            }
+            w.write_all(b"\n  </AppendedData>\n</VTKFile>\n")?;
+            w.flush()
+        };
+        go().map_err(|e| Error::io(path, e))
+    })
+}
+
+const HEADER: &str = "<?xml version=\"1.0\"?>\n";
+
+/// Writes the volume as VTK ImageData: point arrays `density` (ρ = ρ0 + Δρ, kg/m³) and
+/// `delta_density` (Δρ, kg/m³); Origin the centre of voxel `[0, 0, 0]` in world mm, Spacing
+/// `(h, h, Δz)`, VTK x/y/z = world X/Y/Z, x fastest (the `(nz, ny, nx)` C order). Atomic.
+pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_kg_m3: f64) -> Result<()> {
+    let (nz, ny, nx) = delta_density.dim();
+    if nz == 0 || ny == 0 || nx == 0 {
+        return Err(Error::param("delta_density", format!("empty volume {:?}", delta_density.shape())));
+    }
+    if [nz, ny, nx] != [grid.nz, grid.n, grid.n] {
+        return Err(Error::Shape {
+            what: format!("volume for {}", path.display()),
+            expected: vec![grid.nz, grid.n, grid.n],
+            found: vec![nz, ny, nx],
+        });
+    }
+    let len = nz * ny * nx;
+    // `iter()` walks a view in logical (C) order whatever its strides.
+    let rho0 = rho0_kg_m3 as f32;
+    let density = Appended {
+        xml_attrs: "type=\"Float32\" Name=\"density\" NumberOfComponents=\"1\"".into(),
+        bytes: f32_bytes(delta_density.iter().map(|&d| rho0 + d), len),
+    };
+    let delta = Appended {
+        xml_attrs: "type=\"Float32\" Name=\"delta_density\" NumberOfComponents=\"1\"".into(),
+        bytes: f32_bytes(delta_density.iter().copied(), len),
+    };
+    let extent = format!("0 {} 0 {} 0 {}", nx - 1, ny - 1, nz - 1);
+    // A single slice still needs a positive spacing for VTK.
+    let dz = if grid.dz_mm > 0.0 { grid.dz_mm } else { grid.voxel_mm };
+    let mut xml = String::from(HEADER);
+    xml.push_str(
+        "<VTKFile type=\"ImageData\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n",
+    );
+    xml.push_str(&format!(
+        "  <ImageData WholeExtent=\"{extent}\" Origin=\"{} {} {}\" Spacing=\"{} {} {}\">\n",
+        grid.coord_mm(0),
+        grid.coord_mm(0),
+        grid.z0_mm,
+        grid.voxel_mm,
+        grid.voxel_mm,
+        dz
+    ));
+    xml.push_str(&format!("    <Piece Extent=\"{extent}\">\n"));
+    xml.push_str("      <PointData Scalars=\"density\">\n");
+    appended_tags(&[&density, &delta], &mut xml, "        ", &mut 0);
+    xml.push_str("      </PointData>\n      <CellData>\n      </CellData>\n    </Piece>\n  </ImageData>\n");
+    write_file(path, &xml, &[&density, &delta])
+}
+
+/// Writes a triangle mesh as VTK PolyData with point array `Normals` (outward unit normals).
+/// Coordinates are world mm. Atomic.
+pub fn write_vtp(path: &Path, mesh: &Mesh) -> Result<()> {
+    let nv = mesh.vertices.len();
+    let nt = mesh.triangles.len();
+    let points = Appended {
+        xml_attrs: "type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(),
+        bytes: f32_bytes(mesh.vertices.iter().flatten().copied(), 3 * nv),
+    };
+    let normals = Appended {
+        xml_attrs: "type=\"Float32\" Name=\"Normals\" NumberOfComponents=\"3\"".into(),
+        bytes: f32_bytes(mesh.normals.iter().flatten().copied(), 3 * nv),
+    };
+    let mut conn = Vec::with_capacity(8 * 3 * nt);
+    for t in &mesh.triangles {
+        for &i in t {
+            conn.extend_from_slice(&(i as i64).to_le_bytes());
+        }
+    }
+    let connectivity = Appended { xml_attrs: "type=\"Int64\" Name=\"connectivity\"".into(), bytes: conn };
+    let mut offs = Vec::with_capacity(8 * nt);
+    for k in 1..=nt {
+        offs.extend_from_slice(&(3 * k as i64).to_le_bytes());
+    }
+    let offsets = Appended { xml_attrs: "type=\"Int64\" Name=\"offsets\"".into(), bytes: offs };
+
+    let mut xml = String::from(HEADER);
+    xml.push_str(
+        "<VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n",
+    );
+    xml.push_str("  <PolyData>\n");
+    xml.push_str(&format!(
+        "    <Piece NumberOfPoints=\"{nv}\" NumberOfVerts=\"0\" NumberOfLines=\"0\" NumberOfStrips=\"0\" NumberOfPolys=\"{nt}\">\n"
+    ));
+    let ind = "        ";
+    let mut offset = 0;
+    xml.push_str("      <PointData Normals=\"Normals\">\n");
+    appended_tags(&[&normals], &mut xml, ind, &mut offset);
+    xml.push_str("      </PointData>\n      <Points>\n");
+    appended_tags(&[&points], &mut xml, ind, &mut offset);
+    xml.push_str("      </Points>\n      <Polys>\n");
+    appended_tags(&[&connectivity, &offsets], &mut xml, ind, &mut offset);
+    xml.push_str("      </Polys>\n    </Piece>\n  </PolyData>\n");
+    write_file(path, &xml, &[&normals, &points, &connectivity, &offsets])
+}
+
+#[cfg(test)]
+pub(crate) mod tests;
