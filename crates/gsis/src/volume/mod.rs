@@ -4,9 +4,12 @@
 //! Everything here takes arrays and a [`Grid`] and either returns owned data or writes one
 //! file atomically through [`crate::io::atomic_write`].
 
+pub mod html;
 pub mod mesh;
+pub mod picture;
 pub mod vtk;
 
+pub use html::{write_index_html, IndexEntry};
 pub use mesh::{iso_surface, write_stl, Mesh};
 pub use vtk::{write_vti, write_vtp};
 

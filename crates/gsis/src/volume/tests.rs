@@ -114,3 +114,83 @@ fn stl_has_its_triangles() {
     assert!((vol - m.enclosed_volume_mm3()).abs() < 1e-3 * vol);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Writes the files that `bench/volume/check_vti.py` opens with VTK (the peer reader): the
+/// independent truth volume as `.vti`, its half-peak iso-surface as `.vtp` and `.stl`, and the
+/// mesh's own volume and area in `mesh.json`.
+#[test]
+#[ignore = "writes sample files for bench/volume/check_vti.py (GSIS_VOLUME_OUT=dir)"]
+fn write_samples_for_peer_check() {
+    let out = std::path::PathBuf::from(std::env::var("GSIS_VOLUME_OUT").expect("GSIS_VOLUME_OUT"));
+    let root = crate::example_dataset().join("truth");
+    let vol = crate::io::npy::read_npy(&root.join("frame_0001/delta_density.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix3>()
+        .unwrap();
+    let g = Grid { voxel_mm: 0.5, n: 120, diameter_mm: 60.0, z0_mm: -10.0, dz_mm: 1.0, nz: 21 };
+    write_vti(&out.join("density.vti"), &g, vol.view(), 1.1359226030811518).unwrap();
+    let m = iso_surface(vol.view(), &g, 0.3).unwrap();
+    write_vtp(&out.join("iso.vtp"), &m).unwrap();
+    write_stl(&out.join("iso.stl"), &m).unwrap();
+    let j = serde_json::json!({
+        "vertices": m.vertices.len(), "triangles": m.triangles.len(),
+        "volume_mm3": m.enclosed_volume_mm3(), "area_mm2": m.area_mm2(),
+    });
+    crate::io::atomic_write(&out.join("mesh.json"), j.to_string().as_bytes()).unwrap();
+
+    // Pictures of the same volume, to look at.
+    use picture::*;
+    let xy = (g.coord_mm(0), g.coord_mm(g.n - 1));
+    let cross =
+        FieldPlot { title: "Δρ at Z = 0 mm".into(), x_range: xy, y_range: xy, ..FieldPlot::default() };
+    write_field_png(&out.join("cross_section.png"), vol.index_axis(ndarray::Axis(0), 10), &cross).unwrap();
+    let axial = FieldPlot {
+        title: "Δρ at Y = −0.25 mm".into(),
+        y_label: "Z (mm)".into(),
+        x_range: xy,
+        y_range: (g.z0_mm, g.z_mm(g.nz - 1)),
+        ..FieldPlot::default()
+    };
+    write_field_png(&out.join("axial_section.png"), vol.index_axis(ndarray::Axis(1), 59), &axial).unwrap();
+    let all: Vec<f32> = vol.iter().copied().collect();
+    let plume: Vec<f32> = all.iter().copied().filter(|&v| v > 0.3).collect();
+    write_histograms_png(
+        &out.join("histogram.png"),
+        &[
+            HistogramPanel {
+                title: "(a) all voxels".into(),
+                values: &all,
+                x_label: "Δρ (kg/m³)".into(),
+                count_label: "voxels".into(),
+                bins: 60,
+                log_counts: true,
+            },
+            HistogramPanel {
+                title: "(b) plume only".into(),
+                values: &plume,
+                x_label: "Δρ (kg/m³)".into(),
+                count_label: "voxels".into(),
+                bins: 60,
+                log_counts: false,
+            },
+        ],
+    )
+    .unwrap();
+    let beam = Segment { from_mm: [-30.0, 0.0, 0.0], to_mm: [30.0, 0.0, 0.0], colour: [220, 30, 30] };
+    let view = MeshView { title: "iso-surface Δρ = 0.30 kg/m³".into(), ..MeshView::default() };
+    write_mesh_png(&out.join("iso.png"), &m, &view, &[beam]).unwrap();
+    write_index_html(
+        &out,
+        "gsis sample",
+        &[
+            IndexEntry { title: "Volume".into(), file: "density.vti".into(), caption: "ParaView".into() },
+            IndexEntry {
+                title: "Cross-section".into(),
+                file: "cross_section.png".into(),
+                caption: String::new(),
+            },
+            IndexEntry { title: "Iso-surface".into(), file: "iso.png".into(), caption: String::new() },
+        ],
+    )
+    .unwrap();
+}
