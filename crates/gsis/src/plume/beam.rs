@@ -191,6 +191,18 @@ fn volume_interval(o: [f64; 3], d: [f64; 3], grid: &Grid) -> Option<(f64, f64)> 
     (t1 > t0 && t1.is_finite()).then_some((t0, t1))
 }
 
+/// Where the ray of `beam` (from its origin along its normalised direction) enters and
+/// leaves the volume of `grid` (the disc × the Z range), world mm; `None` when it misses.
+pub fn volume_chord(beam: &Beam, grid: &Grid) -> Option<([f64; 3], [f64; 3])> {
+    let norm = beam.direction.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if !(norm > 0.0) || !norm.is_finite() || beam.origin_mm.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let d = beam.direction.map(|x| x / norm);
+    let (t0, t1) = volume_interval(beam.origin_mm, d, grid)?;
+    Some((point(beam.origin_mm, d, t0), point(beam.origin_mm, d, t1)))
+}
+
 /// Places the crossing between `ta` (inside = `ia`) and `tb` (the other state).
 fn crossing(field: &Field, o: [f64; 3], d: [f64; 3], ta: f64, tb: f64, ia: bool) -> f64 {
     let (fa, ha, _) = field.classify(point(o, d, ta));

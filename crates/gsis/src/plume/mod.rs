@@ -14,7 +14,7 @@ use ndarray::ArrayView3;
 use rayon::prelude::*;
 use serde::Serialize;
 
-pub use beam::BeamFigures;
+pub use beam::{volume_chord, BeamFigures};
 pub use slice::{fill_holes, slice_figures, SliceFigures, PLUME_SIGMA};
 
 use crate::error::{Error, Result};
@@ -56,6 +56,27 @@ pub struct FrameFigures {
     /// Every slice's figures and masks, index `iz` (not serialised; for pictures and reuse).
     #[serde(skip)]
     pub slice_figures: Vec<SliceFigures>,
+}
+
+impl FrameFigures {
+    /// The voxel `[iz, iy, ix]` at the plume's centre: the plume slice of largest |peak| and
+    /// the voxel nearest its mask centre (`None` without plume slices).
+    pub fn centre_voxel(&self, grid: &Grid) -> Option<[usize; 3]> {
+        let (iz, s) = self
+            .slice_figures
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.plume)
+            // The first of equal peaks (`min_by` keeps the first minimum).
+            .min_by(|a, b| {
+                b.1.peak_delta_density_kg_m3.abs().total_cmp(&a.1.peak_delta_density_kg_m3.abs())
+            })?;
+        let c = s.centre_mm?;
+        let idx = |x: f64| {
+            (x / grid.voxel_mm + (grid.n as f64 - 1.0) / 2.0).round().clamp(0.0, grid.n as f64 - 1.0) as usize
+        };
+        Some([iz, idx(c[1]), idx(c[0])])
+    }
 }
 
 /// The figures of one reconstructed frame: `volume` is Δρ `(nz, n, n)` `[iz, iy, ix]` in

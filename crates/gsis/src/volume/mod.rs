@@ -7,10 +7,12 @@
 pub mod html;
 pub mod mesh;
 pub mod picture;
+pub mod report;
 pub mod vtk;
 
 pub use html::{write_index_html, IndexEntry};
 pub use mesh::{iso_surface, write_stl, Mesh};
+pub use report::{write_camera_pictures, write_frame_pictures};
 pub use vtk::{write_vti, write_vtp};
 
 use ndarray::{Array3, ArrayView2};

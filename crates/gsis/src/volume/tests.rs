@@ -137,6 +137,7 @@ fn write_samples_for_peer_check() {
         "volume_mm3": m.enclosed_volume_mm3(), "area_mm2": m.area_mm2(),
     });
     crate::io::atomic_write(&out.join("mesh.json"), j.to_string().as_bytes()).unwrap();
+    write_report(&out.join("report"));
 
     // Pictures of the same volume, to look at.
     use picture::*;
@@ -193,4 +194,57 @@ fn write_samples_for_peer_check() {
         ],
     )
     .unwrap();
+}
+
+/// The truth volume, grid, figures and cam0 truth arrays of `data/lab-pipe-independent`.
+fn truth_frame() -> (ndarray::Array3<f32>, Grid, crate::plume::FrameFigures, Vec<crate::geometry::Beam>) {
+    let root = crate::example_dataset().join("truth");
+    let vol = crate::io::npy::read_npy(&root.join("frame_0001/delta_density.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix3>()
+        .unwrap();
+    let g = Grid { voxel_mm: 0.5, n: 120, diameter_mm: 60.0, z0_mm: -10.0, dz_mm: 1.0, nz: 21 };
+    let beams = crate::io::rig::load_rig(&crate::example_dataset().join("rig.toml")).unwrap().rig.beams;
+    let f = crate::plume::frame_figures(vol.view(), &g, &beams, 0.5, 1.1359).unwrap();
+    (vol, g, f, beams)
+}
+
+fn write_report(out: &std::path::Path) -> Vec<IndexEntry> {
+    let (vol, g, f, beams) = truth_frame();
+    let mut entries =
+        write_frame_pictures(&out.join("frame_0001"), "frame_0001", vol.view(), &g, &f, &beams, 0.5).unwrap();
+    let cam = crate::example_dataset().join("truth/frame_0001/cam0");
+    let w = crate::io::npy::read_npy(&cam.join("displacement.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix3>()
+        .unwrap();
+    let r = crate::io::npy::read_npy(&cam.join("line_integral.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix2>()
+        .unwrap();
+    entries.extend(
+        write_camera_pictures(&out.join("frame_0001/cam0"), "frame_0001/cam0", "cam0", w.view(), r.view())
+            .unwrap(),
+    );
+    write_index_html(out, "gsis: lab-pipe-independent truth", &entries).unwrap();
+    entries
+}
+
+#[test]
+fn report_pictures_of_the_truth_frame() {
+    let (_, g, f, _) = truth_frame();
+    // All slices tie: the first; the centre (0, 0) lies between voxels 59 and 60.
+    let c = f.centre_voxel(&g).unwrap();
+    assert_eq!(c[0], 0);
+    assert!((59..=60).contains(&c[1]) && (59..=60).contains(&c[2]));
+    let dir = vtk::tests::tempfile_dir("report");
+    let entries = write_report(&dir);
+    assert_eq!(entries.len(), 8);
+    for e in &entries {
+        let p = dir.join(&e.file);
+        assert!(std::fs::metadata(&p).map(|m| m.len() > 100).unwrap_or(false), "{}", p.display());
+    }
+    let html = std::fs::read_to_string(dir.join("index.html")).unwrap();
+    assert!(html.contains("frame_0001/cam0/histogram.png"));
+    std::fs::remove_dir_all(&dir).ok();
 }
