@@ -1,0 +1,250 @@
+//! Tests of stacking and of the iso-surface against a sphere's analytic volume and area.
+
+use ndarray::{Array2, Array3};
+
+use super::*;
+
+#[test]
+fn stack_puts_slices_in_order() {
+    let g = Grid { voxel_mm: 1.0, n: 3, diameter_mm: 3.0, z0_mm: 0.0, dz_mm: 1.0, nz: 2 };
+    let a = Array2::from_elem((3, 3), 1.0f32);
+    let b = Array2::from_elem((3, 3), 2.0f32);
+    let v = stack(&[a.view(), b.view()], &g).unwrap();
+    assert_eq!(v[[0, 1, 2]], 1.0);
+    assert_eq!(v[[1, 2, 0]], 2.0);
+    assert!(stack(&[a.view()], &g).is_err());
+    let c = Array2::from_elem((2, 3), 2.0f32);
+    assert!(stack(&[a.view(), c.view()], &g).is_err());
+}
+
+/// A field linear in the distance from `c`: `Δρ = amp·(1 − r/(2R))`, so the half-amplitude
+/// iso-surface is the sphere of radius `R`.
+fn sphere(g: &Grid, c: [f64; 3], r0: f64, amp: f64) -> Array3<f32> {
+    Array3::from_shape_fn((g.nz, g.n, g.n), |(z, y, x)| {
+        let p = [g.coord_mm(x) - c[0], g.coord_mm(y) - c[1], g.z_mm(z) - c[2]];
+        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        (amp * (1.0 - r / (2.0 * r0))) as f32
+    })
+}
+
+fn check_sphere(g: &Grid, c: [f64; 3], r0: f64, amp: f64) {
+    let v = sphere(g, c, r0, amp);
+    let m = iso_surface(v.view(), g, 0.5 * amp).unwrap();
+    let vol = 4.0 / 3.0 * std::f64::consts::PI * r0.powi(3);
+    let area = 4.0 * std::f64::consts::PI * r0 * r0;
+    let (mv, ma) = (m.enclosed_volume_mm3(), m.area_mm2());
+    assert!((mv - vol).abs() / vol < 0.01, "volume {mv} vs {vol}");
+    assert!((ma - area).abs() / area < 0.01, "area {ma} vs {area}");
+    assert_closed(&m);
+    // Outward normals and vertices on the sphere.
+    for (p, n) in m.vertices.iter().zip(&m.normals) {
+        let d = [p[0] as f64 - c[0], p[1] as f64 - c[1], p[2] as f64 - c[2]];
+        let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        assert!((r - r0).abs() < 0.02 * r0, "vertex at r {r}");
+        let cosang = (d[0] * n[0] as f64 + d[1] * n[1] as f64 + d[2] * n[2] as f64) / r;
+        assert!(cosang > 0.9, "normal not outward: {cosang}");
+    }
+}
+
+/// Closed and consistently oriented: every directed edge once, its reverse once.
+fn assert_closed(m: &Mesh) {
+    let mut edges = std::collections::HashMap::new();
+    for t in &m.triangles {
+        for k in 0..3 {
+            *edges.entry((t[k], t[(k + 1) % 3])).or_insert(0) += 1;
+        }
+    }
+    for (&(a, b), &n) in &edges {
+        assert_eq!(n, 1, "directed edge {a}->{b} used {n} times");
+        assert_eq!(edges.get(&(b, a)), Some(&1), "edge {a}-{b} open");
+    }
+}
+
+#[test]
+fn sphere_volume_and_area() {
+    let g = Grid { voxel_mm: 1.0, n: 32, diameter_mm: 32.0, z0_mm: -15.5, dz_mm: 1.0, nz: 32 };
+    check_sphere(&g, [0.3, -0.2, 0.1], 10.0, 0.6);
+    // Anisotropic spacing, a negative (lighter than ambient) plume.
+    let g = Grid { voxel_mm: 0.5, n: 56, diameter_mm: 28.0, z0_mm: -12.0, dz_mm: 0.8, nz: 31 };
+    check_sphere(&g, [1.0, 0.5, 0.0], 9.0, -0.3);
+}
+
+#[test]
+fn surface_is_closed_at_the_grid_edge() {
+    // A cylinder through every slice: capped half a slice beyond the first and last.
+    let g = Grid { voxel_mm: 1.0, n: 24, diameter_mm: 24.0, z0_mm: 0.0, dz_mm: 1.0, nz: 10 };
+    let v = Array3::from_shape_fn((10, 24, 24), |(_, y, x)| {
+        let r = (g.coord_mm(x).powi(2) + g.coord_mm(y).powi(2)).sqrt();
+        (1.0 - r / 16.0) as f32
+    });
+    let m = iso_surface(v.view(), &g, 0.5).unwrap();
+    assert_closed(&m);
+    // Radius 8 over the 9 mm between the end slices, plus two caps: towards the zero padding
+    // one slice out, Δρ − 0.5 = (1 − s)(0.5 − r/16) − 0.5 s vanishes at s = (8 − r)/(16 − r),
+    // and ∫₀⁸ s(r)·2πr dr = 45.724 mm³ (numerical quadrature).
+    let want = std::f64::consts::PI * 64.0 * 9.0 + 2.0 * 45.7238;
+    assert!((m.enclosed_volume_mm3() - want).abs() / want < 0.01, "{}", m.enclosed_volume_mm3());
+    assert!(iso_surface(v.view(), &g, 0.0).is_err());
+    assert!(iso_surface(v.view(), &Grid { nz: 3, ..g }, 0.5).is_err());
+}
+
+#[test]
+fn stl_has_its_triangles() {
+    let g = Grid { voxel_mm: 1.0, n: 16, diameter_mm: 16.0, z0_mm: -7.5, dz_mm: 1.0, nz: 16 };
+    let m = iso_surface(sphere(&g, [0.0; 3], 5.0, 1.0).view(), &g, 0.5).unwrap();
+    let dir = vtk::tests::tempfile_dir("stl");
+    let p = dir.join("iso.stl");
+    write_stl(&p, &m).unwrap();
+    let b = std::fs::read(&p).unwrap();
+    let n = u32::from_le_bytes(b[80..84].try_into().unwrap()) as usize;
+    assert_eq!(n, m.triangles.len());
+    assert_eq!(b.len(), 84 + 50 * n);
+    // Recompute the enclosed volume from the STL bytes alone.
+    let f = |o: usize| f32::from_le_bytes(b[o..o + 4].try_into().unwrap()) as f64;
+    let mut vol = 0.0;
+    for k in 0..n {
+        let o = 84 + 50 * k + 12;
+        let v: Vec<[f64; 3]> =
+            (0..3).map(|j| [f(o + 12 * j), f(o + 12 * j + 4), f(o + 12 * j + 8)]).collect();
+        vol += (v[0][0] * (v[1][1] * v[2][2] - v[1][2] * v[2][1])
+            - v[0][1] * (v[1][0] * v[2][2] - v[1][2] * v[2][0])
+            + v[0][2] * (v[1][0] * v[2][1] - v[1][1] * v[2][0]))
+            / 6.0;
+    }
+    assert!((vol - m.enclosed_volume_mm3()).abs() < 1e-3 * vol);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Writes the files that `bench/volume/check_vti.py` opens with VTK (the peer reader): the
+/// independent truth volume as `.vti`, its half-peak iso-surface as `.vtp` and `.stl`, and the
+/// mesh's own volume and area in `mesh.json`.
+#[test]
+#[ignore = "writes sample files for bench/volume/check_vti.py (GSIS_VOLUME_OUT=dir)"]
+fn write_samples_for_peer_check() {
+    let out = std::path::PathBuf::from(std::env::var("GSIS_VOLUME_OUT").expect("GSIS_VOLUME_OUT"));
+    let root = crate::example_dataset().join("truth");
+    let vol = crate::io::npy::read_npy(&root.join("frame_0001/delta_density.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix3>()
+        .unwrap();
+    let g = Grid { voxel_mm: 0.5, n: 120, diameter_mm: 60.0, z0_mm: -10.0, dz_mm: 1.0, nz: 21 };
+    write_vti(&out.join("density.vti"), &g, vol.view(), 1.1359226030811518).unwrap();
+    let m = iso_surface(vol.view(), &g, 0.3).unwrap();
+    write_vtp(&out.join("iso.vtp"), &m).unwrap();
+    write_stl(&out.join("iso.stl"), &m).unwrap();
+    let j = serde_json::json!({
+        "vertices": m.vertices.len(), "triangles": m.triangles.len(),
+        "volume_mm3": m.enclosed_volume_mm3(), "area_mm2": m.area_mm2(),
+    });
+    crate::io::atomic_write(&out.join("mesh.json"), j.to_string().as_bytes()).unwrap();
+    write_report(&out.join("report"));
+
+    // Pictures of the same volume, to look at.
+    use picture::*;
+    let xy = (g.coord_mm(0), g.coord_mm(g.n - 1));
+    let cross =
+        FieldPlot { title: "Δρ at Z = 0 mm".into(), x_range: xy, y_range: xy, ..FieldPlot::default() };
+    write_field_png(&out.join("cross_section.png"), vol.index_axis(ndarray::Axis(0), 10), &cross).unwrap();
+    let axial = FieldPlot {
+        title: "Δρ at Y = −0.25 mm".into(),
+        y_label: "Z (mm)".into(),
+        x_range: xy,
+        y_range: (g.z0_mm, g.z_mm(g.nz - 1)),
+        ..FieldPlot::default()
+    };
+    write_field_png(&out.join("axial_section.png"), vol.index_axis(ndarray::Axis(1), 59), &axial).unwrap();
+    let all: Vec<f32> = vol.iter().copied().collect();
+    let plume: Vec<f32> = all.iter().copied().filter(|&v| v > 0.3).collect();
+    write_histograms_png(
+        &out.join("histogram.png"),
+        &[
+            HistogramPanel {
+                title: "(a) all voxels".into(),
+                values: &all,
+                x_label: "Δρ (kg/m³)".into(),
+                count_label: "voxels".into(),
+                bins: 60,
+                log_counts: true,
+            },
+            HistogramPanel {
+                title: "(b) plume only".into(),
+                values: &plume,
+                x_label: "Δρ (kg/m³)".into(),
+                count_label: "voxels".into(),
+                bins: 60,
+                log_counts: false,
+            },
+        ],
+    )
+    .unwrap();
+    let beam = Segment { from_mm: [-30.0, 0.0, 0.0], to_mm: [30.0, 0.0, 0.0], colour: [220, 30, 30] };
+    let view = MeshView { title: "iso-surface Δρ = 0.30 kg/m³".into(), ..MeshView::default() };
+    write_mesh_png(&out.join("iso.png"), &m, &view, &[beam]).unwrap();
+    write_index_html(
+        &out,
+        "gsis sample",
+        &[
+            IndexEntry { title: "Volume".into(), file: "density.vti".into(), caption: "ParaView".into() },
+            IndexEntry {
+                title: "Cross-section".into(),
+                file: "cross_section.png".into(),
+                caption: String::new(),
+            },
+            IndexEntry { title: "Iso-surface".into(), file: "iso.png".into(), caption: String::new() },
+        ],
+    )
+    .unwrap();
+}
+
+/// The truth volume, grid, figures and cam0 truth arrays of `data/lab-pipe-independent`.
+fn truth_frame() -> (ndarray::Array3<f32>, Grid, crate::plume::FrameFigures, Vec<crate::geometry::Beam>) {
+    let root = crate::example_dataset().join("truth");
+    let vol = crate::io::npy::read_npy(&root.join("frame_0001/delta_density.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix3>()
+        .unwrap();
+    let g = Grid { voxel_mm: 0.5, n: 120, diameter_mm: 60.0, z0_mm: -10.0, dz_mm: 1.0, nz: 21 };
+    let beams = crate::io::rig::load_rig(&crate::example_dataset().join("rig.toml")).unwrap().rig.beams;
+    let f = crate::plume::frame_figures(vol.view(), &g, &beams, 0.5, 1.1359).unwrap();
+    (vol, g, f, beams)
+}
+
+fn write_report(out: &std::path::Path) -> Vec<IndexEntry> {
+    let (vol, g, f, beams) = truth_frame();
+    let mut entries =
+        write_frame_pictures(&out.join("frame_0001"), "frame_0001", vol.view(), &g, &f, &beams, 0.5).unwrap();
+    let cam = crate::example_dataset().join("truth/frame_0001/cam0");
+    let w = crate::io::npy::read_npy(&cam.join("displacement.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix3>()
+        .unwrap();
+    let r = crate::io::npy::read_npy(&cam.join("line_integral.npy"))
+        .unwrap()
+        .into_dimensionality::<ndarray::Ix2>()
+        .unwrap();
+    entries.extend(
+        write_camera_pictures(&out.join("frame_0001/cam0"), "frame_0001/cam0", "cam0", w.view(), r.view())
+            .unwrap(),
+    );
+    write_index_html(out, "gsis: lab-pipe-independent truth", &entries).unwrap();
+    entries
+}
+
+#[test]
+fn report_pictures_of_the_truth_frame() {
+    let (_, g, f, _) = truth_frame();
+    // All slices tie: the first; the centre (0, 0) lies between voxels 59 and 60.
+    let c = f.centre_voxel(&g).unwrap();
+    assert_eq!(c[0], 0);
+    assert!((59..=60).contains(&c[1]) && (59..=60).contains(&c[2]));
+    let dir = vtk::tests::tempfile_dir("report");
+    let entries = write_report(&dir);
+    assert_eq!(entries.len(), 8);
+    for e in &entries {
+        let p = dir.join(&e.file);
+        assert!(std::fs::metadata(&p).map(|m| m.len() > 100).unwrap_or(false), "{}", p.display());
+    }
+    let html = std::fs::read_to_string(dir.join("index.html")).unwrap();
+    assert!(html.contains("frame_0001/cam0/histogram.png"));
+    std::fs::remove_dir_all(&dir).ok();
+}
