@@ -1,0 +1,66 @@
+//! Applying an alignment to a camera's fields (DATASET.md section 5): resampling by the inverse
+//! of `q = scale·R(a)·(x − c) + c + shift_px` and turning the vectors, `w_al(q) = scale·R(a)·w_raw(x)`.
+
+use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
+
+use super::Alignment;
+use crate::error::{Error, Result};
+
+/// Bilinear sample of channel `k` of `a` (H, W, K) at `(u, v)`, the position clamped into the
+/// image (aligned pixels that map outside the raw image take the nearest edge value).
+fn bilinear(a: &ArrayView3<f32>, k: usize, u: f64, v: f64) -> f64 {
+    let (h, w, _) = a.dim();
+    let u = u.clamp(0.0, (w - 1) as f64);
+    let v = v.clamp(0.0, (h - 1) as f64);
+    let (u0, v0) =
+        ((u.floor() as usize).min(w.saturating_sub(2)), (v.floor() as usize).min(h.saturating_sub(2)));
+    let (u1, v1) = ((u0 + 1).min(w - 1), (v0 + 1).min(h - 1));
+    let (fu, fv) = (u - u0 as f64, v - v0 as f64);
+    let top = a[[v0, u0, k]] as f64 * (1.0 - fu) + a[[v0, u1, k]] as f64 * fu;
+    let bot = a[[v1, u0, k]] as f64 * (1.0 - fu) + a[[v1, u1, k]] as f64 * fu;
+    top * (1.0 - fv) + bot * fv
+}
+
+/// The aligned displacement `(H, W, 2)` from the raw one (same size): at each aligned pixel
+/// `q`, `w_al(q) = scale·R(a)·w_raw(x)` with `x` the raw position of `q`, `w_raw` interpolated
+/// bilinearly; positions outside the raw image take the nearest edge value.
+pub fn apply_to_displacement(w_raw: ArrayView3<f32>, al: &Alignment) -> Result<Array3<f32>> {
+    let (h, w, k) = w_raw.dim();
+    if k != 2 || h < 2 || w < 2 {
+        return Err(Error::Shape {
+            what: format!("displacement of {}", al.camera),
+            expected: vec![h, w, 2],
+            found: vec![h, w, k],
+        });
+    }
+    let (s, c) = al.rotation_deg.to_radians().sin_cos();
+    let mut out = Array3::<f32>::zeros((h, w, 2));
+    for v in 0..h {
+        for u in 0..w {
+            let [x, y] = al.aligned_to_raw([u as f64, v as f64]);
+            let (a, b) = (bilinear(&w_raw, 0, x, y), bilinear(&w_raw, 1, x, y));
+            out[[v, u, 0]] = (al.scale * (c * a - s * b)) as f32;
+            out[[v, u, 1]] = (al.scale * (s * a + c * b)) as f32;
+        }
+    }
+    Ok(out)
+}
+
+/// A scalar image `(H, W)` carried to the aligned frame (resampled, no vector turn), e.g. to
+/// align reference and flow images before the displacement is measured.
+pub fn apply_to_image(image: ArrayView2<f32>, al: &Alignment) -> Array2<f32> {
+    let (h, w) = image.dim();
+    let view = image.to_shape((h, w, 1)).expect("(H, W) reshapes to (H, W, 1)");
+    let view = view.view();
+    let mut out = Array2::<f32>::zeros((h, w));
+    if h < 2 || w < 2 {
+        return image.to_owned();
+    }
+    for v in 0..h {
+        for u in 0..w {
+            let [x, y] = al.aligned_to_raw([u as f64, v as f64]);
+            out[[v, u]] = bilinear(&view, 0, x, y) as f32;
+        }
+    }
+    out
+}
