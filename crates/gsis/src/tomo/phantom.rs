@@ -1,0 +1,165 @@
+//! Analytic plume phantoms (Gaussian jets, uniform pipes) with their exact parallel-beam line
+//! integrals, the truth against which projectors and reconstructions are checked.
+
+use ndarray::Array2;
+
+use super::geometry::Geometry;
+
+/// One analytic component of a cross-section; densities Δρ in kg/m³, positions in mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Blob {
+    /// `amp·exp(−r²/(2σ²))` about `(x, y)`.
+    Gaussian {
+        /// Centre X, mm.
+        x_mm: f64,
+        /// Centre Y, mm.
+        y_mm: f64,
+        /// Standard deviation σ, mm.
+        sigma_mm: f64,
+        /// Peak Δρ, kg/m³.
+        amp_kg_m3: f64,
+    },
+    /// A uniform disc (the outflow of a pipe) of radius `r` about `(x, y)`.
+    Disc {
+        /// Centre X, mm.
+        x_mm: f64,
+        /// Centre Y, mm.
+        y_mm: f64,
+        /// Radius, mm.
+        radius_mm: f64,
+        /// Δρ inside, kg/m³.
+        amp_kg_m3: f64,
+    },
+}
+
+impl Blob {
+    /// Δρ at `(x, y)`, kg/m³.
+    pub fn value(&self, x: f64, y: f64) -> f64 {
+        match *self {
+            Blob::Gaussian { x_mm, y_mm, sigma_mm, amp_kg_m3 } => {
+                let r2 = (x - x_mm).powi(2) + (y - y_mm).powi(2);
+                amp_kg_m3 * (-r2 / (2.0 * sigma_mm * sigma_mm)).exp()
+            }
+            Blob::Disc { x_mm, y_mm, radius_mm, amp_kg_m3 } => {
+                let r2 = (x - x_mm).powi(2) + (y - y_mm).powi(2);
+                if r2 <= radius_mm * radius_mm {
+                    amp_kg_m3
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+
+    /// Exact `∫Δρ dl` (kg/m³·mm) along the ray of view angle `theta_deg` at `t_mm`.
+    pub fn line_integral(&self, theta_deg: f64, t_mm: f64) -> f64 {
+        let (s, c) = theta_deg.to_radians().sin_cos();
+        match *self {
+            Blob::Gaussian { x_mm, y_mm, sigma_mm, amp_kg_m3 } => {
+                let tc = -x_mm * s + y_mm * c;
+                let d = t_mm - tc;
+                amp_kg_m3
+                    * sigma_mm
+                    * (2.0 * std::f64::consts::PI).sqrt()
+                    * (-d * d / (2.0 * sigma_mm * sigma_mm)).exp()
+            }
+            Blob::Disc { x_mm, y_mm, radius_mm, amp_kg_m3 } => {
+                let tc = -x_mm * s + y_mm * c;
+                let d = t_mm - tc;
+                let q = radius_mm * radius_mm - d * d;
+                if q > 0.0 {
+                    2.0 * amp_kg_m3 * q.sqrt()
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// A cross-section made of blobs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Phantom {
+    /// The components, summed.
+    pub blobs: Vec<Blob>,
+}
+
+impl Phantom {
+    /// A round Gaussian jet slightly off the axis (σ = 8 mm, 0.6 kg/m³).
+    pub fn jet() -> Self {
+        Phantom { blobs: vec![Blob::Gaussian { x_mm: 3.0, y_mm: -2.0, sigma_mm: 8.0, amp_kg_m3: 0.6 }] }
+    }
+
+    /// The outflow of a 22 mm pipe, off-centre, uniform 0.59 kg/m³ (CO₂ into air).
+    pub fn pipe() -> Self {
+        Phantom { blobs: vec![Blob::Disc { x_mm: 12.0, y_mm: -8.0, radius_mm: 11.0, amp_kg_m3: 0.59 }] }
+    }
+
+    /// Two Gaussian blobs of different size and strength.
+    pub fn two_blobs() -> Self {
+        Phantom {
+            blobs: vec![
+                Blob::Gaussian { x_mm: -14.0, y_mm: 8.0, sigma_mm: 6.0, amp_kg_m3: 0.5 },
+                Blob::Gaussian { x_mm: 12.0, y_mm: -6.0, sigma_mm: 4.0, amp_kg_m3: 0.35 },
+            ],
+        }
+    }
+
+    /// The same phantom with every density multiplied by `factor` (−1 for a hot plume).
+    pub fn scaled(&self, factor: f64) -> Self {
+        let blobs = self
+            .blobs
+            .iter()
+            .map(|b| match *b {
+                Blob::Gaussian { x_mm, y_mm, sigma_mm, amp_kg_m3 } => {
+                    Blob::Gaussian { x_mm, y_mm, sigma_mm, amp_kg_m3: amp_kg_m3 * factor }
+                }
+                Blob::Disc { x_mm, y_mm, radius_mm, amp_kg_m3 } => {
+                    Blob::Disc { x_mm, y_mm, radius_mm, amp_kg_m3: amp_kg_m3 * factor }
+                }
+            })
+            .collect();
+        Phantom { blobs }
+    }
+
+    /// Δρ at `(x, y)`, kg/m³.
+    pub fn value(&self, x: f64, y: f64) -> f64 {
+        self.blobs.iter().map(|b| b.value(x, y)).sum()
+    }
+
+    /// Exact line integral, kg/m³·mm.
+    pub fn line_integral(&self, theta_deg: f64, t_mm: f64) -> f64 {
+        self.blobs.iter().map(|b| b.line_integral(theta_deg, t_mm)).sum()
+    }
+
+    /// The slice on the grid of `geom`: each voxel holds the mean of `ss × ss` point samples
+    /// (so a pipe's edge voxels hold their area fraction), 0 outside the disc.
+    pub fn sample(&self, geom: &Geometry, ss: usize) -> Array2<f32> {
+        let n = geom.n;
+        let h = geom.voxel_mm;
+        let ss = ss.max(1);
+        Array2::from_shape_fn((n, n), |(iy, ix)| {
+            if !geom.in_disc(iy, ix) {
+                return 0.0;
+            }
+            let (x0, y0) = (geom.coord_mm(ix), geom.coord_mm(iy));
+            let mut acc = 0.0;
+            for a in 0..ss {
+                for b in 0..ss {
+                    let ox = ((b as f64 + 0.5) / ss as f64 - 0.5) * h;
+                    let oy = ((a as f64 + 0.5) / ss as f64 - 0.5) * h;
+                    acc += self.value(x0 + ox, y0 + oy);
+                }
+            }
+            (acc / (ss * ss) as f64) as f32
+        })
+    }
+
+    /// Exact sinogram `(views, bins)` of ρ* in kg/m² (line integrals in metres) on the
+    /// detector of `geom`.
+    pub fn sinogram_kg_m2(&self, geom: &Geometry) -> Array2<f32> {
+        Array2::from_shape_fn((geom.views(), geom.bins), |(k, j)| {
+            (1e-3 * self.line_integral(geom.angles_deg[k], geom.bin_t_mm(j))) as f32
+        })
+    }
+}

@@ -1,0 +1,336 @@
+//! Voxel-driven parallel-beam projector `A` (the discrete Radon transform of Sect. 2.6.1) and
+//! its exact adjoint `Aᵀ`: each voxel's mass `Δρ·h²` is shared between the two nearest
+//! detector bins by linear interpolation in `t`, so `A` and `Aᵀ` use the same weights.
+//!
+//! Units: the slice holds Δρ in kg/m³, projections hold `∫Δρ dl` with `dl` in mm
+//! (kg/m³·mm = 1e-3 kg/m²); callers convert ρ* (kg/m²) by the factor 1e3.
+
+use super::geometry::Geometry;
+
+/// Voxels taking part in a reconstruction, as runs `[start, end)` of columns per row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Support {
+    n: usize,
+    /// `(iy, ix_start, ix_end)`.
+    runs: Vec<(u32, u32, u32)>,
+}
+
+impl Support {
+    /// The voxels of an `n × n` slice for which `keep(iy, ix)` holds.
+    pub fn from_fn(n: usize, mut keep: impl FnMut(usize, usize) -> bool) -> Self {
+        let mut runs = Vec::new();
+        for iy in 0..n {
+            let mut ix = 0;
+            while ix < n {
+                if keep(iy, ix) {
+                    let start = ix;
+                    while ix < n && keep(iy, ix) {
+                        ix += 1;
+                    }
+                    runs.push((iy as u32, start as u32, ix as u32));
+                } else {
+                    ix += 1;
+                }
+            }
+        }
+        Support { n, runs }
+    }
+
+    /// The voxels of `mask` (row-major `n × n`) that are true.
+    pub fn from_mask(n: usize, mask: &[bool]) -> Self {
+        Support::from_fn(n, |iy, ix| mask[iy * n + ix])
+    }
+
+    /// Side of the slice.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Number of voxels in the support.
+    pub fn len(&self) -> usize {
+        self.runs.iter().map(|&(_, a, b)| (b - a) as usize).sum()
+    }
+
+    /// Whether the support is empty.
+    pub fn is_empty(&self) -> bool {
+        self.runs.is_empty()
+    }
+
+    /// Row runs `(iy, ix_start, ix_end)`.
+    pub fn runs(&self) -> &[(u32, u32, u32)] {
+        &self.runs
+    }
+
+    /// Calls `f(flat_index)` for every voxel of the support.
+    pub fn for_each(&self, mut f: impl FnMut(usize)) {
+        for &(iy, a, b) in &self.runs {
+            let row = iy as usize * self.n;
+            for ix in a as usize..b as usize {
+                f(row + ix);
+            }
+        }
+    }
+
+    /// Boolean mask, row-major `n × n`.
+    pub fn mask(&self) -> Vec<bool> {
+        let mut m = vec![false; self.n * self.n];
+        self.for_each(|p| m[p] = true);
+        m
+    }
+}
+
+/// Per-view constants of the projector.
+#[derive(Debug, Clone)]
+struct View {
+    /// Change of the fractional buffer position per voxel step in X.
+    df_dx: f64,
+    /// Change per voxel step in Y.
+    df_dy: f64,
+    /// Fractional buffer position of voxel [0, 0] (sub-sample offsets added separately).
+    f00: f64,
+}
+
+/// The matched projector pair of one [`Geometry`], set up once and shared by all slices.
+#[derive(Debug, Clone)]
+pub struct Projector {
+    geom: Geometry,
+    views: Vec<View>,
+    /// Sub-samples per voxel side (more than 1 only when voxels are wider than bins).
+    sub: usize,
+    /// Bin of the detector's first bin inside the padded work buffer.
+    offset: usize,
+    /// Length of the padded work buffer of one view.
+    buf_len: usize,
+    /// Weight of one sub-sample: `h²/(sub²·Δt)`, so that a bin holds a line integral.
+    weight: f64,
+    disc: Support,
+}
+
+impl Projector {
+    /// Sets up the projector of `geom`.
+    pub fn new(geom: &Geometry) -> Self {
+        let h = geom.voxel_mm;
+        let dt = geom.pixel_mm;
+        let sub = (h / dt - 1e-9).ceil().max(1.0) as usize;
+        // The buffer covers the detector and every voxel of the disc with a margin of two
+        // bins, so that scattering never needs a bounds check; what falls off the detector
+        // is dropped (those rays are not measured), which keeps A and Aᵀ exact transposes.
+        let reach = 0.5 * geom.diameter_mm + h + 2.0 * dt;
+        let det_lo = geom.bin_t_mm(0);
+        let det_hi = geom.bin_t_mm(geom.bins - 1);
+        let t_lo = det_lo.min(-reach) - 2.0 * dt;
+        let t_hi = det_hi.max(reach) + 2.0 * dt;
+        let offset = ((det_lo - t_lo) / dt).round() as usize;
+        let t_buf0 = det_lo - offset as f64 * dt;
+        let buf_len = ((t_hi - t_buf0) / dt).ceil() as usize + 2;
+        let c0 = -(geom.n as f64 - 1.0) / 2.0 * h;
+        let views = geom
+            .angles_deg
+            .iter()
+            .map(|a| {
+                let (s, c) = a.to_radians().sin_cos();
+                View { df_dx: -s * h / dt, df_dy: c * h / dt, f00: (-c0 * s + c0 * c - t_buf0) / dt }
+            })
+            .collect();
+        let disc = Support::from_fn(geom.n, |iy, ix| geom.in_disc(iy, ix));
+        let weight = h * h / ((sub * sub) as f64 * dt);
+        Projector { geom: geom.clone(), views, sub, offset, buf_len, weight, disc }
+    }
+
+    /// The geometry.
+    pub fn geometry(&self) -> &Geometry {
+        &self.geom
+    }
+
+    /// The disc's voxels.
+    pub fn disc(&self) -> &Support {
+        &self.disc
+    }
+
+    /// Length of the scratch buffer that [`Projector::forward`] and [`Projector::adjoint`] need.
+    pub fn scratch_len(&self) -> usize {
+        self.buf_len
+    }
+
+    /// Sub-sample offsets along one voxel side, in voxel units.
+    fn sub_offsets(&self) -> impl Iterator<Item = f64> + '_ {
+        let k = self.sub as f64;
+        (0..self.sub).map(move |i| (i as f64 + 0.5) / k - 0.5)
+    }
+
+    /// `sino = A·x` over the voxels of `support`: `x` is the row-major `n × n` slice (Δρ,
+    /// kg/m³), `sino` the row-major `(views, bins)` projections (kg/m³·mm); `scratch` has
+    /// [`Projector::scratch_len`] elements.
+    pub fn forward(&self, x: &[f32], support: &Support, sino: &mut [f32], scratch: &mut [f64]) {
+        let (n, bins) = (self.geom.n, self.geom.bins);
+        debug_assert_eq!(x.len(), n * n);
+        debug_assert_eq!(sino.len(), self.views.len() * bins);
+        let buf = &mut scratch[..self.buf_len];
+        for (k, v) in self.views.iter().enumerate() {
+            buf.fill(0.0);
+            for oy in self.sub_offsets() {
+                for ox in self.sub_offsets() {
+                    let f0 = v.f00 + ox * v.df_dx + oy * v.df_dy;
+                    for &(iy, a, b) in support.runs() {
+                        let row = &x[iy as usize * n..][..n];
+                        let fr = f0 + iy as f64 * v.df_dy;
+                        for (ix, &val) in row.iter().enumerate().take(b as usize).skip(a as usize) {
+                            let f = fr + ix as f64 * v.df_dx;
+                            let i = f as usize;
+                            let w1 = f - i as f64;
+                            let m = val as f64;
+                            buf[i] += (1.0 - w1) * m;
+                            buf[i + 1] += w1 * m;
+                        }
+                    }
+                }
+            }
+            for (s, &bv) in sino[k * bins..][..bins].iter_mut().zip(&buf[self.offset..]) {
+                *s = (bv * self.weight) as f32;
+            }
+        }
+    }
+
+    /// `x = Aᵀ·sino` on the voxels of `support` (other voxels of `x` are left untouched).
+    pub fn adjoint(&self, sino: &[f32], support: &Support, x: &mut [f32], scratch: &mut [f64]) {
+        let (n, bins) = (self.geom.n, self.geom.bins);
+        debug_assert_eq!(x.len(), n * n);
+        support.for_each(|p| x[p] = 0.0);
+        let buf = &mut scratch[..self.buf_len];
+        for (k, v) in self.views.iter().enumerate() {
+            buf.fill(0.0);
+            for (b, &s) in buf[self.offset..].iter_mut().zip(&sino[k * bins..][..bins]) {
+                *b = s as f64 * self.weight;
+            }
+            for oy in self.sub_offsets() {
+                for ox in self.sub_offsets() {
+                    let f0 = v.f00 + ox * v.df_dx + oy * v.df_dy;
+                    for &(iy, a, b) in support.runs() {
+                        let row = &mut x[iy as usize * n..][..n];
+                        let fr = f0 + iy as f64 * v.df_dy;
+                        for (ix, out) in row.iter_mut().enumerate().take(b as usize).skip(a as usize) {
+                            let f = fr + ix as f64 * v.df_dx;
+                            let i = f as usize;
+                            let w1 = f - i as f64;
+                            *out += ((1.0 - w1) * buf[i] + w1 * buf[i + 1]) as f32;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Convenience: `A·x` of a whole slice over the disc, as a new `(views, bins)` array.
+    pub fn project(&self, x: ndarray::ArrayView2<f32>) -> ndarray::Array2<f32> {
+        let x = x.as_standard_layout();
+        let mut out = ndarray::Array2::zeros((self.views.len(), self.geom.bins));
+        let mut scratch = vec![0.0; self.buf_len];
+        self.forward(
+            x.as_slice().expect("standard"),
+            &self.disc,
+            out.as_slice_mut().expect("own"),
+            &mut scratch,
+        );
+        out
+    }
+
+    /// Convenience: `Aᵀ·sino` over the disc, as a new `(n, n)` array.
+    pub fn back_project(&self, sino: ndarray::ArrayView2<f32>) -> ndarray::Array2<f32> {
+        let s = sino.as_standard_layout();
+        let n = self.geom.n;
+        let mut out = ndarray::Array2::zeros((n, n));
+        let mut scratch = vec![0.0; self.buf_len];
+        self.adjoint(
+            s.as_slice().expect("standard"),
+            &self.disc,
+            out.as_slice_mut().expect("own"),
+            &mut scratch,
+        );
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tomo::phantom::{Blob, Phantom};
+
+    fn six_views(n: usize, bins: usize, d: f64) -> Geometry {
+        let angles = vec![40.0, 60.0, 80.0, 100.0, 120.0, 140.0];
+        Geometry::new(angles, bins, d / bins as f64, n, d / n as f64, d).unwrap()
+    }
+
+    /// Tiny deterministic generator for test data.
+    fn lcg(seed: &mut u64) -> f32 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32
+    }
+
+    #[test]
+    fn adjoint_matches_forward() {
+        // ⟨Ax, y⟩ = ⟨x, Aᵀy⟩ for voxels narrower, equal and wider than bins (sub-sampling).
+        for (n, bins) in [(64, 80), (80, 80), (96, 40)] {
+            let g = six_views(n, bins, 60.0);
+            let p = Projector::new(&g);
+            let mut seed = 7;
+            let x: Vec<f32> =
+                (0..n * n).map(|i| if g.in_disc(i / n, i % n) { lcg(&mut seed) } else { 0.0 }).collect();
+            let y: Vec<f32> = (0..g.views() * bins).map(|_| lcg(&mut seed)).collect();
+            let mut ax = vec![0.0; y.len()];
+            let mut aty = vec![0.0; x.len()];
+            let mut s = vec![0.0; p.scratch_len()];
+            p.forward(&x, p.disc(), &mut ax, &mut s);
+            p.adjoint(&y, p.disc(), &mut aty, &mut s);
+            let lhs: f64 = ax.iter().zip(&y).map(|(a, b)| *a as f64 * *b as f64).sum();
+            let rhs: f64 = x.iter().zip(&aty).map(|(a, b)| *a as f64 * *b as f64).sum();
+            let scale: f64 = ax.iter().map(|a| (*a as f64).abs()).sum::<f64>() * 0.5;
+            assert!((lhs - rhs).abs() <= 1e-6 * lhs.abs().max(scale), "n={n} bins={bins}: {lhs} vs {rhs}");
+        }
+    }
+
+    fn rel_l2(a: &ndarray::Array2<f32>, b: &ndarray::Array2<f32>) -> f64 {
+        let num: f64 = a.iter().zip(b).map(|(x, y)| (*x as f64 - *y as f64).powi(2)).sum();
+        let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum();
+        (num / den).sqrt()
+    }
+
+    #[test]
+    fn projections_match_exact_line_integrals() {
+        // A disc (area-fraction voxels) and a Gaussian, both off-centre, against their exact
+        // chords and Gaussian integrals: within 0.5 % relative L2 per sinogram. The disc's
+        // rim (a square-root edge) costs any voxel grid about 0.3·h/R, so R/h = 60 here; voxels
+        // equal to and wider than the bins (sub-sampled).
+        for bins in [200, 240] {
+            let g = six_views(200, bins, 100.0);
+            let p = Projector::new(&g);
+            for ph in [
+                Phantom {
+                    blobs: vec![Blob::Disc { x_mm: 6.0, y_mm: -4.0, radius_mm: 30.0, amp_kg_m3: 1.0 }],
+                },
+                Phantom {
+                    blobs: vec![Blob::Gaussian { x_mm: -7.0, y_mm: 4.0, sigma_mm: 6.0, amp_kg_m3: 1.0 }],
+                },
+            ] {
+                let x = ph.sample(&g, 8);
+                let got = p.project(x.view()) * 1e-3;
+                let want = ph.sinogram_kg_m2(&g);
+                let e = rel_l2(&got, &want);
+                eprintln!("{ph:?}: relative L2 {e:.2e}");
+                assert!(e < 5e-3, "{ph:?}: relative L2 {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn projection_of_uniform_disc_is_its_chord() {
+        // The whole disc at 1 kg/m³ projects to 2·√(R² − t²) (mm), to within one voxel's
+        // area-quantisation at the rim.
+        let g = six_views(160, 160, 80.0);
+        let p = Projector::new(&g);
+        let ph =
+            Phantom { blobs: vec![Blob::Disc { x_mm: 0.0, y_mm: 0.0, radius_mm: 30.0, amp_kg_m3: 1.0 }] };
+        let got = p.project(ph.sample(&g, 8).view()) * 1e-3;
+        let e = rel_l2(&got, &ph.sinogram_kg_m2(&g));
+        assert!(e < 5e-3, "{e}");
+    }
+}
