@@ -1,8 +1,134 @@
-//! Tomographic reconstruction of one cross-section per Z from few views (Sect. 2.6 of the paper).
+//! Tomographic reconstruction of one cross-section per Z from few views (Sect. 2.6 of the
+//! paper): geometry, projector and algorithm are separate ideas, as in ASTRA and TIGRE.
+//!
+//! - [`Geometry`]: views, detector and slice grid (DATASET.md sections 1–2);
+//! - [`Projector`]: the matched pair `A`, `Aᵀ` of that geometry, set up once per volume;
+//! - [`sinogram::build`]: sinograms per Z from every camera's aligned ρ*;
+//! - [`reconstruct`] / [`reconstruct_batch`]: one slice or a stack by a [`Method`].
+//!
+//! Units: sinograms hold ρ* in kg/m², `t` is in mm, slices hold Δρ = ρ − ρ0 in kg/m³.
+
+use std::str::FromStr;
+
+use ndarray::{Array2, Array3, ArrayView2, ArrayView3, Axis};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
 
 pub mod geometry;
 pub mod phantom;
 pub mod projector;
+pub mod regularised;
+pub mod sinogram;
 
 pub use geometry::Geometry;
 pub use projector::{Projector, Support};
+pub use regularised::{TvParams, TvReport};
+
+/// Reconstruction algorithm, chosen by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// `tv` (default): TV with sign and visual-hull constraints, primal–dual solver.
+    #[default]
+    Tv,
+}
+
+impl FromStr for Method {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "tv" | "default" => Ok(Method::Tv),
+            other => Err(Error::param("method", format!("unknown tomography method {other:?}; known: tv"))),
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Method::Tv => "tv",
+        })
+    }
+}
+
+/// Parameters of every method (each method reads its own part).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Params {
+    /// Of [`Method::Tv`].
+    pub tv: TvParams,
+}
+
+fn check_sino(sino: &ArrayView2<f32>, geom: &Geometry) -> Result<()> {
+    if sino.dim() != (geom.views(), geom.bins) {
+        return Err(Error::Shape {
+            what: "tomo sinogram (views, bins)".into(),
+            expected: vec![geom.views(), geom.bins],
+            found: sino.shape().to_vec(),
+        });
+    }
+    if let Some(v) = sino.iter().find(|v| !v.is_finite()) {
+        return Err(Error::stage("tomo", format!("sinogram holds a non-finite value {v}")));
+    }
+    Ok(())
+}
+
+/// One slice with a projector set up already (what [`reconstruct_batch`] calls per slice).
+pub fn reconstruct_with(
+    proj: &Projector,
+    sino: ArrayView2<f32>,
+    method: Method,
+    params: &Params,
+) -> Result<Array2<f32>> {
+    check_sino(&sino, proj.geometry())?;
+    match method {
+        Method::Tv => regularised::reconstruct_tv(proj, sino, &params.tv).map(|(x, _)| x),
+    }
+}
+
+/// Δρ (kg/m³, `(n, n)`, index `[iy, ix]`, 0 outside the disc) of one slice from its sinogram
+/// of ρ* (kg/m², `(views, bins)`).
+pub fn reconstruct(
+    sino: ArrayView2<f32>,
+    geom: &Geometry,
+    method: Method,
+    params: &Params,
+) -> Result<Array2<f32>> {
+    check_sino(&sino, geom)?;
+    reconstruct_with(&Projector::new(geom), sino, method, params)
+}
+
+/// Every slice of a `(nz, views, bins)` stack, in parallel over slices, with the geometry and
+/// projector set up once; returns `(nz, n, n)`.
+pub fn reconstruct_batch(
+    sinos: ArrayView3<f32>,
+    geom: &Geometry,
+    method: Method,
+    params: &Params,
+) -> Result<Array3<f32>> {
+    let (nz, v, b) = sinos.dim();
+    if (v, b) != (geom.views(), geom.bins) {
+        return Err(Error::Shape {
+            what: "tomo sinogram stack (nz, views, bins)".into(),
+            expected: vec![nz, geom.views(), geom.bins],
+            found: vec![nz, v, b],
+        });
+    }
+    let proj = Projector::new(geom);
+    let n = geom.n;
+    let mut out = Array3::<f32>::zeros((nz, n, n));
+    let results: Vec<Result<()>> = out
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(sinos.axis_iter(Axis(0)).into_par_iter())
+        .map(|(mut dst, s)| {
+            let x = reconstruct_with(&proj, s, method, params)?;
+            dst.assign(&x);
+            Ok(())
+        })
+        .collect();
+    results.into_iter().collect::<Result<()>>()?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests;
