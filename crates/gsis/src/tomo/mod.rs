@@ -15,15 +15,21 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 
+pub mod fbp;
 pub mod geometry;
+pub mod paper;
 pub mod phantom;
 pub mod projector;
 pub mod regularised;
+pub mod sart;
 pub mod sinogram;
 
+pub use fbp::{FbpParams, Filter};
 pub use geometry::Geometry;
+pub use paper::PaperParams;
 pub use projector::{Projector, Support};
 pub use regularised::{TvParams, TvReport};
+pub use sart::{Bounds, Order, SartParams};
 
 /// Reconstruction algorithm, chosen by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -31,14 +37,29 @@ pub enum Method {
     /// `tv` (default): TV with sign and visual-hull constraints, primal–dual solver.
     #[default]
     Tv,
+    /// `sart`: SART with relaxation, view order, bounds and the disc as support.
+    Sart,
+    /// `paper`: the paper's scheme (180 interpolated angles, one SART sweep, Gaussian filter).
+    Paper,
+    /// `fbp`: filtered back projection (meant for many views).
+    Fbp,
 }
+
+/// Names accepted by [`Method::from_str`].
+pub const METHOD_NAMES: &[&str] = &["tv", "sart", "paper", "fbp"];
 
 impl FromStr for Method {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
         match s.to_ascii_lowercase().as_str() {
             "tv" | "default" => Ok(Method::Tv),
-            other => Err(Error::param("method", format!("unknown tomography method {other:?}; known: tv"))),
+            "sart" => Ok(Method::Sart),
+            "paper" => Ok(Method::Paper),
+            "fbp" => Ok(Method::Fbp),
+            other => Err(Error::param(
+                "method",
+                format!("unknown tomography method {other:?}; known: {}", METHOD_NAMES.join(", ")),
+            )),
         }
     }
 }
@@ -47,6 +68,9 @@ impl std::fmt::Display for Method {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
             Method::Tv => "tv",
+            Method::Sart => "sart",
+            Method::Paper => "paper",
+            Method::Fbp => "fbp",
         })
     }
 }
@@ -56,6 +80,12 @@ impl std::fmt::Display for Method {
 pub struct Params {
     /// Of [`Method::Tv`].
     pub tv: TvParams,
+    /// Of [`Method::Sart`].
+    pub sart: SartParams,
+    /// Of [`Method::Paper`].
+    pub paper: PaperParams,
+    /// Of [`Method::Fbp`].
+    pub fbp: FbpParams,
 }
 
 fn check_sino(sino: &ArrayView2<f32>, geom: &Geometry) -> Result<()> {
@@ -82,6 +112,9 @@ pub fn reconstruct_with(
     check_sino(&sino, proj.geometry())?;
     match method {
         Method::Tv => regularised::reconstruct_tv(proj, sino, &params.tv).map(|(x, _)| x),
+        Method::Sart => sart::sart(proj, sino, &params.sart),
+        Method::Paper => paper::paper(sino, proj.geometry(), &params.paper),
+        Method::Fbp => Ok(fbp::fbp(proj, sino, &params.fbp)),
     }
 }
 

@@ -85,9 +85,9 @@ pub struct Phantom {
 }
 
 impl Phantom {
-    /// A round Gaussian jet slightly off the axis (σ = 8 mm, 0.6 kg/m³).
+    /// A round Gaussian jet off the axis (σ = 8 mm, 0.6 kg/m³).
     pub fn jet() -> Self {
-        Phantom { blobs: vec![Blob::Gaussian { x_mm: 3.0, y_mm: -2.0, sigma_mm: 8.0, amp_kg_m3: 0.6 }] }
+        Phantom { blobs: vec![Blob::Gaussian { x_mm: -8.0, y_mm: 6.0, sigma_mm: 8.0, amp_kg_m3: 0.6 }] }
     }
 
     /// The outflow of a 22 mm pipe, off-centre, uniform 0.59 kg/m³ (CO₂ into air).

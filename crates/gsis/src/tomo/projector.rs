@@ -149,7 +149,7 @@ impl Projector {
 
     /// Length of the scratch buffer that [`Projector::forward`] and [`Projector::adjoint`] need.
     pub fn scratch_len(&self) -> usize {
-        self.buf_len
+        self.buf_len * self.views.len()
     }
 
     /// Sub-sample offsets along one voxel side, in voxel units.
@@ -162,30 +162,53 @@ impl Projector {
     /// kg/m³), `sino` the row-major `(views, bins)` projections (kg/m³·mm); `scratch` has
     /// [`Projector::scratch_len`] elements.
     pub fn forward(&self, x: &[f32], support: &Support, sino: &mut [f32], scratch: &mut [f64]) {
-        let (n, bins) = (self.geom.n, self.geom.bins);
+        self.forward_views(0..self.views.len(), x, support, sino, scratch)
+    }
+
+    /// [`Projector::forward`] for the views `range` only: `sino` holds `range.len()` rows.
+    pub fn forward_views(
+        &self,
+        range: std::ops::Range<usize>,
+        x: &[f32],
+        support: &Support,
+        sino: &mut [f32],
+        scratch: &mut [f64],
+    ) {
+        let (n, bins, len) = (self.geom.n, self.geom.bins, self.buf_len);
+        let views = &self.views[range];
+        let nv = views.len();
         debug_assert_eq!(x.len(), n * n);
-        debug_assert_eq!(sino.len(), self.views.len() * bins);
-        let buf = &mut scratch[..self.buf_len];
-        for (k, v) in self.views.iter().enumerate() {
-            buf.fill(0.0);
-            for oy in self.sub_offsets() {
-                for ox in self.sub_offsets() {
-                    let f0 = v.f00 + ox * v.df_dx + oy * v.df_dy;
-                    for &(iy, a, b) in support.runs() {
-                        let row = &x[iy as usize * n..][..n];
-                        let fr = f0 + iy as f64 * v.df_dy;
-                        for (ix, &val) in row.iter().enumerate().take(b as usize).skip(a as usize) {
-                            let f = fr + ix as f64 * v.df_dx;
-                            let i = f as usize;
+        debug_assert_eq!(sino.len(), nv * bins);
+        let buf = &mut scratch[..nv * len];
+        buf.fill(0.0);
+        // Each voxel is read once and scattered to every view (independent bins, so the adds
+        // of different views overlap in the pipeline).
+        let mut fr = vec![0.0f64; nv];
+        for oy in self.sub_offsets() {
+            for ox in self.sub_offsets() {
+                for &(iy, a, b) in support.runs() {
+                    let row = &x[iy as usize * n..][..n];
+                    for (k, v) in views.iter().enumerate() {
+                        fr[k] = v.f00 + ox * v.df_dx + (oy + iy as f64) * v.df_dy + (k * len) as f64;
+                    }
+                    for (ix, &val) in row.iter().enumerate().take(b as usize).skip(a as usize) {
+                        let m = val as f64;
+                        if m == 0.0 {
+                            continue;
+                        }
+                        for (k, v) in views.iter().enumerate() {
+                            let f = fr[k] + ix as f64 * v.df_dx;
+                            let i = f as i32 as usize;
                             let w1 = f - i as f64;
-                            let m = val as f64;
                             buf[i] += (1.0 - w1) * m;
                             buf[i + 1] += w1 * m;
                         }
                     }
                 }
             }
-            for (s, &bv) in sino[k * bins..][..bins].iter_mut().zip(&buf[self.offset..]) {
+        }
+        for k in 0..nv {
+            for (s, &bv) in sino[k * bins..][..bins].iter_mut().zip(&buf[k * len + self.offset..]) {
                 *s = (bv * self.weight) as f32;
             }
         }
@@ -193,27 +216,49 @@ impl Projector {
 
     /// `x = Aᵀ·sino` on the voxels of `support` (other voxels of `x` are left untouched).
     pub fn adjoint(&self, sino: &[f32], support: &Support, x: &mut [f32], scratch: &mut [f64]) {
-        let (n, bins) = (self.geom.n, self.geom.bins);
+        self.adjoint_views(0..self.views.len(), sino, support, x, scratch)
+    }
+
+    /// [`Projector::adjoint`] of the views `range` only: `sino` holds `range.len()` rows.
+    pub fn adjoint_views(
+        &self,
+        range: std::ops::Range<usize>,
+        sino: &[f32],
+        support: &Support,
+        x: &mut [f32],
+        scratch: &mut [f64],
+    ) {
+        let (n, bins, len) = (self.geom.n, self.geom.bins, self.buf_len);
+        let views = &self.views[range];
+        let nv = views.len();
         debug_assert_eq!(x.len(), n * n);
-        support.for_each(|p| x[p] = 0.0);
-        let buf = &mut scratch[..self.buf_len];
-        for (k, v) in self.views.iter().enumerate() {
-            buf.fill(0.0);
-            for (b, &s) in buf[self.offset..].iter_mut().zip(&sino[k * bins..][..bins]) {
+        let buf = &mut scratch[..nv * len];
+        buf.fill(0.0);
+        for k in 0..nv {
+            for (b, &s) in buf[k * len + self.offset..].iter_mut().zip(&sino[k * bins..][..bins]) {
                 *b = s as f64 * self.weight;
             }
-            for oy in self.sub_offsets() {
-                for ox in self.sub_offsets() {
-                    let f0 = v.f00 + ox * v.df_dx + oy * v.df_dy;
-                    for &(iy, a, b) in support.runs() {
-                        let row = &mut x[iy as usize * n..][..n];
-                        let fr = f0 + iy as f64 * v.df_dy;
-                        for (ix, out) in row.iter_mut().enumerate().take(b as usize).skip(a as usize) {
-                            let f = fr + ix as f64 * v.df_dx;
-                            let i = f as usize;
+        }
+        let buf = &*buf;
+        support.for_each(|p| x[p] = 0.0);
+        let mut fr = vec![0.0f64; nv];
+        for oy in self.sub_offsets() {
+            for ox in self.sub_offsets() {
+                for &(iy, a, b) in support.runs() {
+                    let row = &mut x[iy as usize * n..][..n];
+                    for (k, v) in views.iter().enumerate() {
+                        fr[k] = v.f00 + ox * v.df_dx + (oy + iy as f64) * v.df_dy + (k * len) as f64;
+                    }
+                    for (ix, out) in row.iter_mut().enumerate().take(b as usize).skip(a as usize) {
+                        // All views summed in a register, one store per voxel.
+                        let mut acc = 0.0f64;
+                        for (k, v) in views.iter().enumerate() {
+                            let f = fr[k] + ix as f64 * v.df_dx;
+                            let i = f as i32 as usize;
                             let w1 = f - i as f64;
-                            *out += ((1.0 - w1) * buf[i] + w1 * buf[i + 1]) as f32;
+                            acc += (1.0 - w1) * buf[i] + w1 * buf[i + 1];
                         }
+                        *out += acc as f32;
                     }
                 }
             }
@@ -224,7 +269,7 @@ impl Projector {
     pub fn project(&self, x: ndarray::ArrayView2<f32>) -> ndarray::Array2<f32> {
         let x = x.as_standard_layout();
         let mut out = ndarray::Array2::zeros((self.views.len(), self.geom.bins));
-        let mut scratch = vec![0.0; self.buf_len];
+        let mut scratch = vec![0.0; self.scratch_len()];
         self.forward(
             x.as_slice().expect("standard"),
             &self.disc,
@@ -239,7 +284,7 @@ impl Projector {
         let s = sino.as_standard_layout();
         let n = self.geom.n;
         let mut out = ndarray::Array2::zeros((n, n));
-        let mut scratch = vec![0.0; self.buf_len];
+        let mut scratch = vec![0.0; self.scratch_len()];
         self.adjoint(
             s.as_slice().expect("standard"),
             &self.disc,

@@ -55,4 +55,36 @@ fn explore() {
     }
     let method: Method = std::env::var("METHOD").unwrap_or("tv".into()).parse().unwrap();
     evaluate(n, method, &params);
+    let g = geometry(n);
+    let t0 = std::time::Instant::now();
+    let proj = Projector::new(&g);
+    eprintln!("projector setup {:.2} ms", t0.elapsed().as_secs_f64() * 1e3);
+    {
+        let sino = Phantom::jet().sinogram_kg_m2(&g);
+        let b = sino.mapv(|v| v * 1e3);
+        let t0 = std::time::Instant::now();
+        let sup =
+            regularised::visual_hull(&proj, b.view(), 0.01 * b.iter().cloned().fold(0.0, f32::max) as f64, 1);
+        eprintln!("hull {:.2} ms, {} voxels", t0.elapsed().as_secs_f64() * 1e3, sup.len());
+        let x = vec![1.0f32; n * n];
+        let mut y = vec![0.0f32; g.views() * g.bins];
+        let mut xo = vec![0.0f32; n * n];
+        let mut sc = vec![0.0; proj.scratch_len()];
+        let t0 = std::time::Instant::now();
+        for _ in 0..100 {
+            proj.forward(&x, &sup, &mut y, &mut sc);
+        }
+        eprintln!("forward {:.3} ms", t0.elapsed().as_secs_f64() * 10.0);
+        let t0 = std::time::Instant::now();
+        for _ in 0..100 {
+            proj.adjoint(&y, &sup, &mut xo, &mut sc);
+        }
+        eprintln!("adjoint {:.3} ms", t0.elapsed().as_secs_f64() * 10.0);
+    }
+    for ph in [Phantom::jet(), Phantom::pipe(), Phantom::two_blobs()] {
+        let sino = ph.sinogram_kg_m2(&g);
+        let t0 = std::time::Instant::now();
+        let (_, rep) = regularised::reconstruct_tv(&proj, sino.view(), &params.tv).unwrap();
+        eprintln!("{rep:?} {:.2} ms", t0.elapsed().as_secs_f64() * 1e3);
+    }
 }
