@@ -1,1 +1,177 @@
-//! Dense displacement between a reference and a flow image: Farneback optical flow and multi-pass correlation (Sect. 2.3 of the paper).
+//! Dense displacement between a reference and a flow image (paper Sect. 2.3; DATASET.md
+//! section 2): the measured `w` on the reference grid by Farnebäck optical flow or multi-pass
+//! correlation (DIC), and the ray displacement `w_ray` with `w(q) = w_ray(q + w(q))`.
+
+pub mod cases;
+pub mod dic;
+pub mod farneback;
+pub mod filters;
+pub mod poly;
+
+use std::str::FromStr;
+
+use ndarray::{Array3, ArrayView2};
+
+use crate::error::{Error, Result};
+pub use dic::DicParams;
+pub use farneback::{FarnebackParams, Interp};
+use filters::Plane;
+
+/// The estimator and its parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Method {
+    /// Farnebäck polynomial-expansion optical flow.
+    Farneback(FarnebackParams),
+    /// Multi-pass FFT cross-correlation with window deformation.
+    Dic(DicParams),
+}
+
+impl Default for Method {
+    /// The most accurate method per `bench/flow/RESULTS.md`: Farnebäck with BOS parameters.
+    fn default() -> Self {
+        Method::Farneback(FarnebackParams::default())
+    }
+}
+
+impl FromStr for Method {
+    type Err = Error;
+    /// `"farneback"` or `"dic"`, each with its default parameters.
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "farneback" => Ok(Method::Farneback(FarnebackParams::default())),
+            "dic" => Ok(Method::Dic(DicParams::default())),
+            other => Err(Error::param("method", format!("`{other}` is not one of farneback, dic"))),
+        }
+    }
+}
+
+impl Method {
+    /// The method's name as `FromStr` reads it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Farneback(_) => "farneback",
+            Method::Dic(_) => "dic",
+        }
+    }
+}
+
+/// The measured displacement `w` (DATASET.md section 2), shape `(H, W, 2)`, `[.., 0] = w_u`,
+/// `[.., 1] = w_v`, pixels: the content at `q` of `reference` is at `q + w(q)` in `flow`.
+/// Errors: images of different sizes or under 16 px a side (`Shape`), a flat or non-finite
+/// image (`Param`), invalid parameters (`Param`).
+pub fn displacement(
+    reference: ArrayView2<f32>,
+    flow: ArrayView2<f32>,
+    method: &Method,
+) -> Result<Array3<f32>> {
+    let (a, b) = prepare(reference, flow)?;
+    let f = match method {
+        Method::Farneback(p) => farneback::farneback(&a, &b, p, None)?,
+        Method::Dic(p) => dic::dic(&a, &b, p)?.flow,
+    };
+    Ok(to_array(&f))
+}
+
+/// The ray displacement `w_ray` (DATASET.md section 2: `I_flow(p) = I_ref(p − w_ray(p))`),
+/// same layout as [`displacement`]: the measured `w` carried to the flow-image grid by
+/// solving `w_ray(p) = w(p − w_ray(p))` by fixed-point iteration.
+pub fn ray_displacement(
+    reference: ArrayView2<f32>,
+    flow: ArrayView2<f32>,
+    method: &Method,
+) -> Result<Array3<f32>> {
+    let w = displacement(reference, flow, method)?;
+    Ok(ray_from_measured(&w))
+}
+
+/// `w_ray` from a measured `w` (both `(H, W, 2)`): `w_ray(p) = w(p − w_ray(p))`, `w` sampled
+/// bilinearly (edges clamped); converges where |∇w| < 1, i.e. wherever the images are one-to-one.
+pub fn ray_from_measured(w: &Array3<f32>) -> Array3<f32> {
+    let (h, wd, _) = w.dim();
+    let mut out = w.clone();
+    let sample = |x: f32, y: f32, c: usize| {
+        let x = x.clamp(0.0, (wd - 1) as f32);
+        let y = y.clamp(0.0, (h - 1) as f32);
+        let (x0, y0) = ((x as usize).min(wd.saturating_sub(2)), (y as usize).min(h.saturating_sub(2)));
+        let (x1, y1) = ((x0 + 1).min(wd - 1), (y0 + 1).min(h - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let a = w[[y0, x0, c]] * (1.0 - fx) + w[[y0, x1, c]] * fx;
+        let b = w[[y1, x0, c]] * (1.0 - fx) + w[[y1, x1, c]] * fx;
+        a * (1.0 - fy) + b * fy
+    };
+    for v in 0..h {
+        for u in 0..wd {
+            let (mut ru, mut rv) = (w[[v, u, 0]], w[[v, u, 1]]);
+            for _ in 0..30 {
+                let (x, y) = (u as f32 - ru, v as f32 - rv);
+                let (nu, nv) = (sample(x, y, 0), sample(x, y, 1));
+                let done = (nu - ru).abs() + (nv - rv).abs() < 1e-6;
+                (ru, rv) = (nu, nv);
+                if done {
+                    break;
+                }
+            }
+            out[[v, u, 0]] = ru;
+            out[[v, u, 1]] = rv;
+        }
+    }
+    out
+}
+
+/// Checks the pair and returns both images as planes scaled to zero mean and unit variance
+/// (the estimators' regularisation is then independent of bit depth and exposure).
+fn prepare(reference: ArrayView2<f32>, flow: ArrayView2<f32>) -> Result<(Plane, Plane)> {
+    if reference.dim() != flow.dim() {
+        return Err(Error::Shape {
+            what: "flow image (must match the reference image)".into(),
+            expected: reference.shape().to_vec(),
+            found: flow.shape().to_vec(),
+        });
+    }
+    let (h, w) = reference.dim();
+    if h < 16 || w < 16 {
+        return Err(Error::Shape {
+            what: "reference image (at least 16×16 pixels)".into(),
+            expected: vec![16, 16],
+            found: vec![h, w],
+        });
+    }
+    // Both images get the reference's offset and scale: separate scales would read a
+    // contrast change as a displacement.
+    let stats = |img: ArrayView2<f32>, name: &str| -> Result<(f64, f64)> {
+        let n = img.len() as f64;
+        let mut sum = 0.0f64;
+        for &x in img.iter() {
+            if !x.is_finite() {
+                return Err(Error::param(name, "holds a non-finite pixel value"));
+            }
+            sum += x as f64;
+        }
+        let mean = sum / n;
+        let sd = (img.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+        // A flat picture has no texture to follow.
+        if !(sd >= 1e-3) {
+            return Err(Error::param(name, "image is flat (no texture to measure a displacement on)"));
+        }
+        Ok((mean, sd))
+    };
+    let (mean, sd) = stats(reference, "reference image")?;
+    stats(flow, "flow image")?;
+    let (m, inv) = (mean as f32, (1.0 / sd) as f32);
+    let plane = |img: ArrayView2<f32>| Plane { w, h, data: img.iter().map(|&x| (x - m) * inv).collect() };
+    Ok((plane(reference), plane(flow)))
+}
+
+/// Two flow planes as the `(H, W, 2)` array of the contract.
+fn to_array(f: &farneback::FlowPlanes) -> Array3<f32> {
+    let (w, h) = (f.u.w, f.u.h);
+    let mut out = Array3::<f32>::zeros((h, w, 2));
+    for (i, px) in out.as_slice_mut().expect("contiguous").chunks_mut(2).enumerate() {
+        px[0] = f.u.data[i];
+        px[1] = f.v.data[i];
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests;

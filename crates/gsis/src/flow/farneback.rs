@@ -1,0 +1,308 @@
+//! Farnebäck (2003) dense optical flow: polynomial expansion of both images on a Gaussian
+//! pyramid, displacement from the change of the linear coefficient `b` (`d = ½A⁻¹(b₁ − b₂)`),
+//! averaged over a box or Gaussian window and refined iteratively on warped coefficients.
+
+use rayon::prelude::*;
+
+use super::filters::{
+    box_half, bspline_prefilter, bspline_weights, cubic_index, cubic_weights, gaussian_half, resize_bilinear,
+    smooth, Plane,
+};
+use super::poly::{Coeffs, PolyBasis};
+use crate::error::{Error, Result};
+
+/// How the flow image's expansion coefficients are looked up at sub-pixel positions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Interp {
+    /// Bilinear (OpenCV's choice): cheap, biased toward whole-pixel shifts.
+    Linear,
+    /// Catmull–Rom bicubic: less biased, at ~2× the cost of the update step.
+    Cubic,
+    /// Cubic B-spline on prefiltered coefficients: the smallest phase error, hence the
+    /// smallest sub-pixel bias, at the cost of Catmull–Rom plus one recursive prefilter.
+    Spline,
+}
+
+/// Parameters of [`farneback`], named and defined as those of OpenCV's
+/// `calcOpticalFlowFarneback` so settings carry over; `interp` is ours.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct FarnebackParams {
+    /// Scale between pyramid levels, `0 < pyr_scale < 1` (0.5: each level half the previous).
+    pub pyr_scale: f64,
+    /// Number of levels coarser than the original (0: original only); a level whose smaller
+    /// side would fall under 32 px is not built.
+    pub levels: usize,
+    /// Averaging window, pixels (odd; the Gaussian window has σ = 0.3·(winsize/2)).
+    pub winsize: usize,
+    /// Refinement iterations on every level.
+    pub iterations: usize,
+    /// Half-width of the polynomial-expansion neighbourhood, pixels (OpenCV's poly_n).
+    pub poly_n: usize,
+    /// Standard deviation of the expansion's Gaussian weight, pixels.
+    pub poly_sigma: f64,
+    /// Gaussian window (OpenCV's `OPTFLOW_FARNEBACK_GAUSSIAN`) instead of a box.
+    pub gaussian_window: bool,
+    /// Sub-pixel look-up of the flow image's coefficients.
+    pub interp: Interp,
+}
+
+impl Default for FarnebackParams {
+    /// Tuned for BOS (sub-pixel to few-pixel displacements of a random-dot background, plume
+    /// gradients up to ~0.15 px/px): see `bench/flow/RESULTS.md`.
+    fn default() -> Self {
+        FarnebackParams {
+            pyr_scale: 0.5,
+            levels: 3,
+            winsize: 15,
+            iterations: 4,
+            poly_n: 5,
+            poly_sigma: 1.1,
+            gaussian_window: true,
+            interp: Interp::Spline,
+        }
+    }
+}
+
+impl FarnebackParams {
+    /// OpenCV's commonly quoted setting (0.5, 4, 31, 10, 7, 1.5, Gaussian), with our B-spline look-up.
+    pub fn opencv() -> Self {
+        FarnebackParams {
+            pyr_scale: 0.5,
+            levels: 4,
+            winsize: 31,
+            iterations: 10,
+            poly_n: 7,
+            poly_sigma: 1.5,
+            gaussian_window: true,
+            interp: Interp::Spline,
+        }
+    }
+
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.pyr_scale > 0.0 && self.pyr_scale < 1.0) {
+            return Err(Error::param("pyr_scale", format!("{} is not in (0, 1)", self.pyr_scale)));
+        }
+        if self.winsize < 3 || self.winsize % 2 == 0 {
+            return Err(Error::param("winsize", format!("{} is not an odd number ≥ 3", self.winsize)));
+        }
+        if self.iterations == 0 {
+            return Err(Error::param("iterations", "must be at least 1"));
+        }
+        if self.poly_n == 0 || self.poly_n > 15 {
+            return Err(Error::param("poly_n", format!("{} is not in 1..=15", self.poly_n)));
+        }
+        if !(self.poly_sigma > 0.0 && self.poly_sigma < 10.0) {
+            return Err(Error::param("poly_sigma", format!("{} is not in (0, 10) px", self.poly_sigma)));
+        }
+        Ok(())
+    }
+}
+
+/// A displacement field as two planes, pixels.
+#[derive(Debug, Clone)]
+pub struct FlowPlanes {
+    /// Along u (columns).
+    pub u: Plane,
+    /// Along v (rows).
+    pub v: Plane,
+}
+
+/// Farnebäck flow from `a` to `b` (both normalised, same size): `d(q)` such that the content
+/// at `q` of `a` is at `q + d(q)` in `b`, starting from `init` (full-resolution) if given.
+pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPlanes>) -> Result<FlowPlanes> {
+    p.validate()?;
+    let (w0, h0) = (a.w, a.h);
+    // Coarsest level: as OpenCV, stop before a side would fall under 32 px.
+    let mut levels = 0;
+    let mut scale = 1.0;
+    while levels < p.levels {
+        scale *= p.pyr_scale;
+        if (w0 as f64 * scale) < 32.0 || (h0 as f64 * scale) < 32.0 {
+            break;
+        }
+        levels += 1;
+    }
+    let basis = PolyBasis::new(p.poly_n, p.poly_sigma);
+    let window = if p.gaussian_window {
+        let m = p.winsize / 2;
+        gaussian_half(0.3 * m as f64, m)
+    } else {
+        box_half(p.winsize / 2)
+    };
+    let mut flow: Option<FlowPlanes> = None;
+    for k in (0..=levels).rev() {
+        let s = p.pyr_scale.powi(k as i32);
+        let (w, h) = (((w0 as f64 * s).round() as usize).max(1), ((h0 as f64 * s).round() as usize).max(1));
+        let (la, lb) = (level_image(a, s, w, h), level_image(b, s, w, h));
+        let (ra, mut rb) = (basis.expand(&la), basis.expand(&lb));
+        if p.interp == Interp::Spline {
+            bspline_prefilter(&mut rb, w, h);
+        }
+        let mut f = match (flow.take(), init) {
+            (Some(prev), _) => resize_flow(&prev, w, h),
+            (None, Some(i)) => resize_flow(i, w, h),
+            (None, None) => FlowPlanes { u: Plane::zeros(w, h), v: Plane::zeros(w, h) },
+        };
+        let mut work = Work::new(w, h);
+        for _ in 0..p.iterations {
+            update_matrices(&ra, &rb, &f, p.poly_n, p.interp, &mut work);
+            for c in 0..5 {
+                let src = std::mem::replace(&mut work.m[c], Plane::zeros(0, 0));
+                smooth(&src, &mut work.blurred[c], &window, &window, &mut work.tmp);
+                work.m[c] = src;
+            }
+            solve(&work.blurred, &mut f);
+        }
+        flow = Some(f);
+    }
+    Ok(flow.expect("at least the original level"))
+}
+
+/// Scratch planes of one level: the five matrix fields before and after the window.
+struct Work {
+    m: Vec<Plane>,
+    blurred: Vec<Plane>,
+    tmp: Plane,
+}
+
+impl Work {
+    fn new(w: usize, h: usize) -> Self {
+        Work {
+            m: (0..5).map(|_| Plane::zeros(w, h)).collect(),
+            blurred: (0..5).map(|_| Plane::zeros(w, h)).collect(),
+            tmp: Plane::zeros(w, h),
+        }
+    }
+}
+
+/// The image of pyramid level at scale `s`: anti-alias smoothing (σ = (1/s − 1)/2 as OpenCV),
+/// then bilinear resampling to `w × h`.
+fn level_image(img: &Plane, s: f64, w: usize, h: usize) -> Plane {
+    if w == img.w && h == img.h {
+        return img.clone();
+    }
+    let sigma = (1.0 / s - 1.0) * 0.5;
+    let k = gaussian_half(sigma, (3.0 * sigma).ceil() as usize);
+    let (mut out, mut tmp) = (Plane::zeros(img.w, img.h), Plane::zeros(img.w, img.h));
+    smooth(img, &mut out, &k, &k, &mut tmp);
+    resize_bilinear(&out, w, h)
+}
+
+/// Carries a flow to another grid size, scaling its vectors by the size ratio per axis.
+pub fn resize_flow(f: &FlowPlanes, w: usize, h: usize) -> FlowPlanes {
+    let (su, sv) = (w as f32 / f.u.w as f32, h as f32 / f.u.h as f32);
+    let mut u = resize_bilinear(&f.u, w, h);
+    let mut v = resize_bilinear(&f.v, w, h);
+    u.data.iter_mut().for_each(|x| *x *= su);
+    v.data.iter_mut().for_each(|x| *x *= sv);
+    FlowPlanes { u, v }
+}
+
+/// Coefficients of `r` at the sub-pixel position `(x, y)` (inside the image).
+#[inline]
+fn sample(r: &[Coeffs], w: usize, h: usize, x: f32, y: f32, interp: Interp) -> Coeffs {
+    let mut out = [0.0f32; 5];
+    match interp {
+        Interp::Linear => {
+            let (x0, y0) = ((x.floor() as usize).min(w - 2), (y.floor() as usize).min(h - 2));
+            let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+            let wts = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+            let idx = [y0 * w + x0, y0 * w + x0 + 1, (y0 + 1) * w + x0, (y0 + 1) * w + x0 + 1];
+            for (&i, &wt) in idx.iter().zip(&wts) {
+                for c in 0..5 {
+                    out[c] += wt * r[i][c];
+                }
+            }
+        }
+        Interp::Cubic | Interp::Spline => {
+            let (ix, tx) = cubic_index(x, w);
+            let (iy, ty) = cubic_index(y, h);
+            let wts = if interp == Interp::Cubic { cubic_weights } else { bspline_weights };
+            let (cx, cy) = (wts(tx), wts(ty));
+            for j in 0..4 {
+                let row = &r[iy[j] * w..(iy[j] + 1) * w];
+                let mut acc = [0.0f32; 5];
+                for i in 0..4 {
+                    let c = &row[ix[i]];
+                    for k in 0..5 {
+                        acc[k] += cx[i] * c[k];
+                    }
+                }
+                for k in 0..5 {
+                    out[k] += cy[j] * acc[k];
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The per-pixel normal equations `AᵀA d = AᵀΔb` of Farnebäck's eq. (with A and b averaged
+/// between the two expansions), weighted down near the border where the expansion sees
+/// replicated pixels, and zero where the displaced position leaves the image.
+fn update_matrices(ra: &[Coeffs], rb: &[Coeffs], f: &FlowPlanes, n: usize, interp: Interp, work: &mut Work) {
+    let (w, h) = (f.u.w, f.u.h);
+    let ramp = (n + 1) as f32;
+    let edge = |x: f32, len: usize| ((x.min(len as f32 - 1.0 - x) + 1.0) / ramp).clamp(0.0, 1.0);
+    let [m0, m1, m2, m3, m4] = &mut work.m[..] else { unreachable!() };
+    m0.data
+        .par_chunks_mut(w)
+        .zip(m1.data.par_chunks_mut(w))
+        .zip(m2.data.par_chunks_mut(w))
+        .zip(m3.data.par_chunks_mut(w))
+        .zip(m4.data.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(v, ((((o0, o1), o2), o3), o4))| {
+            let ey = edge(v as f32, h);
+            for u in 0..w {
+                let i = v * w + u;
+                let (du, dv) = (f.u.data[i], f.v.data[i]);
+                let (x, y) = (u as f32 + du, v as f32 + dv);
+                let wt = if x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32 {
+                    ey.min(edge(u as f32, w)).min(edge(x, w)).min(edge(y, h))
+                } else {
+                    0.0
+                };
+                if wt == 0.0 {
+                    (o0[u], o1[u], o2[u], o3[u], o4[u]) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                    continue;
+                }
+                let r1 = &ra[i];
+                let r2 = sample(rb, w, h, x, y, interp);
+                let a11 = 0.5 * (r1[2] + r2[2]);
+                let a22 = 0.5 * (r1[3] + r2[3]);
+                let a12 = 0.5 * (r1[4] + r2[4]);
+                let db1 = 0.5 * (r1[0] - r2[0]) + a11 * du + a12 * dv;
+                let db2 = 0.5 * (r1[1] - r2[1]) + a12 * du + a22 * dv;
+                let (a11, a12, a22, db1, db2) = (wt * a11, wt * a12, wt * a22, wt * db1, wt * db2);
+                o0[u] = a11 * a11 + a12 * a12;
+                o1[u] = a12 * (a11 + a22);
+                o2[u] = a22 * a22 + a12 * a12;
+                o3[u] = a11 * db1 + a12 * db2;
+                o4[u] = a12 * db1 + a22 * db2;
+            }
+        });
+}
+
+/// Solves the window-averaged 2×2 systems, regularised toward the current flow so that
+/// textureless windows keep it instead of jumping to zero.
+fn solve(m: &[Plane], f: &mut FlowPlanes) {
+    let w = f.u.w;
+    // λ relative to the image's typical structure tensor: scale-free.
+    let mean_tr: f64 = m[0].data.par_iter().zip(&m[2].data).map(|(&a, &b)| (a + b) as f64).sum::<f64>()
+        / m[0].data.len() as f64;
+    let lambda = (1e-4 * mean_tr).max(1e-30) as f32;
+    f.u.data.par_chunks_mut(w).zip(f.v.data.par_chunks_mut(w)).enumerate().for_each(|(v, (fu, fv))| {
+        for u in 0..w {
+            let i = v * w + u;
+            let (g11, g12, g22) = (m[0].data[i] + lambda, m[1].data[i], m[2].data[i] + lambda);
+            let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
+            let det = g11 * g22 - g12 * g12;
+            fu[u] = (g22 * h1 - g12 * h2) / det;
+            fv[u] = (g11 * h2 - g12 * h1) / det;
+        }
+    });
+}

@@ -1,0 +1,343 @@
+//! Image planes and the separable filters, resampling and interpolation that the displacement
+//! estimators are built from (Gaussian smoothing, pyramid levels, bilinear and bicubic look-ups).
+
+use rayon::prelude::*;
+
+/// A row-major `f32` image plane (`h` rows of `w` pixels), the working buffer of the estimators.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plane {
+    /// Width, pixels.
+    pub w: usize,
+    /// Height, pixels.
+    pub h: usize,
+    /// `h·w` values, row `v` at `v·w..(v+1)·w`.
+    pub data: Vec<f32>,
+}
+
+impl Plane {
+    /// A plane of zeros.
+    pub fn zeros(w: usize, h: usize) -> Self {
+        Plane { w, h, data: vec![0.0; w * h] }
+    }
+
+    /// Value at integer `(u, v)`, clamped to the border (replicated edges).
+    #[inline]
+    pub fn at_clamped(&self, u: isize, v: isize) -> f32 {
+        let u = u.clamp(0, self.w as isize - 1) as usize;
+        let v = v.clamp(0, self.h as isize - 1) as usize;
+        self.data[v * self.w + u]
+    }
+}
+
+/// Half of a symmetric kernel: `k[0]` is the centre tap, `k[i]` the taps at ±i.
+pub type HalfKernel = Vec<f32>;
+
+/// Normalised Gaussian half kernel of standard deviation `sigma_px` with `radius` taps each side.
+pub fn gaussian_half(sigma_px: f64, radius: usize) -> HalfKernel {
+    let raw: Vec<f64> =
+        (0..=radius).map(|i| (-(i as f64).powi(2) / (2.0 * sigma_px * sigma_px)).exp()).collect();
+    let sum = raw[0] + 2.0 * raw[1..].iter().sum::<f64>();
+    raw.iter().map(|x| (x / sum) as f32).collect()
+}
+
+/// Normalised box half kernel of `2·radius + 1` equal taps.
+pub fn box_half(radius: usize) -> HalfKernel {
+    vec![1.0 / (2 * radius + 1) as f32; radius + 1]
+}
+
+/// Correlates every row with the symmetric half kernel `k` (edges replicated), into `dst`.
+/// `pad` is scratch of at least `w + 2·radius`.
+#[inline]
+fn row_symmetric(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) {
+    let r = k.len() - 1;
+    let w = src.len();
+    fill_padded(src, r, pad);
+    for (o, &s) in dst.iter_mut().zip(&pad[r..r + w]) {
+        *o = k[0] * s;
+    }
+    for (i, &ki) in k.iter().enumerate().skip(1) {
+        let (lo, hi) = (&pad[r - i..r - i + w], &pad[r + i..r + i + w]);
+        for ((o, &a), &b) in dst.iter_mut().zip(lo).zip(hi) {
+            *o += ki * (a + b);
+        }
+    }
+}
+
+/// Copies `src` into `pad` with `r` replicated values each side.
+#[inline]
+fn fill_padded(src: &[f32], r: usize, pad: &mut Vec<f32>) {
+    let w = src.len();
+    pad.clear();
+    pad.extend(std::iter::repeat_n(src[0], r));
+    pad.extend_from_slice(src);
+    pad.extend(std::iter::repeat_n(src[w - 1], r));
+}
+
+/// Separable symmetric smoothing of `src` into `dst` (rows with `kx`, columns with `ky`), edges
+/// replicated; `tmp` is a scratch plane of the same size. Rows run in parallel.
+pub fn smooth(src: &Plane, dst: &mut Plane, kx: &[f32], ky: &[f32], tmp: &mut Plane) {
+    let w = src.w;
+    debug_assert!(dst.w == w && dst.h == src.h && tmp.w == w && tmp.h == src.h);
+    tmp.data
+        .par_chunks_mut(w)
+        .zip(src.data.par_chunks(w))
+        .for_each_init(Vec::new, |pad, (t, s)| row_symmetric(s, t, kx, pad));
+    column_symmetric(tmp, dst, ky);
+}
+
+/// Correlates every column of `src` with the symmetric half kernel `k`, edges replicated.
+pub fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
+    let (w, h) = (src.w, src.h);
+    let r = k.len() - 1;
+    dst.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
+        let row = |j: isize| {
+            let j = j.clamp(0, h as isize - 1) as usize;
+            &src.data[j * w..(j + 1) * w]
+        };
+        for (x, &s) in o.iter_mut().zip(row(v as isize)) {
+            *x = k[0] * s;
+        }
+        for (i, &ki) in k.iter().enumerate().skip(1).take(r) {
+            let (a, b) = (row(v as isize - i as isize), row(v as isize + i as isize));
+            for ((x, &p), &q) in o.iter_mut().zip(a).zip(b) {
+                *x += ki * (p + q);
+            }
+        }
+    });
+}
+
+/// Resamples `src` bilinearly to `w × h`, pixel centres aligned (`x_src = (x + ½)·W/w − ½`).
+/// Used after anti-alias smoothing to build pyramid levels, and to carry flow between levels.
+pub fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
+    let (sx, sy) = (src.w as f64 / w as f64, src.h as f64 / h as f64);
+    let mut out = Plane::zeros(w, h);
+    out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
+        let y = ((v as f64 + 0.5) * sy - 0.5).clamp(0.0, (src.h - 1) as f64);
+        let y0 = (y.floor() as usize).min(src.h.saturating_sub(2));
+        let fy = (y - y0 as f64) as f32;
+        let y1 = (y0 + 1).min(src.h - 1);
+        for (u, px) in o.iter_mut().enumerate() {
+            let x = ((u as f64 + 0.5) * sx - 0.5).clamp(0.0, (src.w - 1) as f64);
+            let x0 = (x.floor() as usize).min(src.w.saturating_sub(2));
+            let fx = (x - x0 as f64) as f32;
+            let x1 = (x0 + 1).min(src.w - 1);
+            let a = src.data[y0 * src.w + x0] * (1.0 - fx) + src.data[y0 * src.w + x1] * fx;
+            let b = src.data[y1 * src.w + x0] * (1.0 - fx) + src.data[y1 * src.w + x1] * fx;
+            *px = a * (1.0 - fy) + b * fy;
+        }
+    });
+    out
+}
+
+/// Weights of the Catmull–Rom cubic (Keys, a = −½) for the taps at −1, 0, 1, 2 around a
+/// fractional offset `t ∈ [0, 1)`: exact for quadratics, far less biased toward integer
+/// positions ("pixel locking") than linear interpolation.
+#[inline]
+pub fn cubic_weights(t: f32) -> [f32; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1.0, -1.5 * t3 + 2.0 * t2 + 0.5 * t, 0.5 * t3 - 0.5 * t2]
+}
+
+/// Where a sub-pixel look-up at `x` falls: the integer base and fractional part, clamped so
+/// the 4 cubic taps `base−1 ..= base+2` stay in `0..n` (positions outside are clamped to the edge).
+#[inline]
+pub fn cubic_index(x: f32, n: usize) -> ([usize; 4], f32) {
+    let xc = x.clamp(0.0, (n - 1) as f32);
+    let b = (xc.floor() as isize).min(n as isize - 2).max(0);
+    let t = xc - b as f32;
+    let idx = |o: isize| (b + o).clamp(0, n as isize - 1) as usize;
+    ([idx(-1), idx(0), idx(1), idx(2)], t)
+}
+
+/// Cubic B-spline weights for the taps at −1, 0, 1, 2 around `t ∈ [0, 1)`; applied to
+/// coefficients from [`bspline_prefilter`] they interpolate with a far smaller phase error
+/// (the cause of sub-pixel bias) than Catmull–Rom.
+#[inline]
+pub fn bspline_weights(t: f32) -> [f32; 4] {
+    let s = 1.0 - t;
+    let t2 = t * t;
+    [
+        s * s * s / 6.0,
+        (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0,
+        (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
+        t2 * t / 6.0,
+    ]
+}
+
+/// Index `k ≥ 0` of the mirror-symmetric extension (`…, 2, 1, 0, 1, 2, …`) of `n ≥ 2` samples.
+#[inline]
+fn mirror(k: usize, n: usize) -> usize {
+    let p = 2 * n - 2;
+    let k = k % p;
+    if k < n {
+        k
+    } else {
+        p - k
+    }
+}
+
+/// Turns samples into cubic B-spline coefficients in place (Unser's recursive filter, pole
+/// √3 − 2, mirror boundaries), along rows then columns; `N` interleaved channels per pixel.
+pub fn bspline_prefilter<const N: usize>(data: &mut [[f32; N]], w: usize, h: usize) {
+    let z = 3.0f32.sqrt() - 2.0;
+    // Truncate the causal initialisation where z^k < 1e-7.
+    let horizon = ((1e-7f32).ln() / z.abs().ln()).ceil() as usize;
+    data.par_chunks_mut(w).for_each(|row| {
+        if w < 2 {
+            return;
+        }
+        let mut init = [0.0f32; N];
+        let mut zk = 1.0;
+        for k in 0..horizon {
+            let x = &row[mirror(k, w)];
+            for c in 0..N {
+                init[c] += zk * x[c];
+            }
+            zk *= z;
+        }
+        row[0] = init;
+        for k in 1..w {
+            for c in 0..N {
+                row[k][c] += z * row[k - 1][c];
+            }
+        }
+        let last = row[w - 1];
+        for c in 0..N {
+            row[w - 1][c] = z / (z * z - 1.0) * (last[c] + z * row[w - 2][c]);
+        }
+        for k in (0..w - 1).rev() {
+            for c in 0..N {
+                row[k][c] = z * (row[k + 1][c] - row[k][c]);
+            }
+        }
+        for x in row.iter_mut() {
+            for c in x.iter_mut() {
+                *c *= 6.0;
+            }
+        }
+    });
+    if h < 2 {
+        return;
+    }
+    // Columns: the recursion runs down the rows, each step a whole row (vectorises).
+    let row = |d: &[[f32; N]], v: usize| d[v * w..(v + 1) * w].to_vec();
+    let mut init = vec![[0.0f32; N]; w];
+    let mut zk = 1.0;
+    for k in 0..horizon {
+        let v = mirror(k, h);
+        for (a, x) in init.iter_mut().zip(&data[v * w..(v + 1) * w]) {
+            for c in 0..N {
+                a[c] += zk * x[c];
+            }
+        }
+        zk *= z;
+    }
+    data[..w].copy_from_slice(&init);
+    for v in 1..h {
+        let (done, rest) = data.split_at_mut(v * w);
+        let prev = &done[(v - 1) * w..];
+        for (x, p) in rest[..w].iter_mut().zip(prev) {
+            for c in 0..N {
+                x[c] += z * p[c];
+            }
+        }
+    }
+    let last = row(data, h - 1);
+    let before = row(data, h - 2);
+    for ((x, l), b) in data[(h - 1) * w..].iter_mut().zip(&last).zip(&before) {
+        for c in 0..N {
+            x[c] = z / (z * z - 1.0) * (l[c] + z * b[c]);
+        }
+    }
+    for v in (0..h - 1).rev() {
+        let (head, tail) = data.split_at_mut((v + 1) * w);
+        let next = &tail[..w];
+        for (x, n) in head[v * w..].iter_mut().zip(next) {
+            for c in 0..N {
+                x[c] = z * (n[c] - x[c]);
+            }
+        }
+    }
+    data.par_iter_mut().for_each(|x| {
+        for c in x.iter_mut() {
+            *c *= 6.0;
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smoothing_preserves_linear_ramps_and_constants() {
+        // A symmetric normalised kernel maps a linear ramp onto itself away from the edges.
+        let (w, h) = (40, 30);
+        let mut p = Plane::zeros(w, h);
+        for v in 0..h {
+            for u in 0..w {
+                p.data[v * w + u] = 3.0 + 0.5 * u as f32 - 0.25 * v as f32;
+            }
+        }
+        let (mut out, mut tmp) = (Plane::zeros(w, h), Plane::zeros(w, h));
+        let k = gaussian_half(1.5, 5);
+        smooth(&p, &mut out, &k, &k, &mut tmp);
+        for v in 6..h - 6 {
+            for u in 6..w - 6 {
+                assert!((out.data[v * w + u] - p.data[v * w + u]).abs() < 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn cubic_is_exact_on_quadratics() {
+        let f = |x: f32| 1.0 + 0.3 * x - 0.07 * x * x;
+        let vals: Vec<f32> = (0..10).map(|i| f(i as f32)).collect();
+        for &x in &[2.0f32, 3.25, 4.5, 6.9] {
+            let (ix, t) = cubic_index(x, 10);
+            let c = cubic_weights(t);
+            let got: f32 = (0..4).map(|k| c[k] * vals[ix[k]]).sum();
+            assert!((got - f(x)).abs() < 1e-5, "{x}: {got} vs {}", f(x));
+        }
+    }
+
+    #[test]
+    fn bspline_interpolates_samples_and_smooth_signals() {
+        // Prefiltered coefficients reproduce the samples at integers and a slow sinusoid
+        // between them far better than Catmull–Rom.
+        let (w, h) = (64, 3);
+        let f = |x: f32| (0.6 * x).sin() + 0.2 * (0.25 * x + 1.0).cos();
+        let mut d: Vec<[f32; 1]> = (0..w * h).map(|i| [f((i % w) as f32)]).collect();
+        let raw = d.clone();
+        bspline_prefilter(&mut d, w, h);
+        let eval = |x: f32, coef: &[[f32; 1]], wts: fn(f32) -> [f32; 4]| {
+            let (ix, t) = cubic_index(x, w);
+            let c = wts(t);
+            (0..4).map(|k| c[k] * coef[w + ix[k]][0]).sum::<f32>()
+        };
+        for u in 10..50 {
+            assert!((eval(u as f32, &d, bspline_weights) - f(u as f32)).abs() < 1e-4);
+        }
+        let (mut eb, mut ec) = (0.0f32, 0.0f32);
+        for k in 0..200 {
+            let x = 12.0 + 0.173 * k as f32;
+            eb = eb.max((eval(x, &d, bspline_weights) - f(x)).abs());
+            ec = ec.max((eval(x, &raw, cubic_weights) - f(x)).abs());
+        }
+        assert!(eb < 2e-3 && eb < 0.3 * ec, "B-spline {eb}, Catmull-Rom {ec}");
+    }
+
+    #[test]
+    fn resize_keeps_constant_and_centres() {
+        let mut p = Plane::zeros(8, 6);
+        for v in 0..6 {
+            for u in 0..8 {
+                p.data[v * 8 + u] = u as f32;
+            }
+        }
+        let r = resize_bilinear(&p, 4, 3);
+        // Coarse pixel 1 covers fine pixels 2 and 3: centre at 2.5.
+        assert!((r.data[1] - 2.5).abs() < 1e-6);
+    }
+}
