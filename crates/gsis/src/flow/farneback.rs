@@ -44,8 +44,18 @@ pub struct FarnebackParams {
     pub poly_sigma: f64,
     /// Gaussian window (OpenCV's `OPTFLOW_FARNEBACK_GAUSSIAN`) instead of a box.
     pub gaussian_window: bool,
-    /// Sub-pixel look-up of the flow image's coefficients.
+    /// Sub-pixel look-up of the flow image's coefficients (or, with `warp`, of its pixels).
     pub interp: Interp,
+    /// Ours: every iteration resamples the flow image along the current flow and expands it
+    /// afresh, instead of looking up its coefficients at displaced positions. The residual is
+    /// then a small translation even where the flow stretches or turns the texture (plumes,
+    /// rotations), which removes the bias of the locally-translating model there.
+    pub warp: bool,
+    /// Ours, with `warp`: σ (pixels) of the smoothing applied to the flow before each
+    /// increment, a difference of Gaussians `2·G(σ) − G(σ√2)` that passes linear and quadratic
+    /// flows unchanged (no curvature bias on plumes) and stops the increments from piling up
+    /// pixel noise; 0 turns it off.
+    pub flow_smooth_px: f64,
 }
 
 impl Default for FarnebackParams {
@@ -55,12 +65,14 @@ impl Default for FarnebackParams {
         FarnebackParams {
             pyr_scale: 0.5,
             levels: 3,
-            winsize: 15,
+            winsize: 31,
             iterations: 4,
-            poly_n: 5,
-            poly_sigma: 1.1,
+            poly_n: 7,
+            poly_sigma: 1.5,
             gaussian_window: true,
             interp: Interp::Spline,
+            warp: true,
+            flow_smooth_px: 3.0,
         }
     }
 }
@@ -77,6 +89,8 @@ impl FarnebackParams {
             poly_sigma: 1.5,
             gaussian_window: true,
             interp: Interp::Spline,
+            warp: false,
+            flow_smooth_px: 0.0,
         }
     }
 
@@ -96,6 +110,12 @@ impl FarnebackParams {
         }
         if !(self.poly_sigma > 0.0 && self.poly_sigma < 10.0) {
             return Err(Error::param("poly_sigma", format!("{} is not in (0, 10) px", self.poly_sigma)));
+        }
+        if !(self.flow_smooth_px >= 0.0 && self.flow_smooth_px <= 50.0) {
+            return Err(Error::param(
+                "flow_smooth_px",
+                format!("{} is not in [0, 50] px", self.flow_smooth_px),
+            ));
         }
         Ok(())
     }
@@ -132,15 +152,32 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
     } else {
         box_half(p.winsize / 2)
     };
+    let dog = if p.flow_smooth_px > 0.0 {
+        let r = (4.5 * p.flow_smooth_px).ceil() as usize;
+        let (k1, k2) = (gaussian_half(p.flow_smooth_px, r), gaussian_half(p.flow_smooth_px * 2f64.sqrt(), r));
+        k1.iter().zip(&k2).map(|(a, b)| 2.0 * a - b).collect()
+    } else {
+        vec![1.0]
+    };
     let mut flow: Option<FlowPlanes> = None;
     for k in (0..=levels).rev() {
         let s = p.pyr_scale.powi(k as i32);
         let (w, h) = (((w0 as f64 * s).round() as usize).max(1), ((h0 as f64 * s).round() as usize).max(1));
         let (la, lb) = (level_image(a, s, w, h), level_image(b, s, w, h));
-        let (ra, mut rb) = (basis.expand(&la), basis.expand(&lb));
-        if p.interp == Interp::Spline {
+        let ra = basis.expand(&la);
+        // Without warping: the flow image's coefficients, looked up at displaced positions.
+        // With warping: the flow image itself, resampled each iteration.
+        let mut rb = if p.warp { Vec::new() } else { basis.expand(&lb) };
+        let mut lb_coef: Vec<[f32; 1]> = Vec::new();
+        if p.warp {
+            lb_coef = lb.data.iter().map(|&x| [x]).collect();
+            if p.interp == Interp::Spline {
+                bspline_prefilter(&mut lb_coef, w, h);
+            }
+        } else if p.interp == Interp::Spline {
             bspline_prefilter(&mut rb, w, h);
         }
+        let mut warped = Plane::zeros(w, h);
         let mut f = match (flow.take(), init) {
             (Some(prev), _) => resize_flow(&prev, w, h),
             (None, Some(i)) => resize_flow(i, w, h),
@@ -148,13 +185,20 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
         };
         let mut work = Work::new(w, h);
         for _ in 0..p.iterations {
-            update_matrices(&ra, &rb, &f, p.poly_n, p.interp, &mut work);
+            if p.warp {
+                warp_image(&lb_coef, &f, p.interp, &mut warped);
+                rb = basis.expand(&warped);
+            }
+            update_matrices(&ra, &rb, &f, p.poly_n, p.interp, p.warp, &mut work);
             for c in 0..5 {
                 let src = std::mem::replace(&mut work.m[c], Plane::zeros(0, 0));
                 smooth(&src, &mut work.blurred[c], &window, &window, &mut work.tmp);
                 work.m[c] = src;
             }
-            solve(&work.blurred, &mut f);
+            if p.warp && p.flow_smooth_px > 0.0 {
+                smooth_flow(&mut f, &dog, &mut work.tmp, &mut work.scratch);
+            }
+            solve(&work.blurred, &mut f, p.warp);
         }
         flow = Some(f);
     }
@@ -166,6 +210,7 @@ struct Work {
     m: Vec<Plane>,
     blurred: Vec<Plane>,
     tmp: Plane,
+    scratch: Plane,
 }
 
 impl Work {
@@ -174,6 +219,7 @@ impl Work {
             m: (0..5).map(|_| Plane::zeros(w, h)).collect(),
             blurred: (0..5).map(|_| Plane::zeros(w, h)).collect(),
             tmp: Plane::zeros(w, h),
+            scratch: Plane::zeros(w, h),
         }
     }
 }
@@ -203,8 +249,8 @@ pub fn resize_flow(f: &FlowPlanes, w: usize, h: usize) -> FlowPlanes {
 
 /// Coefficients of `r` at the sub-pixel position `(x, y)` (inside the image).
 #[inline]
-fn sample(r: &[Coeffs], w: usize, h: usize, x: f32, y: f32, interp: Interp) -> Coeffs {
-    let mut out = [0.0f32; 5];
+fn sample<const N: usize>(r: &[[f32; N]], w: usize, h: usize, x: f32, y: f32, interp: Interp) -> [f32; N] {
+    let mut out = [0.0f32; N];
     match interp {
         Interp::Linear => {
             let (x0, y0) = ((x.floor() as usize).min(w - 2), (y.floor() as usize).min(h - 2));
@@ -212,7 +258,7 @@ fn sample(r: &[Coeffs], w: usize, h: usize, x: f32, y: f32, interp: Interp) -> C
             let wts = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
             let idx = [y0 * w + x0, y0 * w + x0 + 1, (y0 + 1) * w + x0, (y0 + 1) * w + x0 + 1];
             for (&i, &wt) in idx.iter().zip(&wts) {
-                for c in 0..5 {
+                for c in 0..N {
                     out[c] += wt * r[i][c];
                 }
             }
@@ -224,14 +270,14 @@ fn sample(r: &[Coeffs], w: usize, h: usize, x: f32, y: f32, interp: Interp) -> C
             let (cx, cy) = (wts(tx), wts(ty));
             for j in 0..4 {
                 let row = &r[iy[j] * w..(iy[j] + 1) * w];
-                let mut acc = [0.0f32; 5];
+                let mut acc = [0.0f32; N];
                 for i in 0..4 {
                     let c = &row[ix[i]];
-                    for k in 0..5 {
+                    for k in 0..N {
                         acc[k] += cx[i] * c[k];
                     }
                 }
-                for k in 0..5 {
+                for k in 0..N {
                     out[k] += cy[j] * acc[k];
                 }
             }
@@ -243,7 +289,15 @@ fn sample(r: &[Coeffs], w: usize, h: usize, x: f32, y: f32, interp: Interp) -> C
 /// The per-pixel normal equations `AᵀA d = AᵀΔb` of Farnebäck's eq. (with A and b averaged
 /// between the two expansions), weighted down near the border where the expansion sees
 /// replicated pixels, and zero where the displaced position leaves the image.
-fn update_matrices(ra: &[Coeffs], rb: &[Coeffs], f: &FlowPlanes, n: usize, interp: Interp, work: &mut Work) {
+fn update_matrices(
+    ra: &[Coeffs],
+    rb: &[Coeffs],
+    f: &FlowPlanes,
+    n: usize,
+    interp: Interp,
+    warped: bool,
+    work: &mut Work,
+) {
     let (w, h) = (f.u.w, f.u.h);
     let ramp = (n + 1) as f32;
     let edge = |x: f32, len: usize| ((x.min(len as f32 - 1.0 - x) + 1.0) / ramp).clamp(0.0, 1.0);
@@ -271,12 +325,16 @@ fn update_matrices(ra: &[Coeffs], rb: &[Coeffs], f: &FlowPlanes, n: usize, inter
                     continue;
                 }
                 let r1 = &ra[i];
-                let r2 = sample(rb, w, h, x, y, interp);
+                // A warped flow image already holds its content from x + d at x.
+                let r2 = if warped { rb[i] } else { sample(rb, w, h, x, y, interp) };
                 let a11 = 0.5 * (r1[2] + r2[2]);
                 let a22 = 0.5 * (r1[3] + r2[3]);
                 let a12 = 0.5 * (r1[4] + r2[4]);
-                let db1 = 0.5 * (r1[0] - r2[0]) + a11 * du + a12 * dv;
-                let db2 = 0.5 * (r1[1] - r2[1]) + a12 * du + a22 * dv;
+                // Warped: the residual motion only (added to the flow after the window), so the
+                // window does not re-smooth the flow already found.
+                let (pu, pv) = if warped { (0.0, 0.0) } else { (du, dv) };
+                let db1 = 0.5 * (r1[0] - r2[0]) + a11 * pu + a12 * pv;
+                let db2 = 0.5 * (r1[1] - r2[1]) + a12 * pu + a22 * pv;
                 let (a11, a12, a22, db1, db2) = (wt * a11, wt * a12, wt * a22, wt * db1, wt * db2);
                 o0[u] = a11 * a11 + a12 * a12;
                 o1[u] = a12 * (a11 + a22);
@@ -287,9 +345,30 @@ fn update_matrices(ra: &[Coeffs], rb: &[Coeffs], f: &FlowPlanes, n: usize, inter
         });
 }
 
+/// Smooths both flow components with the half kernel `k`, through the scratch planes.
+fn smooth_flow(f: &mut FlowPlanes, k: &[f32], tmp: &mut Plane, scratch: &mut Plane) {
+    for pl in [&mut f.u, &mut f.v] {
+        std::mem::swap(pl, scratch);
+        smooth(scratch, pl, k, k, tmp);
+    }
+}
+
+/// Resamples the flow image (its samples or B-spline coefficients in `coef`) at `q + d(q)`.
+fn warp_image(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, out: &mut Plane) {
+    let (w, h) = (out.w, out.h);
+    out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
+        for (u, px) in o.iter_mut().enumerate() {
+            let i = v * w + u;
+            let (x, y) = (u as f32 + f.u.data[i], v as f32 + f.v.data[i]);
+            *px = sample(coef, w, h, x.clamp(0.0, (w - 1) as f32), y.clamp(0.0, (h - 1) as f32), interp)[0];
+        }
+    });
+}
+
 /// Solves the window-averaged 2×2 systems, regularised toward the current flow so that
-/// textureless windows keep it instead of jumping to zero.
-fn solve(m: &[Plane], f: &mut FlowPlanes) {
+/// textureless windows keep it instead of jumping to zero; `increment`: the systems hold the
+/// residual motion, added to the flow.
+fn solve(m: &[Plane], f: &mut FlowPlanes, increment: bool) {
     let w = f.u.w;
     // λ relative to the image's typical structure tensor: scale-free.
     let mean_tr: f64 = m[0].data.par_iter().zip(&m[2].data).map(|(&a, &b)| (a + b) as f64).sum::<f64>()
@@ -299,10 +378,16 @@ fn solve(m: &[Plane], f: &mut FlowPlanes) {
         for u in 0..w {
             let i = v * w + u;
             let (g11, g12, g22) = (m[0].data[i] + lambda, m[1].data[i], m[2].data[i] + lambda);
-            let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
             let det = g11 * g22 - g12 * g12;
-            fu[u] = (g22 * h1 - g12 * h2) / det;
-            fv[u] = (g11 * h2 - g12 * h1) / det;
+            if increment {
+                let (h1, h2) = (m[3].data[i], m[4].data[i]);
+                fu[u] += (g22 * h1 - g12 * h2) / det;
+                fv[u] += (g11 * h2 - g12 * h1) / det;
+            } else {
+                let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
+                fu[u] = (g22 * h1 - g12 * h2) / det;
+                fv[u] = (g11 * h2 - g12 * h1) / det;
+            }
         }
     });
 }
