@@ -72,18 +72,41 @@ pub struct DotBackground {
 impl DotBackground {
     /// Draws the dots of `pattern` over a `width × height` image plus `margin_px` each side.
     pub fn new(width: usize, height: usize, margin_px: f64, pattern: &DotPattern, seed: u64) -> Self {
+        let origin = [-margin_px - 0.5, -margin_px - 0.5];
+        let span = [width as f64 + 2.0 * margin_px, height as f64 + 2.0 * margin_px];
+        let mut rng = Rng::new(seed);
+        let count = (pattern.density_per_px2 * span[0] * span[1]).round() as usize;
+        let raw: Vec<[f64; 2]> = (0..count)
+            .map(|_| [origin[0] + rng.uniform() * span[0], origin[1] + rng.uniform() * span[1]])
+            .collect();
+        Self::from_dots(raw, width, height, margin_px, pattern)
+    }
+
+    /// A background of the given dot centres `(u, v)` px (dots outside the image plus margin
+    /// are dropped); the pattern's density is ignored.
+    pub fn from_dots(
+        dots: Vec<[f64; 2]>,
+        width: usize,
+        height: usize,
+        margin_px: f64,
+        pattern: &DotPattern,
+    ) -> Self {
         let sigma_px = (pattern.dot_sigma_px.powi(2) + pattern.blur_px.powi(2)).sqrt().max(0.2);
-        // Beyond 5σ (+ half a pixel) a dot adds less than 4e-6 of its peak.
         let reach_px = 5.0 * sigma_px + 0.5;
         let origin = [-margin_px - 0.5, -margin_px - 0.5];
         let span = [width as f64 + 2.0 * margin_px, height as f64 + 2.0 * margin_px];
         let cell_px = reach_px.max(2.0);
         let cells_u = (span[0] / cell_px).ceil() as usize + 1;
         let cells_v = (span[1] / cell_px).ceil() as usize + 1;
-        let mut rng = Rng::new(seed);
-        let count = (pattern.density_per_px2 * span[0] * span[1]).round() as usize;
-        let raw: Vec<[f64; 2]> = (0..count)
-            .map(|_| [origin[0] + rng.uniform() * span[0], origin[1] + rng.uniform() * span[1]])
+        // Beyond 5σ (+ half a pixel) a dot adds less than 4e-6 of its peak.
+        let raw: Vec<[f64; 2]> = dots
+            .into_iter()
+            .filter(|d| {
+                d[0] >= origin[0]
+                    && d[1] >= origin[1]
+                    && d[0] < origin[0] + span[0]
+                    && d[1] < origin[1] + span[1]
+            })
             .collect();
         // Bucket the dots by cell (counting sort) for constant-time neighbourhood look-ups.
         let cell_of = |d: &[f64; 2]| {
