@@ -62,7 +62,7 @@ fn displacement_matches_closed_form_of_gaussian_phantoms() {
         let k_over_pitch = cam.lever_mm() / cam.pixel_pitch_mm();
         let s = cam.object_pixel_mm();
         let (uc, vc) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
-        let theta = (angle as f64).to_radians();
+        let theta = angle.to_radians();
         // An off-axis round jet (no Z dependence) and a 3D blob round in XY.
         let (a_jet, sig_jet, cj) = (0.6, 6.0, [3.0, -4.0]);
         let jet = gaussian_jet(a_jet, sig_jet / HALF_SIGMA, cj, 0.0);
