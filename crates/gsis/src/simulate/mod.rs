@@ -1,7 +1,23 @@
-//! Ray-traced forward model: phantoms of Δρ, BOS images with known truth, built-in scenes (Sect. 2.8 of the paper).
+//! Ray-traced forward model (Sect. 2.8 of the paper, DATASET.md sections 1–6): phantoms of Δρ,
+//! BOS images rendered through them with known truth, calibration images with an injected
+//! misalignment, built-in and user scenes.
+//!
+//! Flow: a [`Scene`] (built-in via [`builtin_scene`] or a file via [`Scene::load`]) →
+//! [`simulate`] traces every camera ([`raytrace`]), renders its images ([`render`]) and the
+//! expected figures ([`truth`]) → a [`Simulation`] that the CLI writes as a dataset.
 
 pub mod background;
+pub mod builtin;
+pub mod dataset;
 pub mod phantom;
 pub mod raytrace;
+pub mod render;
 pub mod rng;
+pub mod scene;
 pub mod special;
+pub mod truth;
+
+pub use builtin::{builtin_scene, BUILTIN_SCENES};
+pub use dataset::{simulate, Simulation};
+pub use phantom::{Blob, Jet, Phantom, Profile};
+pub use scene::{Misalignment, Scene};

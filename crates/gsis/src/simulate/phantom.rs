@@ -20,7 +20,8 @@ pub enum Profile {
     Gaussian,
 }
 
-/// A round jet along +Z: `Δρ = A(Z)·P(r/R(Z))·N(Z)`, with radius `R(Z) = R0 + spread·(Z − Z_ref)`,
+/// A round jet along +Z: `Δρ = A(Z)·P(r/R(Z))·N(Z)`, with radius `R(Z) = R0 + spread·(Z − Z_ref)`
+/// downstream of `Z_ref` (and `R0` upstream of it),
 /// amplitude `A(Z) = A0·(R0/R(Z))^decay_exponent` (a far-field round jet has exponent 1:
 /// centre-line excess ∝ 1/Z while its width grows ∝ Z), centre drifting by `drift` per mm of Z,
 /// and an optional nozzle exit where `N` rises from 0 to 1 over `nozzle_edge_mm`.
@@ -241,7 +242,11 @@ impl Phantom {
 
 impl Jet {
     fn radius_at(&self, z: f64) -> (f64, f64) {
-        // Upstream of z_ref a spreading jet would shrink to nothing: hold a floor there.
+        // Upstream of z_ref the jet keeps its exit radius and amplitude (the potential core
+        // next to the nozzle); a contracting jet (spread < 0) keeps a floor of R0/10.
+        if z <= self.z_ref_mm {
+            return (self.radius_mm, 0.0);
+        }
         let r = self.radius_mm + self.spread * (z - self.z_ref_mm);
         let floor = 0.1 * self.radius_mm;
         if r > floor {
@@ -411,7 +416,7 @@ mod tests {
         let h = 1e-4;
         for c in jets() {
             for p in
-                [[2.0, -1.0, -5.0], [6.5, 1.0, 3.0], [-3.0, 4.0, 10.0], [1.0, -2.0, -11.0], [0.3, 5.9, 0.0]]
+                [[2.0, -1.0, -5.0], [6.5, 1.0, 3.0], [-3.0, 4.0, 10.0], [1.0, -2.0, -11.0], [0.3, 5.9, 0.7]]
             {
                 let (_, g) = c.value_gradient(p);
                 for k in 0..3 {

@@ -1,0 +1,165 @@
+//! One camera's synthetic images and per-pixel truth: the flow image as the background seen
+//! through the traced rays, `I_flow(p) = I_ref(p − w_ray(p))` (DATASET.md section 2), stored in
+//! the camera's raw (misaligned) frame, a calibration image of the marker pipe (section 5), and
+//! ρ*, `w_ray` and `w` in the aligned frame.
+
+use ndarray::{Array2, Array3};
+use rayon::prelude::*;
+
+use super::background::{to_counts, DotBackground};
+use super::raytrace::{solve_w, trace, w_ray, CameraView};
+use super::scene::Scene;
+use crate::geometry::MarkerColor;
+
+/// Everything simulated for one camera.
+#[derive(Debug, Clone)]
+pub struct CameraRender {
+    /// The camera's name (its folder).
+    pub name: String,
+    /// Reference image, stored counts `(H, W)`, raw frame.
+    pub reference: Array2<f32>,
+    /// Flow frames, stored counts, raw frame (same plume, fresh noise each).
+    pub frames: Vec<Array2<f32>>,
+    /// Calibration image `(H, W, 3)` 8-bit RGB, raw frame, when the rig has `[alignment]`.
+    pub calibration_rgb: Option<Vec<u8>>,
+    /// ρ* at aligned pixels, kg/m².
+    pub line_integral_kg_m2: Array2<f32>,
+    /// `w_ray` at aligned pixels, px, `(H, W, 2)`.
+    pub w_ray_px: Array3<f32>,
+    /// Measured displacement `w` at aligned reference pixels, px, `(H, W, 2)`.
+    pub w_px: Array3<f32>,
+    /// Marker centres in the raw image, px (in order of increasing aligned u).
+    pub markers_raw_px: Vec<[f64; 2]>,
+    /// Marker centres in the aligned frame, px.
+    pub markers_aligned_px: Vec<[f64; 2]>,
+}
+
+/// Seeds of the images of camera `k`: one pattern per camera, one noise stream per image.
+fn seed(scene_seed: u64, k: usize, image: u64) -> u64 {
+    scene_seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ ((k as u64 + 1) << 40)
+        ^ image.wrapping_mul(0xD1B5_4A32_D192_ED03)
+}
+
+/// Renders camera `k` of `scene`.
+pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
+    let cam = &scene.rig.cameras[k];
+    let (w, h) = (scene.width_px, scene.height_px);
+    let (n0, g) = scene.optics();
+    let view = CameraView::new(cam, w, h, n0, g);
+    let mis = scene.misalignment[k];
+    let c = view.centre_px;
+    let phantoms = &scene.phantoms;
+
+    // Truth in the aligned frame at integer pixels.
+    let mut rho = Array2::<f32>::zeros((h, w));
+    let mut wr = Array3::<f32>::zeros((h, w, 2));
+    let mut wm = Array3::<f32>::zeros((h, w, 2));
+    rho.as_slice_mut()
+        .expect("contiguous")
+        .par_chunks_mut(w)
+        .zip(wr.as_slice_mut().expect("contiguous").par_chunks_mut(2 * w))
+        .zip(wm.as_slice_mut().expect("contiguous").par_chunks_mut(2 * w))
+        .enumerate()
+        .for_each(|(v, ((rho_row, wr_row), wm_row))| {
+            for u in 0..w {
+                let (uf, vf) = (u as f64, v as f64);
+                if !super::raytrace::meets_support(&view, phantoms, uf, vf) {
+                    continue;
+                }
+                let r = trace(&view, phantoms, uf, vf);
+                rho_row[u] = r.line_integral_kg_m2 as f32;
+                wr_row[2 * u] = r.w_ray_px[0] as f32;
+                wr_row[2 * u + 1] = r.w_ray_px[1] as f32;
+                let m = solve_w(&view, phantoms, [uf, vf]);
+                wm_row[2 * u] = m[0] as f32;
+                wm_row[2 * u + 1] = m[1] as f32;
+            }
+        });
+
+    // Images in the raw frame: raw pixel x sees the aligned ray at q(x); the texture, fixed in
+    // raw coordinates, moves by w_raw(x) = R(−a)·w_ray_al(q(x))/scale.
+    let bg = DotBackground::new(w, h, 8.0, &scene.pattern, seed(scene.seed, k, 0));
+    let reference_i = bg.render(w, h, |_, _| [0.0, 0.0]);
+    let flow_i = bg.render(w, h, |u, v| {
+        let q = mis.raw_to_aligned([u as f64, v as f64], c);
+        mis.w_to_raw(w_ray(&view, phantoms, q[0], q[1]))
+    });
+    let reference = to_counts(&reference_i, &scene.pattern, seed(scene.seed, k, 1));
+    let frames = (0..scene.frames)
+        .map(|f| to_counts(&flow_i, &scene.pattern, seed(scene.seed, k, 2 + f as u64)))
+        .collect();
+
+    // Markers on the axis row, i − (m−1)/2 spacings from u_c (section 5), drawn where the
+    // misaligned camera sees them.
+    let (mut markers_raw_px, mut markers_aligned_px) = (Vec::new(), Vec::new());
+    let calibration_rgb = scene.rig.alignment.map(|al| {
+        let spacing_px = al.marker_spacing_mm / view.s_mm;
+        for i in 0..al.markers {
+            let q = [c[0] + (i as f64 - (al.markers as f64 - 1.0) / 2.0) * spacing_px, c[1]];
+            markers_aligned_px.push(q);
+            markers_raw_px.push(mis.aligned_to_raw(q, c));
+        }
+        let radius_px = 0.5 * scene.marker_diameter_mm / view.s_mm / mis.scale;
+        let grey = to_counts(&reference_i, &scene.pattern, seed(scene.seed, k, 1_000_000));
+        let colour: [f64; 3] = match al.marker_color {
+            MarkerColor::Green => [0.12, 0.72, 0.18],
+            MarkerColor::Dark => [0.02, 0.02, 0.02],
+            MarkerColor::Bright => [0.97, 0.97, 0.97],
+        };
+        calibration(&grey, scene.pattern.full_scale(), &markers_raw_px, radius_px, colour)
+    });
+
+    CameraRender {
+        name: cam.name.clone(),
+        reference,
+        frames,
+        calibration_rgb,
+        line_integral_kg_m2: rho,
+        w_ray_px: wr,
+        w_px: wm,
+        markers_raw_px,
+        markers_aligned_px,
+    }
+}
+
+/// Composites anti-aliased marker discs (coverage by 8×8 supersampling) over the grey
+/// texture and returns 8-bit RGB.
+fn calibration(
+    grey: &Array2<f32>,
+    full: f64,
+    centres: &[[f64; 2]],
+    radius_px: f64,
+    colour: [f64; 3],
+) -> Vec<u8> {
+    let (h, w) = grey.dim();
+    let mut rgb = vec![0u8; h * w * 3];
+    rgb.par_chunks_mut(3 * w).enumerate().for_each(|(v, row)| {
+        for u in 0..w {
+            let g = grey[[v, u]] as f64 / full;
+            let mut cover = 0.0;
+            for m in centres {
+                let (du, dv) = (u as f64 - m[0], v as f64 - m[1]);
+                if du.abs() > radius_px + 1.0 || dv.abs() > radius_px + 1.0 {
+                    continue;
+                }
+                let mut n = 0;
+                for a in 0..8 {
+                    for b in 0..8 {
+                        let (x, y) = (du + (a as f64 + 0.5) / 8.0 - 0.5, dv + (b as f64 + 0.5) / 8.0 - 0.5);
+                        if x * x + y * y <= radius_px * radius_px {
+                            n += 1;
+                        }
+                    }
+                }
+                cover += n as f64 / 64.0;
+            }
+            let cover = cover.min(1.0);
+            for ch in 0..3 {
+                let x = (1.0 - cover) * g + cover * colour[ch];
+                row[3 * u + ch] = (255.0 * x).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    });
+    rgb
+}
