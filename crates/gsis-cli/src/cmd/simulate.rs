@@ -1,10 +1,185 @@
-//! `gsis simulate` (not built yet).
+//! `gsis simulate SCENE --out DATASET`: writes a synthetic dataset (DATASET.md section 3:
+//! rig.toml, images, calibration, `truth/`) of a built-in scene or a scene file.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use gsis::io::{image, npy, StagedDir};
+use gsis::simulate::{builtin_scene, simulate, Scene, Simulation};
 
 /// Arguments of `gsis simulate`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// A built-in scene (lab-pipe, lab-co2-50, lab-co2-70, lab-co2-100, hot-air, lab-blobs,
+    /// road-car) or the path of a scene TOML file (see data/scenes/README.md).
+    pub scene: String,
+    /// The dataset folder to create (must not exist, or be empty, unless --force).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of the dot pattern and the sensor noise (default: the scene's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Number of flow frames (same plume, fresh noise each; default: the scene's, 1 for built-ins).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Sensor noise, rms as a fraction of full scale (built-ins: 0.002).
+    #[arg(long)]
+    pub noise: Option<f64>,
+    /// Bits per stored pixel, 8 or 16 (built-ins: 16).
+    #[arg(long)]
+    pub bits: Option<u32>,
+    /// Store aligned images (no injected camera misalignment); calibration images still show
+    /// the markers.
+    #[arg(long)]
+    pub no_misalignment: bool,
+    /// Replace DATASET if it exists.
+    #[arg(long)]
+    pub force: bool,
+}
 
-/// Not built yet: fails with a message saying so.
-pub fn run(_a: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`gsis simulate` is not implemented yet")
+/// The scene named by `arg` with the command-line overrides applied.
+pub fn load_scene(a: &Args) -> anyhow::Result<Scene> {
+    let path = Path::new(&a.scene);
+    let mut scene = if path.is_file() {
+        let (scene, warnings) = Scene::load(path)?;
+        for w in warnings {
+            eprintln!("gsis: warning: {w}");
+        }
+        scene
+    } else {
+        builtin_scene(&a.scene)?
+    };
+    if let Some(s) = a.seed {
+        scene.seed = s;
+    }
+    if let Some(f) = a.frames {
+        anyhow::ensure!((1..=10_000).contains(&f), "--frames {f} is out of 1..10000");
+        scene.frames = f;
+    }
+    if let Some(b) = a.bits {
+        anyhow::ensure!(b == 8 || b == 16, "--bits {b}: only 8 or 16");
+        // Keep the noise the same fraction of full scale.
+        let frac = scene.pattern.noise_rms_counts / scene.pattern.full_scale();
+        scene.pattern.bits = b;
+        scene.pattern.noise_rms_counts = frac * scene.pattern.full_scale();
+    }
+    if let Some(n) = a.noise {
+        anyhow::ensure!((0.0..0.5).contains(&n), "--noise {n} must be a fraction of full scale in 0..0.5");
+        scene.pattern.noise_rms_counts = n * scene.pattern.full_scale();
+    }
+    if a.no_misalignment {
+        scene = scene.without_misalignment();
+    }
+    Ok(scene)
+}
+
+/// Writes `sim` of `scene` into the staged folder and commits it to its target name; on any
+/// failure the staged folder is removed and nothing is left behind.
+pub fn write_dataset(
+    scene: &Scene,
+    sim: &Simulation,
+    staged: StagedDir,
+    out: &Path,
+) -> anyhow::Result<PathBuf> {
+    let root = staged.path().to_path_buf();
+    let mkdir =
+        |p: &Path| std::fs::create_dir_all(p).with_context(|| format!("{}: cannot create", p.display()));
+    std::fs::write(root.join("rig.toml"), &sim.rig_toml)
+        .with_context(|| format!("{}: cannot write", out.display()))?;
+    let truth = root.join("truth");
+    mkdir(&truth)?;
+    if scene.rig.alignment.is_some() {
+        mkdir(&root.join("calibration"))?;
+    }
+    for cam in &sim.cameras {
+        let dir = root.join(&cam.name);
+        mkdir(&dir)?;
+        image::write_png16(&dir.join("reference.png"), &cam.reference)?;
+        for (name, img) in sim.frame_names.iter().zip(&cam.frames) {
+            image::write_png16(&dir.join(format!("{name}.png")), img)?;
+        }
+        if let Some(rgb) = &cam.calibration_rgb {
+            image::write_png_rgb8(
+                &root.join("calibration").join(format!("{}.png", cam.name)),
+                scene.width_px,
+                scene.height_px,
+                rgb.clone(),
+            )?;
+        }
+    }
+    for name in &sim.frame_names {
+        let fdir = truth.join(name);
+        npy::write_npy(&fdir.join("delta_density.npy"), &sim.delta_density)?;
+        for cam in &sim.cameras {
+            let cdir = fdir.join(&cam.name);
+            npy::write_npy(&cdir.join("line_integral.npy"), &cam.line_integral_kg_m2)?;
+            npy::write_npy(&cdir.join("displacement.npy"), &cam.w_px)?;
+            npy::write_npy(&cdir.join("displacement_ray.npy"), &cam.w_ray_px)?;
+        }
+    }
+    std::fs::write(truth.join("truth.json"), serde_json::to_string_pretty(&sim.truth)?)?;
+    std::fs::write(truth.join("grid.json"), serde_json::to_string_pretty(&sim.grid_json)?)?;
+    std::fs::write(truth.join("scene.toml"), scene.to_toml()?)?;
+    // The rig must read back exactly as the tool will read it.
+    let loaded = gsis::io::rig::load_rig(&root.join("rig.toml"))?;
+    anyhow::ensure!(loaded.warnings.is_empty(), "rig.toml written with warnings: {:?}", loaded.warnings);
+    Ok(staged.commit()?)
+}
+
+/// Simulates the scene and writes the dataset; prints what it made.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let scene = load_scene(&a)?;
+    // Check the target before the work: an unusable --out fails at once.
+    let staged = StagedDir::new(&a.out, a.force)?;
+    let sim = simulate(&scene)?;
+    let out = write_dataset(&scene, &sim, staged, &a.out)?;
+    print_report(&scene, &sim, &out, t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// One line per camera and the expected plume figures.
+pub fn print_report(scene: &Scene, sim: &Simulation, out: &Path, seconds: f64) {
+    let t = &sim.truth;
+    println!(
+        "wrote {} ({}: {} cameras, {} frame(s), {}x{} px) in {:.1} s",
+        out.display(),
+        scene.name,
+        sim.cameras.len(),
+        sim.frame_names.len(),
+        scene.width_px,
+        scene.height_px,
+        seconds
+    );
+    for c in t["cameras"].as_array().into_iter().flatten() {
+        println!(
+            "  {}: {:>5.1} deg  s {:.4} mm  K {:.3} mm  max |w| {:.3} px  max rho* {:.3e} kg/m2  misalignment {:+.2} deg x{:.4} {:?} px",
+            c["name"].as_str().unwrap_or(""),
+            c["angle_deg"].as_f64().unwrap_or(0.0),
+            c["s_mm"].as_f64().unwrap_or(0.0),
+            c["K_mm"].as_f64().unwrap_or(0.0),
+            c["max_abs_w_px"].as_f64().unwrap_or(0.0),
+            c["max_line_integral_kg_m2"].as_f64().unwrap_or(0.0),
+            c["alignment"]["rotation_deg"].as_f64().unwrap_or(0.0),
+            c["alignment"]["scale"].as_f64().unwrap_or(1.0),
+            c["alignment"]["shift_px"].as_array().map(|v| v.iter().filter_map(|x| x.as_f64()).collect::<Vec<_>>()),
+        );
+    }
+    println!(
+        "  truth: peak delta rho {:.4} kg/m3 (rho {:.4}), diameter {:.2} mm at Z = {} mm",
+        t["peak_delta_density_kg_m3"].as_f64().unwrap_or(f64::NAN),
+        t["peak_density_kg_m3"].as_f64().unwrap_or(f64::NAN),
+        t["diameter_mm"].as_f64().unwrap_or(f64::NAN),
+        t["reference_z_mm"]
+    );
+    for b in t["beams"].as_array().into_iter().flatten() {
+        println!(
+            "  beam {}: path {:.2} mm, column {:.4e} kg/m2, equivalent path {:.2} mm",
+            b["name"].as_str().unwrap_or(""),
+            b["path_length_mm"].as_f64().unwrap_or(0.0),
+            b["column_density_kg_m2"].as_f64().unwrap_or(0.0),
+            b["equivalent_path_length_mm"].as_f64().unwrap_or(0.0)
+        );
+    }
 }

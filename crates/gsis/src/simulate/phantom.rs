@@ -128,8 +128,8 @@ pub struct Support {
 
 /// Half-height radius to Gaussian σ.
 const HALF_MAX_TO_SIGMA: f64 = 0.849_321_800_288_019_1; // 1/√(2 ln 2)
-/// Top-hat reach: erfc(6) ≈ 2e-17.
-const TOPHAT_REACH: f64 = 6.0;
+/// Top-hat reach: erfc(5) ≈ 1.5e-12.
+const TOPHAT_REACH: f64 = 5.0;
 /// Gaussian reach: exp(−7²/2) ≈ 2e-11.
 const GAUSS_REACH: f64 = 7.0;
 
@@ -275,7 +275,11 @@ impl Jet {
     fn value_gradient(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
         let z = p[2];
         let (r_z, dr_dz) = self.radius_at(z);
-        let amp = self.delta_density_kg_m3 * (self.radius_mm / r_z).powf(self.decay_exponent);
+        let amp = if r_z == self.radius_mm {
+            self.delta_density_kg_m3
+        } else {
+            self.delta_density_kg_m3 * (self.radius_mm / r_z).powf(self.decay_exponent)
+        };
         let damp_dz = -self.decay_exponent * amp * dr_dz / r_z;
         let c = self.centre_at(z);
         let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
@@ -318,11 +322,13 @@ impl Jet {
             Profile::Tophat => (
                 r_z + TOPHAT_REACH * self.edge_mm,
                 (r_z - TOPHAT_REACH * self.edge_mm).max(0.0),
-                self.edge_mm,
+                // 8-point Gauss–Legendre over 1.5 edge widths integrates the edge's
+                // exp(−s²) to ~1e-9 relative.
+                1.5 * self.edge_mm,
             ),
             Profile::Gaussian => {
                 let sig = r_z * HALF_MAX_TO_SIGMA;
-                (GAUSS_REACH * sig, 0.0, 0.5 * sig)
+                (GAUSS_REACH * sig, 0.0, sig)
             }
         };
         // Near the nozzle exit the jet also varies along Z, but rays run at fixed Z, so the
@@ -354,7 +360,7 @@ impl Blob {
             centre_mm: [self.centre_mm[0], self.centre_mm[1]],
             radius_mm: GAUSS_REACH * s1.max(s2),
             flat_radius_mm: 0.0,
-            feature_mm: 0.5 * s1.min(s2),
+            feature_mm: s1.min(s2),
         })
     }
 }

@@ -141,25 +141,35 @@ pub fn w_ray(view: &CameraView, phantoms: &[Phantom], u: f64, v: f64) -> [f64; 2
 /// (section 2), by Newton's method with a finite-difference Jacobian, to 1e-7 px. Plain
 /// fixed-point iteration contracts only by |∂w_ray/∂p|, which reaches 0.9 at a pipe's edge.
 pub fn solve_w(view: &CameraView, phantoms: &[Phantom], q: [f64; 2]) -> [f64; 2] {
+    solve_w_from(view, phantoms, q, w_ray(view, phantoms, q[0], q[1]))
+}
+
+/// [`solve_w`] given `w_ray(q)` already traced (the first guess).
+pub fn solve_w_from(view: &CameraView, phantoms: &[Phantom], q: [f64; 2], w_ray_q: [f64; 2]) -> [f64; 2] {
     let f = |w: [f64; 2]| w_ray(view, phantoms, q[0] + w[0], q[1] + w[1]);
-    let mut w = f([0.0, 0.0]);
+    let mut w = w_ray_q;
     if w == [0.0, 0.0] && !meets_support(view, phantoms, q[0], q[1]) {
         return w;
     }
     const H: f64 = 1e-3;
-    for _ in 0..30 {
+    // Newton's Jacobian J = I − ∂w_ray/∂p, refreshed while the step is large; near the root
+    // the frozen J still converges within a few steps and saves two traces per step.
+    let mut j = [[1.0, 0.0], [0.0, 1.0]];
+    for it in 0..40 {
         let r0 = f(w);
         let res = [w[0] - r0[0], w[1] - r0[1]];
-        if res[0].abs().max(res[1].abs()) < 1e-7 {
+        let size = res[0].abs().max(res[1].abs());
+        if size < 1e-7 {
             break;
         }
-        let ru = f([w[0] + H, w[1]]);
-        let rv = f([w[0], w[1] + H]);
-        // J = I − ∂w_ray/∂p.
-        let j = [
-            [1.0 - (ru[0] - r0[0]) / H, -(rv[0] - r0[0]) / H],
-            [-(ru[1] - r0[1]) / H, 1.0 - (rv[1] - r0[1]) / H],
-        ];
+        if it == 0 || size > 1e-3 {
+            let ru = f([w[0] + H, w[1]]);
+            let rv = f([w[0], w[1] + H]);
+            j = [
+                [1.0 - (ru[0] - r0[0]) / H, -(rv[0] - r0[0]) / H],
+                [-(ru[1] - r0[1]) / H, 1.0 - (rv[1] - r0[1]) / H],
+            ];
+        }
         let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
         if !(det.abs() > 1e-6) {
             // A caustic: the flow image folds here; keep the fixed-point value.

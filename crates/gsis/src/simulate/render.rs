@@ -7,7 +7,7 @@ use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 
 use super::background::{to_counts, DotBackground};
-use super::raytrace::{solve_w, trace, w_ray, CameraView};
+use super::raytrace::{solve_w_from, trace, w_ray, CameraView};
 use super::scene::Scene;
 use crate::geometry::MarkerColor;
 
@@ -71,7 +71,7 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
                 rho_row[u] = r.line_integral_kg_m2 as f32;
                 wr_row[2 * u] = r.w_ray_px[0] as f32;
                 wr_row[2 * u + 1] = r.w_ray_px[1] as f32;
-                let m = solve_w(&view, phantoms, [uf, vf]);
+                let m = solve_w_from(&view, phantoms, [uf, vf], r.w_ray_px);
                 wm_row[2 * u] = m[0] as f32;
                 wm_row[2 * u + 1] = m[1] as f32;
             }
