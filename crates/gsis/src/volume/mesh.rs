@@ -121,19 +121,21 @@ pub fn iso_surface(volume: ArrayView3<f32>, grid: &Grid, level: f64) -> Result<M
     let sgn = if level < 0.0 { -1.0 } else { 1.0 };
     // Padded lattice: index i' = i + 1, with a layer of zeros around the volume.
     let (ez, ey, ex) = (nz + 2, ny + 2, nx + 2);
-    let g = |z: usize, y: usize, x: usize| -> f64 {
-        let v = if z == 0 || y == 0 || x == 0 || z > nz || y > ny || x > nx {
-            0.0
-        } else {
-            let v = volume[[z - 1, y - 1, x - 1]];
-            if v.is_finite() {
-                v as f64
-            } else {
-                0.0
+    // The signed distance to the level, `> 0` inside, on the padded lattice, computed once.
+    let mut padded = vec![(-sgn * level) as f32; ez * ey * ex];
+    padded.par_chunks_mut(ey * ex).enumerate().for_each(|(z, plane)| {
+        if z == 0 || z > nz {
+            return;
+        }
+        for y in 1..=ny {
+            for x in 1..=nx {
+                let v = volume[[z - 1, y - 1, x - 1]];
+                let v = if v.is_finite() { v as f64 } else { 0.0 };
+                plane[y * ex + x] = (sgn * (v - level)) as f32;
             }
-        };
-        sgn * (v - level)
-    };
+        }
+    });
+    let g = |z: usize, y: usize, x: usize| -> f64 { padded[(z * ey + y) * ex + x] as f64 };
     let h = grid.voxel_mm;
     let dz = if grid.dz_mm > 0.0 { grid.dz_mm } else { h };
     let world = |z: f64, y: f64, x: f64| -> [f64; 3] {

@@ -33,6 +33,7 @@ fn check_sphere(g: &Grid, c: [f64; 3], r0: f64, amp: f64) {
     let vol = 4.0 / 3.0 * std::f64::consts::PI * r0.powi(3);
     let area = 4.0 * std::f64::consts::PI * r0 * r0;
     let (mv, ma) = (m.enclosed_volume_mm3(), m.area_mm2());
+    eprintln!("sphere R {r0}: volume {mv:.2} vs {vol:.2} mm³, area {ma:.2} vs {area:.2} mm²");
     assert!((mv - vol).abs() / vol < 0.01, "volume {mv} vs {vol}");
     assert!((ma - area).abs() / area < 0.01, "area {ma} vs {area}");
     assert_closed(&m);
