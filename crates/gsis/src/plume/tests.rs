@@ -208,3 +208,21 @@ fn reproduces_the_independent_truth() {
         assert!(s.centre_mm[0].abs() < 0.01 && s.centre_mm[1].abs() < 0.01);
     }
 }
+
+#[test]
+fn a_line_gives_the_same_figures_from_either_end() {
+    let g = grid(80, 0.5, -5.0, 1.0, 11);
+    let v = cylinder(&g, 2.0, -1.0, 3.0, 9.0, 0.45);
+    let d = [0.8, 0.5, 0.2];
+    let p = [-1.0, 0.5, 0.0];
+    let fwd = beam([p[0] - 100.0 * d[0], p[1] - 100.0 * d[1], p[2] - 100.0 * d[2]], d);
+    let back = beam([p[0] + 100.0 * d[0], p[1] + 100.0 * d[1], p[2] + 100.0 * d[2]], d.map(|x| -x));
+    let f = frame_figures(v.view(), &g, &[fwd, back], 0.5, 1.0).unwrap();
+    let (a, b) = (&f.beams[0], &f.beams[1]);
+    assert!(a.path_length_mm > 10.0);
+    assert!((a.path_length_mm - b.path_length_mm).abs() < 1e-3, "{} {}", a.path_length_mm, b.path_length_mm);
+    assert!(rel(a.column_density_kg_m2, b.column_density_kg_m2) < 1e-4);
+    // The first entry of one is the last exit of the other.
+    let (e, x) = (a.entry_mm.unwrap(), b.exit_mm.unwrap());
+    assert!((0..3).all(|k| (e[k] - x[k]).abs() < 1e-3), "{e:?} {x:?}");
+}
