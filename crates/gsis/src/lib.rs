@@ -28,6 +28,7 @@ pub mod flow;
 pub mod geometry;
 pub mod io;
 pub mod physics;
+pub mod pipeline;
 pub mod plume;
 pub mod poisson;
 pub mod simulate;
