@@ -3,6 +3,7 @@
 pub mod demo;
 pub mod flow;
 pub mod gas;
+pub mod progress;
 pub mod run;
 pub mod simulate;
 pub mod tomo;

@@ -1,10 +1,126 @@
-//! `gsis run` (not built yet).
+//! `gsis run DATASET [--out OUT]`: the whole pipeline (DATASET.md sections 6 and 7).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use gsis::io::dataset::open_dataset;
+use gsis::io::StagedDir;
+use gsis::pipeline::{self, RunOptions, Summary};
+
+use super::progress::Reporter;
 
 /// Arguments of `gsis run`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The dataset folder (rig.toml, one folder per camera, optional calibration/).
+    dataset: PathBuf,
+    /// Output folder (default DATASET/gsis-out). Written under a temporary name and renamed
+    /// when whole; an earlier gsis output there is replaced, any other non-empty folder refused.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Displacement method: farneback | dic (default: rig.toml [processing], else farneback).
+    #[arg(long)]
+    flow_method: Option<String>,
+    /// Reconstruction: tv | sart | paper | fbp | abel (default: abel for 1-2 cameras, tv otherwise).
+    #[arg(long)]
+    tomo_method: Option<String>,
+    /// Plume mask level as a fraction of each slice's peak |Δρ| (default 0.5).
+    #[arg(long)]
+    threshold: Option<f64>,
+    /// Bin the displacement by this factor before the Poisson solve (default 1).
+    #[arg(long)]
+    binning: Option<usize>,
+    /// Skip the PNG pictures, iso-surface and index.html.
+    #[arg(long)]
+    no_pictures: bool,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    quiet: bool,
+}
 
-/// Not built yet: fails with a message saying so.
-pub fn run(_a: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`gsis run` is not implemented yet")
+/// True when `dir` holds what an earlier `gsis run` wrote (so replacing it loses nothing else).
+pub fn is_previous_output(dir: &Path) -> bool {
+    dir.join("summary.json").is_file()
+}
+
+/// Runs the pipeline and prints a one-screen report.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let reporter = Reporter::new(a.quiet);
+    let summary = execute(&a.dataset, a.out.as_deref(), &a, &reporter)?;
+    if !a.quiet {
+        print_summary(&summary);
+    }
+    Ok(())
+}
+
+/// Opens the dataset, merges the options and runs into a staged OUT.
+pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter) -> anyhow::Result<Summary> {
+    let ds = open_dataset(dataset)?;
+    let mut opts = RunOptions::from_processing(ds.rig.rig.processing.as_ref(), &dataset.join("rig.toml"))?;
+    if let Some(m) = &a.flow_method {
+        opts.flow_method = Some(m.clone());
+    }
+    if let Some(m) = &a.tomo_method {
+        opts.tomo_method = Some(m.clone());
+    }
+    if let Some(t) = a.threshold {
+        opts.threshold = t;
+    }
+    if let Some(b) = a.binning {
+        opts.binning = b;
+    }
+    if a.no_pictures {
+        opts.pictures = false;
+    }
+    opts.validate().map_err(|(k, why)| anyhow::anyhow!("--{}: {why}", k.replace('_', "-")))?;
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| dataset.join("gsis-out"));
+    let staged = StagedDir::new(&out, is_previous_output(&out))?;
+    reporter.info(&format!(
+        "gsis run: {} cameras, {} frame(s) -> {}",
+        ds.cameras.len(),
+        ds.frames.len(),
+        out.display()
+    ));
+    let summary = pipeline::run(&ds, staged.path(), &opts, reporter)?;
+    staged.commit().with_context(|| format!("moving the finished output to {}", out.display()))?;
+    Ok(summary)
+}
+
+fn fmt_opt(x: Option<f64>, digits: usize) -> String {
+    x.map(|v| format!("{v:.digits$}")).unwrap_or_else(|| "-".into())
+}
+
+/// The figures of each frame in a short table.
+pub fn print_summary(s: &Summary) {
+    println!(
+        "grid: {} x {} x {} voxels of {:.3} mm; flow {}, tomography {}; {:.2} s in total",
+        s.grid.n,
+        s.grid.n,
+        s.grid.nz,
+        s.grid.voxel_mm,
+        s.methods.get("flow").map(String::as_str).unwrap_or("?"),
+        s.methods.get("tomo").map(String::as_str).unwrap_or("?"),
+        s.timing_s.get("total").copied().unwrap_or(0.0)
+    );
+    for f in &s.frames {
+        let dia: Vec<f64> = f.slices.iter().map(|x| x.diameter_mm).collect();
+        let mean_dia = if dia.is_empty() { None } else { Some(dia.iter().sum::<f64>() / dia.len() as f64) };
+        println!(
+            "{}: peak Δρ {} kg/m³, peak ρ {} kg/m³, {} plume slices, mean diameter {} mm",
+            f.frame,
+            fmt_opt(f.peak_delta_density_kg_m3, 4),
+            fmt_opt(f.peak_density_kg_m3, 4),
+            f.slices.len(),
+            fmt_opt(mean_dia, 2)
+        );
+        for b in &f.beams {
+            println!(
+                "  beam {}: path {:.2} mm, column {:.4e} kg/m², equivalent path {} mm",
+                b.name,
+                b.path_length_mm,
+                b.column_density_kg_m2,
+                fmt_opt(b.equivalent_path_length_mm, 2)
+            );
+        }
+    }
 }
