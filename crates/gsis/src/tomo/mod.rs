@@ -15,6 +15,7 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 
+pub mod abel;
 pub mod fbp;
 pub mod geometry;
 pub mod paper;
@@ -24,6 +25,7 @@ pub mod regularised;
 pub mod sart;
 pub mod sinogram;
 
+pub use abel::{AbelParams, AbelResult};
 pub use fbp::{FbpParams, Filter};
 pub use geometry::Geometry;
 pub use paper::PaperParams;
@@ -43,10 +45,13 @@ pub enum Method {
     Paper,
     /// `fbp`: filtered back projection (meant for many views).
     Fbp,
+    /// `abel`: axisymmetric inversion for one or two cameras (centre found per slice); the
+    /// asymmetry measure comes with [`abel::reconstruct_two_view`].
+    Abel,
 }
 
 /// Names accepted by [`Method::from_str`].
-pub const METHOD_NAMES: &[&str] = &["tv", "sart", "paper", "fbp"];
+pub const METHOD_NAMES: &[&str] = &["tv", "sart", "paper", "fbp", "abel"];
 
 impl FromStr for Method {
     type Err = Error;
@@ -56,6 +61,7 @@ impl FromStr for Method {
             "sart" => Ok(Method::Sart),
             "paper" => Ok(Method::Paper),
             "fbp" => Ok(Method::Fbp),
+            "abel" => Ok(Method::Abel),
             other => Err(Error::param(
                 "method",
                 format!("unknown tomography method {other:?}; known: {}", METHOD_NAMES.join(", ")),
@@ -71,6 +77,7 @@ impl std::fmt::Display for Method {
             Method::Sart => "sart",
             Method::Paper => "paper",
             Method::Fbp => "fbp",
+            Method::Abel => "abel",
         })
     }
 }
@@ -86,6 +93,8 @@ pub struct Params {
     pub paper: PaperParams,
     /// Of [`Method::Fbp`].
     pub fbp: FbpParams,
+    /// Of [`Method::Abel`].
+    pub abel: AbelParams,
 }
 
 fn check_sino(sino: &ArrayView2<f32>, geom: &Geometry) -> Result<()> {
@@ -115,6 +124,7 @@ pub fn reconstruct_with(
         Method::Sart => sart::sart(proj, sino, &params.sart),
         Method::Paper => paper::paper(sino, proj.geometry(), &params.paper),
         Method::Fbp => Ok(fbp::fbp(proj, sino, &params.fbp)),
+        Method::Abel => abel::reconstruct_two_view(sino, proj.geometry(), &params.abel).map(|r| r.slice),
     }
 }
 

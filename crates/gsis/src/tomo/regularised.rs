@@ -15,7 +15,8 @@ use crate::error::{Error, Result};
 /// Parameters of the TV reconstruction.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TvParams {
-    /// Most primal–dual iterations (default 400).
+    /// Most primal–dual iterations (default 60: on the phantoms the error is lowest near 60,
+    /// later iterations flatten smooth plumes toward the TV minimiser).
     pub iterations: usize,
     /// Stop when the relative change of the slice over 10 iterations falls below this
     /// (default 1e-4).
@@ -36,7 +37,7 @@ pub struct TvParams {
 impl Default for TvParams {
     fn default() -> Self {
         TvParams {
-            iterations: 400,
+            iterations: 60,
             tolerance: 1e-4,
             lambda_rel: 0.02,
             hull_rel: 0.01,
