@@ -39,6 +39,187 @@ fn evaluate(n: usize, method: Method, params: &Params) -> Vec<(String, f64, f64)
     rows
 }
 
+fn mean_error_and_pipe_diameter(n: usize, method: Method) -> (f64, f64) {
+    let rows = evaluate(n, method, &Params::default());
+    let mean = rows.iter().map(|r| r.1).sum::<f64>() / rows.len() as f64;
+    let pipe = rows.iter().find(|r| r.0 == "pipe").unwrap().2;
+    (mean, pipe)
+}
+
+#[test]
+fn default_method_meets_error_bound_on_exact_sinograms() {
+    // Issue 5, must-show 2: six views over 40–140°, exact line integrals of a Gaussian jet,
+    // an off-centre 22 mm pipe and two blobs; mean relative L2 ≤ 0.15 and the pipe's
+    // half-maximum diameter within 0.2 mm, at N = 160, 320, 640.
+    for n in [160, 320, 640] {
+        let (mean, pipe) = mean_error_and_pipe_diameter(n, Method::default());
+        assert!(mean <= 0.15, "N={n}: mean relative L2 {mean}");
+        assert!((pipe - 22.0).abs() <= 0.2, "N={n}: pipe half-max diameter {pipe}");
+    }
+}
+
+#[test]
+fn paper_mode_reproduces_its_large_error() {
+    // The paper's scheme (180 interpolated angles, one SART sweep, Gaussian filter) is far
+    // worse on the same data: the issue measured 0.38–0.41.
+    let (mean, _) = mean_error_and_pipe_diameter(160, Method::Paper);
+    assert!((0.25..0.5).contains(&mean), "paper mean relative L2 {mean}");
+}
+
+#[test]
+fn hot_plume_gets_negative_density() {
+    // A plume lighter than ambient: the sign is read from the data and bounds flip.
+    let g = geometry(160);
+    let ph = Phantom::pipe().scaled(-1.0);
+    let rec = reconstruct(ph.sinogram_kg_m2(&g).view(), &g, Method::Tv, &Params::default()).unwrap();
+    assert!(rec.iter().all(|&v| v <= 0.0));
+    let e = rel_l2(&rec, &ph.sample(&g, 4));
+    assert!(e < 0.15, "{e}");
+    assert!((half_max_diameter_mm(&rec, g.voxel_mm) - 22.0).abs() <= 0.2);
+}
+
+fn many_views(n: usize, views: usize) -> Geometry {
+    let angles = (0..views).map(|i| i as f64 * 180.0 / views as f64).collect();
+    Geometry::new(angles, n, 120.0 / n as f64, n, 120.0 / n as f64, 120.0).unwrap()
+}
+
+#[test]
+fn fbp_and_sart_recover_a_jet_from_many_views() {
+    // With 180 views over 180° both classical methods work (checks their scaling and signs).
+    let g = many_views(96, 180);
+    let ph = Phantom::jet();
+    let sino = ph.sinogram_kg_m2(&g);
+    let truth = ph.sample(&g, 4);
+    let f = reconstruct(sino.view(), &g, Method::Fbp, &Params::default()).unwrap();
+    let ef = rel_l2(&f, &truth);
+    let mut p = Params::default();
+    p.sart.iterations = 3;
+    let s = reconstruct(sino.view(), &g, Method::Sart, &p).unwrap();
+    let es = rel_l2(&s, &truth);
+    assert!(ef < 0.05, "fbp {ef}");
+    assert!(es < 0.05, "sart {es}");
+}
+
+#[test]
+fn sart_beats_nothing_on_six_views_and_respects_bounds() {
+    let g = geometry(96);
+    let ph = Phantom::two_blobs();
+    let mut p = Params::default();
+    p.sart.bounds = Bounds::Range(0.0, 0.4);
+    let x = reconstruct(ph.sinogram_kg_m2(&g).view(), &g, Method::Sart, &p).unwrap();
+    assert!(x.iter().all(|&v| (0.0..=0.4).contains(&v)));
+    assert!(rel_l2(&x, &ph.sample(&g, 4)) < 0.6);
+}
+
+#[test]
+fn batch_equals_single_slices() {
+    let g = geometry(64);
+    let a = Phantom::jet().sinogram_kg_m2(&g);
+    let b = Phantom::pipe().sinogram_kg_m2(&g);
+    let stack = ndarray::stack(Axis(0), &[a.view(), b.view()]).unwrap();
+    let vol = reconstruct_batch(stack.view(), &g, Method::Tv, &Params::default()).unwrap();
+    for (iz, s) in [a, b].iter().enumerate() {
+        let one = reconstruct(s.view(), &g, Method::Tv, &Params::default()).unwrap();
+        assert_eq!(vol.index_axis(Axis(0), iz), one);
+    }
+}
+
+#[test]
+fn bad_input_is_an_error_not_a_panic() {
+    let g = geometry(32);
+    let wrong = Array2::<f32>::zeros((5, 32));
+    assert!(matches!(
+        reconstruct(wrong.view(), &g, Method::Tv, &Params::default()),
+        Err(Error::Shape { .. })
+    ));
+    let mut nan = Array2::<f32>::zeros((6, 32));
+    nan[[2, 3]] = f32::NAN;
+    assert!(reconstruct(nan.view(), &g, Method::Sart, &Params::default()).is_err());
+    assert!("nonsense".parse::<Method>().is_err());
+    for m in METHOD_NAMES {
+        assert_eq!(m.parse::<Method>().unwrap().to_string(), *m);
+    }
+    // An empty (all-zero) sinogram gives an empty slice.
+    let zero = Array2::<f32>::zeros((6, 32));
+    let x = reconstruct(zero.view(), &g, Method::Tv, &Params::default()).unwrap();
+    assert!(x.iter().all(|&v| v == 0.0));
+}
+
+#[test]
+fn sinogram_build_samples_each_camera_at_its_own_scale() {
+    // Two cameras at different distances (s = 0.25 and 0.4 mm) image a plume whose strength
+    // varies along Z; each slice's sinogram must equal the exact line integrals at its Z.
+    use crate::geometry::{Camera, Grid};
+    let cam = |name: &str, angle: f64, s: f64| Camera {
+        name: name.into(),
+        angle_deg: angle,
+        focal_length_mm: 16.0,
+        pixel_pitch_um: 9.82,
+        distance_to_axis_mm: 1000.0,
+        axis_to_background_mm: 800.0,
+        principal_point_px: Some([50.0, 100.0]),
+        object_pixel_mm: Some(s),
+        z_axis_in_image: Default::default(),
+        address: None,
+    };
+    let cams = [cam("a", 40.0, 0.25), cam("b", 120.0, 0.4)];
+    let blob = |z: f64| Phantom {
+        blobs: vec![super::phantom::Blob::Gaussian {
+            x_mm: 3.0,
+            y_mm: -2.0,
+            sigma_mm: 5.0,
+            amp_kg_m3: 0.5 + 0.01 * z,
+        }],
+    };
+    let (h, w) = (201, 101);
+    let images: Vec<Array2<f32>> = cams
+        .iter()
+        .map(|c| {
+            let s = c.object_pixel_mm();
+            Array2::from_shape_fn((h, w), |(v, u)| {
+                let (z, t) = ((u as f64 - 50.0) * s, (v as f64 - 100.0) * s);
+                (1e-3 * blob(z).line_integral(c.angle_deg, t)) as f32
+            })
+        })
+        .collect();
+    let grid = Grid { voxel_mm: 0.3, n: 100, diameter_mm: 30.0, z0_mm: -6.0, dz_mm: 3.0, nz: 5 };
+    let views: Vec<_> = images.iter().map(|a| a.view()).collect();
+    let (stack, dt) = sinogram::build(&views, &cams, &grid, &Default::default()).unwrap();
+    assert_eq!(dt, 0.3);
+    assert_eq!(stack.dim(), (5, 2, 102));
+    let g = sinogram::geometry(&cams, &grid, 102, dt).unwrap();
+    for iz in 0..grid.nz {
+        let want = blob(grid.z_mm(iz)).sinogram_kg_m2(&g);
+        let got = stack.index_axis(Axis(0), iz).to_owned();
+        // Linear interpolation of a σ = 5 mm profile sampled every 0.4 mm: ~0.1 %.
+        let e = rel_l2(&got, &want);
+        assert!(e < 3e-3, "slice {iz}: {e}");
+    }
+    // A slice beyond a camera's columns is an error naming it.
+    let far = Grid { z0_mm: 30.0, ..grid };
+    let err = sinogram::build(&views, &cams, &far, &Default::default()).unwrap_err().to_string();
+    assert!(err.contains("camera"), "{err}");
+}
+
+#[test]
+fn out_of_disc_correction_removes_a_uniform_outside_level() {
+    // The paper's Fig. 7: density 0.05 kg/m³ over the square field outside the disc adds
+    // 0.05·(L_square − L_disc) to every ray; estimated from the bins beyond the disc and
+    // subtracted, the plume's own sinogram remains.
+    let d = 60.0;
+    let angles = vec![40.0, 60.0, 80.0, 100.0, 120.0, 140.0];
+    let g = Geometry::new(angles, 200, 0.4, 150, 0.4, d).unwrap();
+    let ph = Phantom::pipe();
+    let clean = ph.sinogram_kg_m2(&g);
+    let field = 80.0;
+    let mut dirty = clean.clone();
+    sinogram::out_of_disc_correction(dirty.view_mut(), &g, field, -0.05);
+    let level = sinogram::outside_density_kg_m3(dirty.view(), &g, field);
+    assert!((level - 0.05).abs() < 1e-4, "{level}");
+    sinogram::out_of_disc_correction(dirty.view_mut(), &g, field, level);
+    assert!(rel_l2(&dirty, &clean) < 1e-3);
+}
+
 #[test]
 #[ignore]
 fn explore() {
