@@ -9,14 +9,16 @@
 
 use ndarray::{Array2, ArrayView2};
 
+use super::geometry::Geometry;
 use super::projector::{Projector, Support};
 use crate::error::{Error, Result};
 
 /// Parameters of the TV reconstruction.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TvParams {
-    /// Most primal–dual iterations (default 60: on the phantoms the error is lowest near 60,
-    /// later iterations flatten smooth plumes toward the TV minimiser).
+    /// Most primal–dual iterations without the coarse start (default 60: on the phantoms the
+    /// error is lowest near 60, later iterations flatten smooth plumes toward the TV
+    /// minimiser).
     pub iterations: usize,
     /// Stop when the relative change of the slice over 10 iterations falls below this
     /// (default 1e-4).
@@ -32,6 +34,11 @@ pub struct TvParams {
     pub sign: Option<f64>,
     /// Balance of the TV block against the projector in the preconditioner (default 1).
     pub tv_scale: f64,
+    /// Iterations on the half-resolution grid before the full one (default 60; 0 turns the
+    /// coarse start off and the full-resolution budget is then `iterations`).
+    pub coarse_iterations: usize,
+    /// Full-resolution iterations after a coarse start (default 15).
+    pub fine_iterations: usize,
 }
 
 impl Default for TvParams {
@@ -44,6 +51,8 @@ impl Default for TvParams {
             hull_margin_px: 1,
             sign: None,
             tv_scale: 1.0,
+            coarse_iterations: 60,
+            fine_iterations: 15,
         }
     }
 }
@@ -138,6 +147,171 @@ pub fn data_sign(b: ArrayView2<f32>) -> f64 {
     }
 }
 
+/// Solves on the grid of half the resolution: returns the coarse slice and its geometry.
+fn coarse_solve(
+    proj: &Projector,
+    b: ArrayView2<f32>,
+    threshold: f64,
+    p: &TvParams,
+    lambda: f32,
+) -> Result<(Vec<f32>, Geometry)> {
+    let g = proj.geometry();
+    let nc = g.n / 2;
+    let bc = g.bins.div_ceil(2);
+    let gc = Geometry::new(
+        g.angles_deg.clone(),
+        bc,
+        2.0 * g.pixel_mm,
+        nc,
+        g.voxel_mm * g.n as f64 / nc as f64,
+        g.diameter_mm,
+    )?;
+    // Coarse bins average the fine ones with a triangle of ±Δt (weights ¼, ½, ¼).
+    let mut bcoarse = vec![0.0f32; g.views() * bc];
+    let sample = |k: usize, t: f64| -> f64 {
+        let f = t / g.pixel_mm + (g.bins as f64 - 1.0) / 2.0;
+        if f < 0.0 || f > (g.bins - 1) as f64 {
+            return 0.0;
+        }
+        let i = (f as usize).min(g.bins - 2);
+        let a = f - i as f64;
+        (1.0 - a) * b[[k, i]] as f64 + a * b[[k, i + 1]] as f64
+    };
+    for k in 0..g.views() {
+        for j in 0..bc {
+            let t = gc.bin_t_mm(j);
+            let dt = g.pixel_mm;
+            bcoarse[k * bc + j] =
+                (0.25 * sample(k, t - dt) + 0.5 * sample(k, t) + 0.25 * sample(k, t + dt)) as f32;
+        }
+    }
+    let pc = Projector::new(&gc);
+    let bview = ArrayView2::from_shape((g.views(), bc), &bcoarse).expect("shape");
+    let support = visual_hull(&pc, bview, threshold, p.hull_margin_px);
+    let mut x = vec![0.0f32; nc * nc];
+    if !support.is_empty() {
+        pdhg(&pc, &support, &bcoarse, &mut x, p.coarse_iterations, p, lambda);
+    }
+    Ok((x, gc))
+}
+
+/// Bilinear interpolation of the coarse slice onto the fine support.
+fn upsample_into(xc: &[f32], gc: &Geometry, g: &Geometry, support: &Support, x: &mut [f32]) {
+    let (n, nc) = (g.n, gc.n);
+    let half = (nc as f64 - 1.0) / 2.0;
+    let at = |iy: usize, ix: usize| xc[iy * nc + ix] as f64;
+    support.for_each(|q| {
+        let fx = (g.coord_mm(q % n) / gc.voxel_mm + half).clamp(0.0, (nc - 1) as f64);
+        let fy = (g.coord_mm(q / n) / gc.voxel_mm + half).clamp(0.0, (nc - 1) as f64);
+        let (ix, iy) = ((fx as usize).min(nc - 2), (fy as usize).min(nc - 2));
+        let (a, c) = (fx - ix as f64, fy - iy as f64);
+        let v = (1.0 - c) * ((1.0 - a) * at(iy, ix) + a * at(iy, ix + 1))
+            + c * ((1.0 - a) * at(iy + 1, ix) + a * at(iy + 1, ix + 1));
+        x[q] = v as f32;
+    });
+}
+
+/// The preconditioned primal–dual iterations on `support`, from `x` (updated in place):
+/// `b` is the data in kg/m³·mm with the plume positive. Returns the iterations run.
+fn pdhg(
+    proj: &Projector,
+    support: &Support,
+    b: &[f32],
+    x: &mut [f32],
+    iterations: usize,
+    p: &TvParams,
+    lambda: f32,
+) -> usize {
+    let g = proj.geometry();
+    let (n, views, bins) = (g.n, g.views(), g.bins);
+    let m = views * bins;
+    let mut scratch = vec![0.0f64; proj.scratch_len()];
+    // Diagonal preconditioners (Pock & Chambolle 2011, α = 1): row and column sums of |K|.
+    let ones = vec![1.0f32; n * n];
+    let mut row_sum = vec![0.0f32; m];
+    proj.forward(&ones, support, &mut row_sum, &mut scratch);
+    let ones_m = vec![1.0f32; m];
+    let mut col_sum = vec![0.0f32; n * n];
+    proj.adjoint(&ones_m, support, &mut col_sum, &mut scratch);
+    let gamma = p.tv_scale as f32;
+    let sigma_y: Vec<f32> = row_sum.iter().map(|&r| if r > 1e-6 { 1.0 / r } else { 0.0 }).collect();
+    let mut tau = vec![0.0f32; n * n];
+    support.for_each(|q| tau[q] = 1.0 / (col_sum[q] + 4.0 * gamma));
+    let sigma_z = 1.0 / (2.0 * gamma);
+    let bound = lambda / gamma;
+    // TV region: the support's bounding box grown by two voxels.
+    let (mut r0, mut r1, mut c0, mut c1) = (n, 0, n, 0);
+    for &(iy, a, bb) in support.runs() {
+        r0 = r0.min(iy as usize);
+        r1 = r1.max(iy as usize + 1);
+        c0 = c0.min(a as usize);
+        c1 = c1.max(bb as usize);
+    }
+    let (r0, r1, c0, c1) = (r0.saturating_sub(2), (r1 + 2).min(n), c0.saturating_sub(2), (c1 + 2).min(n));
+
+    let mut xbar = x.to_vec();
+    let mut y = vec![0.0f32; m];
+    let mut zx = vec![0.0f32; n * n];
+    let mut zy = vec![0.0f32; n * n];
+    let mut ax = vec![0.0f32; m];
+    let mut aty = vec![0.0f32; n * n];
+    let mut it = 0;
+    while it < iterations {
+        it += 1;
+        proj.forward(&xbar, support, &mut ax, &mut scratch);
+        for i in 0..m {
+            let s = sigma_y[i];
+            y[i] = (y[i] + s * (ax[i] - b[i])) / (1.0 + s);
+        }
+        for iy in r0..r1 {
+            for ix in c0..c1 {
+                let q = iy * n + ix;
+                let gx = if ix + 1 < c1 { xbar[q + 1] - xbar[q] } else { 0.0 };
+                let gy = if iy + 1 < r1 { xbar[q + n] - xbar[q] } else { 0.0 };
+                let ux = zx[q] + sigma_z * gamma * gx;
+                let uy = zy[q] + sigma_z * gamma * gy;
+                let norm = (ux * ux + uy * uy).sqrt();
+                let shrink = if norm > bound { bound / norm } else { 1.0 };
+                zx[q] = ux * shrink;
+                zy[q] = uy * shrink;
+            }
+        }
+        proj.adjoint(&y, support, &mut aty, &mut scratch);
+        let mut change = 0.0f64;
+        let mut norm = 0.0f64;
+        for &(iy, a, bb) in support.runs() {
+            let iy = iy as usize;
+            for ix in a as usize..bb as usize {
+                let q = iy * n + ix;
+                // ∇ᵀz = −div z with the region's boundary terms.
+                let mut div = 0.0;
+                if ix + 1 < c1 {
+                    div += zx[q];
+                }
+                if ix > c0 {
+                    div -= zx[q - 1];
+                }
+                if iy + 1 < r1 {
+                    div += zy[q];
+                }
+                if iy > r0 {
+                    div -= zy[q - n];
+                }
+                let old = x[q];
+                let new = (old - tau[q] * (aty[q] - gamma * div)).max(0.0);
+                x[q] = new;
+                xbar[q] = 2.0 * new - old;
+                change += ((new - old) as f64).powi(2);
+                norm += (new as f64).powi(2);
+            }
+        }
+        if it % 10 == 0 && norm > 0.0 && (change / norm).sqrt() < p.tolerance {
+            break;
+        }
+    }
+    it
+}
+
 /// TV reconstruction of one slice: `sino` holds ρ* in kg/m² `(views, bins)` for the
 /// projector's geometry; returns Δρ in kg/m³ `(n, n)`, 0 outside the support.
 pub fn reconstruct_tv(
@@ -177,93 +351,20 @@ pub fn reconstruct_tv(
     if support.is_empty() {
         return Ok((out, report));
     }
-    let m = views * bins;
-    let mut scratch = vec![0.0f64; proj.scratch_len()];
-    // Diagonal preconditioners (Pock & Chambolle 2011, α = 1): row and column sums of |K|.
-    let ones = vec![1.0f32; n * n];
-    let mut row_sum = vec![0.0f32; m];
-    proj.forward(&ones, &support, &mut row_sum, &mut scratch);
-    let ones_m = vec![1.0f32; m];
-    let mut col_sum = vec![0.0f32; n * n];
-    proj.adjoint(&ones_m, &support, &mut col_sum, &mut scratch);
-    let gamma = p.tv_scale as f32;
-    let sigma_y: Vec<f32> = row_sum.iter().map(|&r| if r > 1e-6 { 1.0 / r } else { 0.0 }).collect();
-    let mut tau = vec![0.0f32; n * n];
-    support.for_each(|q| tau[q] = 1.0 / (col_sum[q] + 4.0 * gamma));
-    let sigma_z = 1.0 / (2.0 * gamma);
     let lambda = (p.lambda_rel * bmax) as f32;
-    let bound = lambda / gamma;
-    // TV region: the support's bounding box grown by two voxels.
-    let (mut r0, mut r1, mut c0, mut c1) = (n, 0, n, 0);
-    for &(iy, a, bb) in support.runs() {
-        r0 = r0.min(iy as usize);
-        r1 = r1.max(iy as usize + 1);
-        c0 = c0.min(a as usize);
-        c1 = c1.max(bb as usize);
-    }
-    let (r0, r1, c0, c1) = (r0.saturating_sub(2), (r1 + 2).min(n), c0.saturating_sub(2), (c1 + 2).min(n));
-
     let mut x = vec![0.0f32; n * n];
-    let mut xbar = vec![0.0f32; n * n];
-    let mut y = vec![0.0f32; m];
-    let mut zx = vec![0.0f32; n * n];
-    let mut zy = vec![0.0f32; n * n];
-    let mut ax = vec![0.0f32; m];
-    let mut aty = vec![0.0f32; n * n];
-    let mut it = 0;
-    while it < p.iterations {
-        it += 1;
-        proj.forward(&xbar, &support, &mut ax, &mut scratch);
-        for i in 0..m {
-            let s = sigma_y[i];
-            y[i] = (y[i] + s * (ax[i] - b[i])) / (1.0 + s);
-        }
-        for iy in r0..r1 {
-            for ix in c0..c1 {
-                let q = iy * n + ix;
-                let gx = if ix + 1 < c1 { xbar[q + 1] - xbar[q] } else { 0.0 };
-                let gy = if iy + 1 < r1 { xbar[q + n] - xbar[q] } else { 0.0 };
-                let ux = zx[q] + sigma_z * gamma * gx;
-                let uy = zy[q] + sigma_z * gamma * gy;
-                let norm = (ux * ux + uy * uy).sqrt();
-                let shrink = if norm > bound { bound / norm } else { 1.0 };
-                zx[q] = ux * shrink;
-                zy[q] = uy * shrink;
-            }
-        }
-        proj.adjoint(&y, &support, &mut aty, &mut scratch);
-        let mut change = 0.0f64;
-        let mut norm = 0.0f64;
-        for &(iy, a, bb) in support.runs() {
-            let iy = iy as usize;
-            for ix in a as usize..bb as usize {
-                let q = iy * n + ix;
-                // ∇ᵀz = −div z with the region's boundary terms.
-                let mut div = 0.0;
-                if ix + 1 < c1 {
-                    div += zx[q];
-                }
-                if ix > c0 {
-                    div -= zx[q - 1];
-                }
-                if iy + 1 < r1 {
-                    div += zy[q];
-                }
-                if iy > r0 {
-                    div -= zy[q - n];
-                }
-                let old = x[q];
-                let new = (old - tau[q] * (aty[q] - gamma * div)).max(0.0);
-                x[q] = new;
-                xbar[q] = 2.0 * new - old;
-                change += ((new - old) as f64).powi(2);
-                norm += (new as f64).powi(2);
-            }
-        }
-        if it % 10 == 0 && norm > 0.0 && (change / norm).sqrt() < p.tolerance {
-            break;
-        }
+    let mut fine_iterations = p.iterations;
+    if p.coarse_iterations > 0 && n >= 64 && bins >= 32 {
+        // Coarse-to-fine: most iterations on a grid twice as coarse (a quarter of the voxels,
+        // half the bins), then a few at full resolution from its upsampled result.
+        let (xc, gc) = coarse_solve(proj, b_arr, threshold, p, lambda)?;
+        upsample_into(&xc, &gc, g, &support, &mut x);
+        fine_iterations = p.fine_iterations;
     }
+    let it = pdhg(proj, &support, &b, &mut x, fine_iterations, p, lambda);
+    let m = views * bins;
+    let mut ax = vec![0.0f32; m];
+    let mut scratch = vec![0.0f64; proj.scratch_len()];
     report.iterations = it;
     proj.forward(&x, &support, &mut ax, &mut scratch);
     let (mut rr, mut bb2) = (0.0f64, 0.0f64);

@@ -234,6 +234,12 @@ fn explore() {
     if let Some(v) = std::env::var("ITERS").ok().and_then(|s| s.parse().ok()) {
         params.tv.iterations = v;
     }
+    if let Some(v) = std::env::var("COARSE").ok().and_then(|s| s.parse().ok()) {
+        params.tv.coarse_iterations = v;
+    }
+    if let Some(v) = std::env::var("FINE").ok().and_then(|s| s.parse().ok()) {
+        params.tv.fine_iterations = v;
+    }
     let method: Method = std::env::var("METHOD").unwrap_or("tv".into()).parse().unwrap();
     evaluate(n, method, &params);
     let g = geometry(n);
