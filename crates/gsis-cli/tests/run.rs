@@ -1,0 +1,191 @@
+//! `gsis run` end to end: the independent example dataset against its truth, and every kind
+//! of bad input of issue 6 (an error naming the file or key, a non-zero exit, no partial OUT).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn gsis() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gsis"))
+}
+
+fn example() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/lab-pipe-independent")
+}
+
+/// A writable copy of the example's images and rig (no truth) in a fresh temporary folder.
+fn copy_example(tmp: &Path) -> PathBuf {
+    let ds = tmp.join("ds");
+    std::fs::create_dir_all(&ds).unwrap();
+    std::fs::copy(example().join("rig.toml"), ds.join("rig.toml")).unwrap();
+    for k in 0..6 {
+        let cam = format!("cam{k}");
+        std::fs::create_dir_all(ds.join(&cam)).unwrap();
+        for f in ["reference.png", "frame_0001.png"] {
+            std::fs::copy(example().join(&cam).join(f), ds.join(&cam).join(f)).unwrap();
+        }
+    }
+    ds
+}
+
+fn run(ds: &Path, out: &Path, extra: &[&str]) -> Output {
+    gsis()
+        .arg("run")
+        .arg(ds)
+        .arg("--out")
+        .arg(out)
+        .args(["--no-pictures", "--quiet"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// Asserts a failed run: non-zero exit, every `needles` in the message, no OUT left behind.
+fn assert_fails(o: &Output, out: &Path, needles: &[&str]) {
+    let e = stderr(o);
+    assert!(!o.status.success(), "run succeeded; stderr: {e}");
+    for n in needles {
+        assert!(e.contains(n), "message lacks `{n}`: {e}");
+    }
+    assert!(!out.exists(), "a partial OUT was left at {}", out.display());
+    let parent = out.parent().unwrap();
+    let leftovers: Vec<_> = std::fs::read_dir(parent)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "staging folders left: {leftovers:?}");
+}
+
+#[test]
+fn missing_rig_toml_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    std::fs::remove_file(ds.join("rig.toml")).unwrap();
+    let out = tmp.path().join("out");
+    assert_fails(&run(&ds, &out, &[]), &out, &["rig.toml"]);
+}
+
+#[test]
+fn missing_camera_folder_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    std::fs::remove_dir_all(ds.join("cam3")).unwrap();
+    let out = tmp.path().join("out");
+    assert_fails(&run(&ds, &out, &[]), &out, &["cam3"]);
+}
+
+#[test]
+fn camera_without_reference_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    std::fs::remove_file(ds.join("cam2/reference.png")).unwrap();
+    let out = tmp.path().join("out");
+    assert_fails(&run(&ds, &out, &[]), &out, &["cam2", "reference"]);
+}
+
+#[test]
+fn image_of_another_size_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    // A valid PNG of the wrong size as cam1's frame.
+    let small = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(320, 240, image::Luma([1000]));
+    small.save(ds.join("cam1/frame_0001.png")).unwrap();
+    let out = tmp.path().join("out");
+    assert_fails(&run(&ds, &out, &[]), &out, &["cam1", "frame_0001.png", "320"]);
+}
+
+#[test]
+fn truncated_image_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    let p = ds.join("cam4/frame_0001.png");
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() / 3]).unwrap();
+    let out = tmp.path().join("out");
+    assert_fails(&run(&ds, &out, &[]), &out, &["cam4", "frame_0001.png"]);
+}
+
+#[test]
+fn non_positive_magnification_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    let rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
+    std::fs::write(
+        ds.join("rig.toml"),
+        rig.replacen("distance_to_axis_mm = 1000.0", "distance_to_axis_mm = 8.0", 1),
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    assert_fails(&run(&ds, &out, &[]), &out, &["rig.toml", "distance_to_axis_mm"]);
+}
+
+#[test]
+fn two_cameras_at_one_angle_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    let rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
+    std::fs::write(ds.join("rig.toml"), rig.replacen("angle_deg = 60.0", "angle_deg = 40.0", 1)).unwrap();
+    let out = tmp.path().join("out");
+    assert_fails(&run(&ds, &out, &[]), &out, &["rig.toml", "angle_deg", "cam0"]);
+}
+
+#[test]
+fn frame_missing_in_one_camera_is_skipped_with_a_warning() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    // A second frame that cam5 lacks, and a beam that misses the volume.
+    for k in 0..5 {
+        std::fs::copy(ds.join(format!("cam{k}/frame_0001.png")), ds.join(format!("cam{k}/frame_0002.png")))
+            .unwrap();
+    }
+    let mut rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
+    rig.push_str(
+        "\n[[beam]]\nname = \"misses\"\norigin_mm = [-500.0, 0.0, 200.0]\ndirection = [1.0, 0.0, 0.0]\n",
+    );
+    std::fs::write(ds.join("rig.toml"), rig).unwrap();
+    let out = tmp.path().join("out");
+    let o = gsis().arg("run").arg(&ds).arg("--out").arg(&out).arg("--no-pictures").output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("frame_0002") && e.contains("cam5"), "no warning naming the frame and camera: {e}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["frames"].as_array().unwrap().len(), 1);
+    let missed = &s["frames"][0]["beams"][1];
+    assert_eq!(missed["name"], "misses");
+    assert_eq!(missed["path_length_mm"].as_f64(), Some(0.0));
+    assert!(missed["entry_mm"].is_null());
+    assert!(!out.join("frame_0002").exists());
+}
+
+#[test]
+fn unknown_processing_key_and_bad_threshold_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    let out = tmp.path().join("out");
+    let o = run(&ds, &out, &["--threshold", "1.5"]);
+    assert_fails(&o, &out, &["threshold"]);
+    let mut rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
+    rig.push_str("\n[processing]\nflow_metod = \"dic\"\n");
+    std::fs::write(ds.join("rig.toml"), rig).unwrap();
+    assert_fails(&run(&ds, &out, &[]), &out, &["processing.flow_metod"]);
+}
+
+#[test]
+fn an_unrelated_non_empty_out_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("precious");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("thesis.tex"), "do not delete").unwrap();
+    let o = run(&example(), &out, &[]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("precious"), "{}", stderr(&o));
+    assert!(out.join("thesis.tex").is_file());
+}
