@@ -140,8 +140,9 @@ pub fn reconstruct(
     reconstruct_with(&Projector::new(geom), sino, method, params)
 }
 
-/// Every slice of a `(nz, views, bins)` stack, in parallel over slices, with the geometry and
-/// projector set up once; returns `(nz, n, n)`.
+/// Every slice of a `(nz, views, bins)` stack, in parallel over runs of slices, with the
+/// geometry and projector set up once; returns `(nz, n, n)`. With [`Method::Tv`] each slice
+/// of a run starts from the previous one ([`TvParams::warm_start_batch`]).
 pub fn reconstruct_batch(
     sinos: ArrayView3<f32>,
     geom: &Geometry,
@@ -159,13 +160,29 @@ pub fn reconstruct_batch(
     let proj = Projector::new(geom);
     let n = geom.n;
     let mut out = Array3::<f32>::zeros((nz, n, n));
+    if nz == 0 {
+        return Ok(out);
+    }
+    // Contiguous runs of slices per task: within a run each TV slice starts from the one
+    // before (a plume changes little from slice to slice), the first from a coarse solve.
+    let warm = method == Method::Tv && params.tv.warm_start_batch;
+    let chunk = if warm { nz.div_ceil(4 * rayon::current_num_threads()).max(1) } else { 1 };
     let results: Vec<Result<()>> = out
-        .axis_iter_mut(Axis(0))
+        .axis_chunks_iter_mut(Axis(0), chunk)
         .into_par_iter()
-        .zip(sinos.axis_iter(Axis(0)).into_par_iter())
-        .map(|(mut dst, s)| {
-            let x = reconstruct_with(&proj, s, method, params)?;
-            dst.assign(&x);
+        .zip(sinos.axis_chunks_iter(Axis(0), chunk).into_par_iter())
+        .map(|(mut dst, src)| {
+            for iz in 0..src.len_of(Axis(0)) {
+                let s = src.index_axis(Axis(0), iz);
+                let x = if warm && iz > 0 {
+                    check_sino(&s, geom)?;
+                    let prev = dst.index_axis(Axis(0), iz - 1).to_owned();
+                    regularised::reconstruct_tv_warm(&proj, s, &params.tv, Some(prev.view()))?.0
+                } else {
+                    reconstruct_with(&proj, s, method, params)?
+                };
+                dst.index_axis_mut(Axis(0), iz).assign(&x);
+            }
             Ok(())
         })
         .collect();

@@ -39,6 +39,11 @@ pub struct TvParams {
     pub coarse_iterations: usize,
     /// Full-resolution iterations after a coarse start (default 15).
     pub fine_iterations: usize,
+    /// Iterations from a warm start (the previous slice of a batch; default 15).
+    pub warm_iterations: usize,
+    /// In [`crate::tomo::reconstruct_batch`], start each slice from its predecessor's result
+    /// (default true: neighbouring slices of a plume differ little).
+    pub warm_start_batch: bool,
 }
 
 impl Default for TvParams {
@@ -53,6 +58,8 @@ impl Default for TvParams {
             tv_scale: 1.0,
             coarse_iterations: 60,
             fine_iterations: 15,
+            warm_iterations: 15,
+            warm_start_batch: true,
         }
     }
 }
@@ -319,6 +326,18 @@ pub fn reconstruct_tv(
     sino: ArrayView2<f32>,
     p: &TvParams,
 ) -> Result<(Array2<f32>, TvReport)> {
+    reconstruct_tv_warm(proj, sino, p, None)
+}
+
+/// [`reconstruct_tv`] started from `init` (Δρ in kg/m³ `(n, n)`, e.g. the neighbouring slice
+/// of a volume): then only [`TvParams::warm_iterations`] run at full resolution and no coarse
+/// start.
+pub fn reconstruct_tv_warm(
+    proj: &Projector,
+    sino: ArrayView2<f32>,
+    p: &TvParams,
+    init: Option<ArrayView2<f32>>,
+) -> Result<(Array2<f32>, TvReport)> {
     let g = proj.geometry();
     let (n, views, bins) = (g.n, g.views(), g.bins);
     if sino.dim() != (views, bins) {
@@ -354,7 +373,18 @@ pub fn reconstruct_tv(
     let lambda = (p.lambda_rel * bmax) as f32;
     let mut x = vec![0.0f32; n * n];
     let mut fine_iterations = p.iterations;
-    if p.coarse_iterations > 0 && n >= 64 && bins >= 32 {
+    if let Some(init) = init {
+        if init.dim() != (n, n) {
+            return Err(Error::Shape {
+                what: "tv warm start".into(),
+                expected: vec![n, n],
+                found: init.shape().to_vec(),
+            });
+        }
+        let s = sign as f32;
+        support.for_each(|q| x[q] = (init[[q / n, q % n]] * s).max(0.0));
+        fine_iterations = p.warm_iterations;
+    } else if p.coarse_iterations > 0 && n >= 64 && bins >= 32 {
         // Coarse-to-fine: most iterations on a grid twice as coarse (a quarter of the voxels,
         // half the bins), then a few at full resolution from its upsampled result.
         let (xc, gc) = coarse_solve(proj, b_arr, threshold, p, lambda)?;

@@ -112,15 +112,33 @@ fn sart_beats_nothing_on_six_views_and_respects_bounds() {
 }
 
 #[test]
-fn batch_equals_single_slices() {
-    let g = geometry(64);
-    let a = Phantom::jet().sinogram_kg_m2(&g);
-    let b = Phantom::pipe().sinogram_kg_m2(&g);
-    let stack = ndarray::stack(Axis(0), &[a.view(), b.view()]).unwrap();
-    let vol = reconstruct_batch(stack.view(), &g, Method::Tv, &Params::default()).unwrap();
-    for (iz, s) in [a, b].iter().enumerate() {
-        let one = reconstruct(s.view(), &g, Method::Tv, &Params::default()).unwrap();
+fn batch_matches_single_slices() {
+    // Without warm starts a batch is exactly its slices; with them (the default) each slice
+    // still meets the error bound of a cold start.
+    let g = geometry(96);
+    let phs: Vec<Phantom> = (0..6)
+        .map(|i| Phantom {
+            blobs: vec![super::phantom::Blob::Gaussian {
+                x_mm: -8.0 + i as f64,
+                y_mm: 6.0,
+                sigma_mm: 8.0 + 0.2 * i as f64,
+                amp_kg_m3: 0.6,
+            }],
+        })
+        .collect();
+    let sinos: Vec<Array2<f32>> = phs.iter().map(|p| p.sinogram_kg_m2(&g)).collect();
+    let stack = ndarray::stack(Axis(0), &sinos.iter().map(|s| s.view()).collect::<Vec<_>>()).unwrap();
+    let mut cold = Params::default();
+    cold.tv.warm_start_batch = false;
+    let vol = reconstruct_batch(stack.view(), &g, Method::Tv, &cold).unwrap();
+    let warm = reconstruct_batch(stack.view(), &g, Method::Tv, &Params::default()).unwrap();
+    for (iz, s) in sinos.iter().enumerate() {
+        let one = reconstruct(s.view(), &g, Method::Tv, &cold).unwrap();
         assert_eq!(vol.index_axis(Axis(0), iz), one);
+        let truth = phs[iz].sample(&g, 4);
+        let (e_cold, e_warm) =
+            (rel_l2(&one, &truth), rel_l2(&warm.index_axis(Axis(0), iz).to_owned(), &truth));
+        assert!(e_warm < 0.15 && e_warm < e_cold + 0.03, "slice {iz}: warm {e_warm} cold {e_cold}");
     }
 }
 
