@@ -239,6 +239,30 @@ fn out_of_disc_correction_removes_a_uniform_outside_level() {
 }
 
 #[test]
+fn noisy_data_still_reconstructs() {
+    // 1 % white noise (of the peak projection): the hull threshold and TV absorb it.
+    let g = geometry(160);
+    let mut seed = 5u64;
+    let mut gauss = || {
+        let mut acc = 0.0;
+        for _ in 0..12 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            acc += (seed >> 11) as f64 / (1u64 << 53) as f64;
+        }
+        acc - 6.0
+    };
+    for ph in [Phantom::jet(), Phantom::pipe()] {
+        let mut sino = ph.sinogram_kg_m2(&g);
+        let peak = sino.iter().cloned().fold(0.0, f32::max) as f64;
+        sino.mapv_inplace(|v| v + (0.01 * peak * gauss()) as f32);
+        let rec = reconstruct(sino.view(), &g, Method::Tv, &Params::default()).unwrap();
+        let e = rel_l2(&rec, &ph.sample(&g, 4));
+        eprintln!("noisy {ph:?}: {e:.4}");
+        assert!(e < 0.2, "{e}");
+    }
+}
+
+#[test]
 #[ignore]
 fn explore() {
     let n: usize = std::env::var("N").ok().and_then(|s| s.parse().ok()).unwrap_or(160);
@@ -255,10 +279,46 @@ fn explore() {
     if let Some(v) = std::env::var("COARSE").ok().and_then(|s| s.parse().ok()) {
         params.tv.coarse_iterations = v;
     }
+    if let Some(v) = std::env::var("WARM").ok().and_then(|s| s.parse().ok()) {
+        params.tv.warm_iterations = v;
+    }
+    if std::env::var("PYRAMID").is_ok() {
+        params.tv.pyramid = true;
+    }
     if let Some(v) = std::env::var("FINE").ok().and_then(|s| s.parse().ok()) {
         params.tv.fine_iterations = v;
     }
     let method: Method = std::env::var("METHOD").unwrap_or("tv".into()).parse().unwrap();
+    if let Some(nz) = std::env::var("BATCH").ok().and_then(|s| s.parse::<usize>().ok()) {
+        // A drifting jet volume, as the criterion bench, but of `nz` slices of 240².
+        let g = geometry(240);
+        let mut stack = ndarray::Array3::<f32>::zeros((nz, g.views(), g.bins));
+        let mut truth = ndarray::Array3::<f32>::zeros((nz, 240, 240));
+        for iz in 0..nz {
+            let z = iz as f64 / nz as f64;
+            let ph = Phantom {
+                blobs: vec![super::phantom::Blob::Gaussian {
+                    x_mm: -8.0 + 6.0 * z,
+                    y_mm: 6.0 - 4.0 * z,
+                    sigma_mm: 6.0 + 4.0 * z,
+                    amp_kg_m3: 0.6 - 0.3 * z,
+                }],
+            };
+            stack.index_axis_mut(Axis(0), iz).assign(&ph.sinogram_kg_m2(&g));
+            truth.index_axis_mut(Axis(0), iz).assign(&ph.sample(&g, 2));
+        }
+        let t0 = std::time::Instant::now();
+        let vol = reconstruct_batch(stack.view(), &g, method, &params).unwrap();
+        let dt = t0.elapsed().as_secs_f64();
+        let num: f64 = vol.iter().zip(&truth).map(|(a, b)| (*a as f64 - *b as f64).powi(2)).sum();
+        let den: f64 = truth.iter().map(|b| (*b as f64).powi(2)).sum();
+        eprintln!(
+            "batch 240² x {nz}: {dt:.2} s wall on {} threads, volume rel L2 {:.4}",
+            rayon::current_num_threads(),
+            (num / den).sqrt()
+        );
+        return;
+    }
     evaluate(n, method, &params);
     let g = geometry(n);
     let t0 = std::time::Instant::now();
