@@ -19,7 +19,11 @@ use std::sync::Arc;
 
 use ndarray::Array2;
 use rayon::prelude::*;
-use rustdct::{DctPlanner, Dst1, TransformType2And3};
+use rustdct::{DctPlanner, Dst1};
+use rustfft::num_complex::Complex;
+use rustfft::FftPlanner;
+
+use super::dct_pair::DctPair;
 
 use crate::error::{Error, Result};
 
@@ -34,8 +38,16 @@ pub enum AxisBc {
 }
 
 enum Transform {
-    Dct(Arc<dyn TransformType2And3<f64>>),
+    Dct(DctPair),
     Dst(Arc<dyn Dst1<f64>>),
+}
+
+/// Per-worker scratch of the line transforms.
+struct Scratch {
+    complex: Vec<Complex<f64>>,
+    real: Vec<f64>,
+    /// Partner of an unpaired last line.
+    spare: Vec<f64>,
 }
 
 /// One axis: its transform, eigenvalues and the normalisation of the inverse.
@@ -47,56 +59,67 @@ struct AxisPlan {
     eig: Vec<f64>,
     /// Factor that makes `inverse(forward(x)) = x`.
     norm: f64,
-    scratch_len: usize,
 }
 
 impl AxisPlan {
-    fn new(planner: &mut DctPlanner<f64>, n: usize, bc: AxisBc) -> Self {
+    fn new(planner: &mut DctPlanner<f64>, fft: &mut FftPlanner<f64>, n: usize, bc: AxisBc) -> Self {
         let pi = std::f64::consts::PI;
         match bc {
             AxisBc::Neumann => {
-                let t = planner.plan_dct2(n);
-                let scratch_len = t.get_scratch_len();
+                let t = DctPair::new(fft, n);
                 let eig = (0..n).map(|k| -4.0 * (0.5 * pi * k as f64 / n as f64).sin().powi(2)).collect();
-                AxisPlan { n, transform: Transform::Dct(t), eig, norm: 2.0 / n as f64, scratch_len }
+                AxisPlan { n, transform: Transform::Dct(t), eig, norm: 1.0 / n as f64 }
             }
             AxisBc::Dirichlet => {
                 let m = n - 2;
                 let t = planner.plan_dst1(m);
-                let scratch_len = t.get_scratch_len();
                 let mut eig = vec![1.0; n];
                 for (j, e) in eig.iter_mut().enumerate().take(n - 1).skip(1) {
                     *e = -4.0 * (0.5 * pi * j as f64 / (m + 1) as f64).sin().powi(2);
                 }
-                AxisPlan { n, transform: Transform::Dst(t), eig, norm: 2.0 / (m + 1) as f64, scratch_len }
+                AxisPlan { n, transform: Transform::Dst(t), eig, norm: 2.0 / (m + 1) as f64 }
             }
         }
     }
 
-    fn forward(&self, line: &mut [f64], scratch: &mut [f64]) {
+    fn scratch(&self) -> Scratch {
+        let (c, r) = match &self.transform {
+            Transform::Dct(t) => (t.scratch_len(), 0),
+            Transform::Dst(t) => (0, t.get_scratch_len()),
+        };
+        Scratch { complex: vec![Complex::new(0.0, 0.0); c], real: vec![0.0; r], spare: vec![0.0; self.n] }
+    }
+
+    /// Forward transform of two lines.
+    fn forward(&self, a: &mut [f64], b: &mut [f64], s: &mut Scratch) {
         match &self.transform {
-            Transform::Dct(t) => t.process_dct2_with_scratch(line, scratch),
+            Transform::Dct(t) => t.forward(a, b, &mut s.complex),
             Transform::Dst(t) => {
-                let n = self.n;
-                line[0] = 0.0;
-                line[n - 1] = 0.0;
-                // rustdct's DST-I leaves two entries of its FFT buffer unwritten and relies on
-                // them being 0: reused scratch must be cleared.
-                scratch.fill(0.0);
-                t.process_dst1_with_scratch(&mut line[1..n - 1], scratch);
+                for line in [a, b] {
+                    let n = self.n;
+                    line[0] = 0.0;
+                    line[n - 1] = 0.0;
+                    // rustdct's DST-I leaves two entries of its FFT buffer unwritten and relies
+                    // on them being 0: reused scratch must be cleared.
+                    s.real.fill(0.0);
+                    t.process_dst1_with_scratch(&mut line[1..n - 1], &mut s.real);
+                }
             }
         }
     }
 
-    fn inverse(&self, line: &mut [f64], scratch: &mut [f64]) {
+    /// Inverse transform of two lines (up to `norm`).
+    fn inverse(&self, a: &mut [f64], b: &mut [f64], s: &mut Scratch) {
         match &self.transform {
-            Transform::Dct(t) => t.process_dct3_with_scratch(line, scratch),
+            Transform::Dct(t) => t.inverse(a, b, &mut s.complex),
             Transform::Dst(t) => {
-                let n = self.n;
-                scratch.fill(0.0);
-                t.process_dst1_with_scratch(&mut line[1..n - 1], scratch);
-                line[0] = 0.0;
-                line[n - 1] = 0.0;
+                for line in [a, b] {
+                    let n = self.n;
+                    s.real.fill(0.0);
+                    t.process_dst1_with_scratch(&mut line[1..n - 1], &mut s.real);
+                    line[0] = 0.0;
+                    line[n - 1] = 0.0;
+                }
             }
         }
     }
@@ -134,8 +157,9 @@ impl FastPoisson {
             ));
         }
         let mut planner = DctPlanner::new();
-        let u = AxisPlan::new(&mut planner, width, cols);
-        let v = AxisPlan::new(&mut planner, height, rows);
+        let mut fft = FftPlanner::new();
+        let u = AxisPlan::new(&mut planner, &mut fft, width, cols);
+        let v = AxisPlan::new(&mut planner, &mut fft, height, rows);
         Ok(FastPoisson { height, width, rows, cols, u, v, transposed: vec![0.0; width * height] })
     }
 
@@ -169,30 +193,67 @@ impl FastPoisson {
         let data =
             f.as_slice_mut().ok_or_else(|| Error::param("poisson right-hand side", "not contiguous"))?;
         let (u, v) = (&self.u, &self.v);
-        rows_apply(data, w, u.scratch_len, |line, s| u.forward(line, s));
+        rows_apply(data, u, AxisPlan::forward);
         transpose(data, &mut self.transposed, h, w);
         let t = &mut self.transposed;
-        rows_apply(t, h, v.scratch_len, |line, s| v.forward(line, s));
-        // Spectral division: row ku of `t` holds the v-spectrum of u-mode ku.
+        // Along v, line ku of `t` is u-mode ku: transform, divide by the eigenvalue sum and
+        // transform back while the pair of lines is in cache. Non-modes (Dirichlet end nodes)
+        // and the null mode get an infinite sum and become 0.
         let norm = u.norm * v.norm;
-        t.par_chunks_mut(h).enumerate().for_each(|(ku, line)| {
-            let eu = u.eig[ku];
-            let u_mode = u.is_mode(ku);
-            for (kv, x) in line.iter_mut().enumerate() {
-                let denom = eu + v.eig[kv];
-                *x = if u_mode && v.is_mode(kv) && denom != 0.0 { *x * norm / denom } else { 0.0 };
+        let ev: Vec<f64> =
+            (0..h).map(|kv| if v.is_mode(kv) { v.eig[kv] } else { f64::NEG_INFINITY }).collect();
+        let eu: Vec<f64> =
+            (0..w).map(|ku| if u.is_mode(ku) { u.eig[ku] } else { f64::NEG_INFINITY }).collect();
+        let divide = |line: &mut [f64], e_u: f64| {
+            for (x, &e) in line.iter_mut().zip(&ev) {
+                let denom = e_u + e;
+                *x = if denom != 0.0 { *x * norm / denom } else { 0.0 };
             }
-        });
-        rows_apply(t, h, v.scratch_len, |line, s| v.inverse(line, s));
+        };
+        t.par_chunks_mut(2 * h).enumerate().with_min_len(4).for_each_init(
+            || v.scratch(),
+            |s, (i, pair)| {
+                let ku = 2 * i;
+                if pair.len() == 2 * h {
+                    let (a, b) = pair.split_at_mut(h);
+                    v.forward(a, b, s);
+                    divide(a, eu[ku]);
+                    divide(b, eu[ku + 1]);
+                    v.inverse(a, b, s);
+                } else {
+                    let mut spare = std::mem::take(&mut s.spare);
+                    spare.fill(0.0);
+                    v.forward(pair, &mut spare, s);
+                    divide(pair, eu[ku]);
+                    v.inverse(pair, &mut spare, s);
+                    s.spare = spare;
+                }
+            },
+        );
         transpose(t, data, w, h);
-        rows_apply(data, w, u.scratch_len, |line, s| u.inverse(line, s));
+        rows_apply(data, u, AxisPlan::inverse);
         Ok(())
     }
 }
 
-/// Applies `op` to every contiguous line of length `len`, in parallel, scratch per worker.
-fn rows_apply(data: &mut [f64], len: usize, scratch_len: usize, op: impl Fn(&mut [f64], &mut [f64]) + Sync) {
-    data.par_chunks_mut(len).with_min_len(8).for_each_init(|| vec![0.0; scratch_len], |s, line| op(line, s));
+/// Applies the pair transform `op` of `axis` to every contiguous line of `data`, two at a time,
+/// in parallel with scratch per worker.
+fn rows_apply(data: &mut [f64], axis: &AxisPlan, op: fn(&AxisPlan, &mut [f64], &mut [f64], &mut Scratch)) {
+    let len = axis.n;
+    data.par_chunks_mut(2 * len).with_min_len(4).for_each_init(
+        || axis.scratch(),
+        |s, pair| {
+            if pair.len() == 2 * len {
+                let (a, b) = pair.split_at_mut(len);
+                op(axis, a, b, s);
+            } else {
+                let mut spare = std::mem::take(&mut s.spare);
+                spare.fill(0.0);
+                op(axis, pair, &mut spare, s);
+                s.spare = spare;
+            }
+        },
+    );
 }
 
 /// Blocked transpose of a row-major `(rows, cols)` array into `(cols, rows)`.

@@ -18,6 +18,7 @@
 //! last [`ZeroLevel::EdgeRows`] rows (the rows farthest from the axis, which runs along u
 //! through `v_c`); the median ignores a plume that reaches part of those rows.
 
+mod dct_pair;
 pub mod fast;
 pub mod masked;
 mod resample;
@@ -116,8 +117,28 @@ pub fn line_integral(w_ray: ArrayView3<f32>, c_kg_m2: f64, params: &PoissonParam
     if !(c_kg_m2.is_finite() && c_kg_m2 > 0.0) {
         return Err(Error::param("c_kg_m2", format!("{c_kg_m2} is not a positive Poisson constant")));
     }
-    let (h, w, _) = w_ray.dim();
+    let (h, w, k) = w_ray.dim();
+    // Fast path: nothing masked, no binning: the divergence straight from w.
+    if k == 2 && params.valid.is_none() && params.binning == 1 && h >= 3 && w >= 3 {
+        let wr = w_ray.as_standard_layout();
+        let flat = wr.as_slice().expect("standard layout");
+        if flat.iter().all(|x| x.is_finite()) {
+            let (rows, cols) = params.boundary.edges();
+            let mut f = rhs::divergence_flat(flat, h, w, -c_kg_m2, rows, cols);
+            FastPoisson::new(h, w, axis(rows), axis(cols))?.solve(&mut f)?;
+            return Ok(finish(f, rows, cols, params));
+        }
+    }
     line_integral_varying_c(w_ray, Array2::from_elem((h, w), c_kg_m2).view(), params)
+}
+
+/// Fixes the constant where the boundary data leave it free and converts to f32.
+fn finish(mut rho: Array2<f64>, rows: EdgeData, cols: EdgeData, params: &PoissonParams) -> Array2<f32> {
+    if axis(rows) == AxisBc::Neumann && axis(cols) == AxisBc::Neumann {
+        let level = zero_level(&rho, params.zero_level);
+        rho.mapv_inplace(|x| x - level);
+    }
+    rho.mapv(|x| x as f32)
 }
 
 /// As [`line_integral`] with a Poisson constant per pixel, `c` `(H, W)` kg/m² (the paper's
@@ -198,13 +219,12 @@ pub fn line_integral_varying_c(
         solver.solve(&mut f)?;
         f
     };
-    let mut rho = rho;
-    if axis(rows) == AxisBc::Neumann && axis(cols) == AxisBc::Neumann {
-        let level = zero_level(&rho, params.zero_level);
-        rho.mapv_inplace(|x| x - level);
+    if b > 1 {
+        // The constant is fixed on the solved (binned) grid, then the field is upsampled.
+        let rho = finish(rho, rows, cols, params).mapv(f64::from);
+        return Ok(resample::upsample(&rho, b, h, w).mapv(|x| x as f32));
     }
-    let rho = if b > 1 { resample::upsample(&rho, b, h, w) } else { rho };
-    Ok(rho.mapv(|x| x as f32))
+    Ok(finish(rho, rows, cols, params))
 }
 
 /// Boundary condition of the operator for an edge-data kind.

@@ -29,19 +29,55 @@ pub enum EdgeData {
 /// the first and last column.
 pub fn divergence(g: ArrayView3<f64>, rows: EdgeData, cols: EdgeData) -> Array2<f64> {
     let (h, w, _) = g.dim();
+    let g = g.as_standard_layout();
+    divergence_flat(g.as_slice().expect("standard layout"), h, w, 1.0, rows, cols)
+}
+
+/// [`divergence`] of `scale·w` from a flat (H, W, 2) slice (the displacement itself, f32 or f64).
+pub(crate) fn divergence_flat<T: Copy + Into<f64> + Sync>(
+    g: &[T],
+    h: usize,
+    w: usize,
+    scale: f64,
+    rows: EdgeData,
+    cols: EdgeData,
+) -> Array2<f64> {
+    use rayon::prelude::*;
     let mut f = Array2::<f64>::zeros((h, w));
-    for v in 0..h {
-        for u in 0..w {
-            let gu = g[[v, u, 0]];
-            let gv = g[[v, u, 1]];
-            // Right face minus left face, u direction.
-            let right = if u + 1 < w { 0.5 * (gu + g[[v, u + 1, 0]]) } else { face_out(gu, cols) };
-            let left = if u > 0 { 0.5 * (gu + g[[v, u - 1, 0]]) } else { face_out(gu, cols) };
-            let down = if v + 1 < h { 0.5 * (gv + g[[v + 1, u, 1]]) } else { face_out(gv, rows) };
-            let up = if v > 0 { 0.5 * (gv + g[[v - 1, u, 1]]) } else { face_out(gv, rows) };
-            f[[v, u]] = right - left + down - up;
-        }
+    if h < 2 || w < 2 {
+        return f;
     }
+    let line = |v: usize| &g[v * w * 2..(v + 1) * w * 2];
+    f.as_slice_mut().expect("fresh array").par_chunks_mut(w).enumerate().for_each(|(v, out)| {
+        let cur = line(v);
+        let gu = |u: usize| scale * cur[2 * u].into();
+        // u: right face minus left face; inside, the pixel's own value cancels.
+        out[0] = 0.5 * (gu(0) + gu(1)) - face_out(gu(0), cols);
+        for u in 1..w - 1 {
+            out[u] = 0.5 * (gu(u + 1) - gu(u - 1));
+        }
+        out[w - 1] = face_out(gu(w - 1), cols) - 0.5 * (gu(w - 2) + gu(w - 1));
+        // v: lower face minus upper face.
+        let gv = |row: &[T], u: usize| scale * row[2 * u + 1].into();
+        if v == 0 {
+            let next = line(1);
+            for (u, o) in out.iter_mut().enumerate() {
+                let c = gv(cur, u);
+                *o += 0.5 * (c + gv(next, u)) - face_out(c, rows);
+            }
+        } else if v == h - 1 {
+            let prev = line(h - 2);
+            for (u, o) in out.iter_mut().enumerate() {
+                let c = gv(cur, u);
+                *o += face_out(c, rows) - 0.5 * (gv(prev, u) + c);
+            }
+        } else {
+            let (prev, next) = (line(v - 1), line(v + 1));
+            for (u, o) in out.iter_mut().enumerate() {
+                *o += 0.5 * (gv(next, u) - gv(prev, u));
+            }
+        }
+    });
     f
 }
 

@@ -1,0 +1,103 @@
+//! DCT-II and its inverse for two real lines at once through one complex FFT (Makhoul's
+//! N-point algorithm with the two-for-one packing), the transform of the Neumann axes of
+//! [`super::fast`].
+//!
+//! Forward: `X_k = Σ_n x_n cos(πk(2n+1)/(2N))` (unnormalised DCT-II). With `v` the even samples
+//! followed by the odd ones reversed, `X_k = Re(e^{−iπk/2N} V_k)`, `V = FFT(v)`. Two real lines
+//! `a`, `b` share one FFT of `v_a + i·v_b`. Inverse: `V_k = e^{iπk/2N}(X_k − i·X_{N−k})`,
+//! `v = IFFT(V)`; unnormalised, so `inverse(forward(x)) = N·x`.
+
+use std::sync::Arc;
+
+use rustfft::num_complex::Complex;
+use rustfft::{Fft, FftPlanner};
+
+/// A planned pair transform of length `n`.
+pub(crate) struct DctPair {
+    n: usize,
+    forward: Arc<dyn Fft<f64>>,
+    inverse: Arc<dyn Fft<f64>>,
+    /// `e^{−iπk/2N}`.
+    twiddle: Vec<Complex<f64>>,
+    scratch_len: usize,
+}
+
+impl DctPair {
+    pub(crate) fn new(planner: &mut FftPlanner<f64>, n: usize) -> Self {
+        let forward = planner.plan_fft_forward(n);
+        let inverse = planner.plan_fft_inverse(n);
+        let twiddle = (0..n)
+            .map(|k| {
+                let a = -std::f64::consts::PI * k as f64 / (2.0 * n as f64);
+                Complex::new(a.cos(), a.sin())
+            })
+            .collect();
+        let scratch_len = n + forward.get_inplace_scratch_len().max(inverse.get_inplace_scratch_len());
+        DctPair { n, forward, inverse, twiddle, scratch_len }
+    }
+
+    /// Complex scratch length of one call.
+    pub(crate) fn scratch_len(&self) -> usize {
+        self.scratch_len
+    }
+
+    /// DCT-II of `a` and `b` (each length `n`) in place.
+    pub(crate) fn forward(&self, a: &mut [f64], b: &mut [f64], scratch: &mut [Complex<f64>]) {
+        let n = self.n;
+        let (z, fs) = scratch.split_at_mut(n);
+        // Even samples first, then the odd ones reversed.
+        let half = n.div_ceil(2);
+        for (i, zi) in z[..half].iter_mut().enumerate() {
+            *zi = Complex::new(a[2 * i], b[2 * i]);
+        }
+        for (i, zi) in z[half..].iter_mut().rev().enumerate() {
+            *zi = Complex::new(a[2 * i + 1], b[2 * i + 1]);
+        }
+        self.forward.process_with_scratch(z, fs);
+        // V_a = (Z_k + conj Z_{N−k})/2, V_b = (Z_k − conj Z_{N−k})/(2i); X = Re(t·V).
+        let post = |zk: Complex<f64>, zr: Complex<f64>, t: Complex<f64>| -> (f64, f64) {
+            let (va_re, va_im) = (0.5 * (zk.re + zr.re), 0.5 * (zk.im - zr.im));
+            let (vb_re, vb_im) = (0.5 * (zk.im + zr.im), -0.5 * (zk.re - zr.re));
+            (t.re * va_re - t.im * va_im, t.re * vb_re - t.im * vb_im)
+        };
+        let (x, y) = post(z[0], z[0], self.twiddle[0]);
+        a[0] = x;
+        b[0] = y;
+        let pairs = z[1..].iter().zip(z[1..].iter().rev());
+        for (((ak, bk), t), (zk, zr)) in a[1..].iter_mut().zip(&mut b[1..]).zip(&self.twiddle[1..]).zip(pairs)
+        {
+            let (x, y) = post(*zk, *zr, *t);
+            *ak = x;
+            *bk = y;
+        }
+    }
+
+    /// Inverse of [`Self::forward`] up to the factor `n` (`inverse(forward(x)) = n·x`).
+    pub(crate) fn inverse(&self, a: &mut [f64], b: &mut [f64], scratch: &mut [Complex<f64>]) {
+        let n = self.n;
+        let (z, fs) = scratch.split_at_mut(n);
+        // V = conj(t)·(X_k − i·X_{N−k}) per line; Z = V_a + i·V_b.
+        let pre = |xa: f64, xa_n: f64, xb: f64, xb_n: f64, t: Complex<f64>| -> Complex<f64> {
+            let (c, s) = (t.re, -t.im);
+            let (va_re, va_im) = (c * xa + s * xa_n, s * xa - c * xa_n);
+            let (vb_re, vb_im) = (c * xb + s * xb_n, s * xb - c * xb_n);
+            Complex::new(va_re - vb_im, va_im + vb_re)
+        };
+        z[0] = pre(a[0], 0.0, b[0], 0.0, self.twiddle[0]);
+        let ar = a[1..].iter().zip(a[1..].iter().rev());
+        let br = b[1..].iter().zip(b[1..].iter().rev());
+        for (((zk, t), (xa, xa_n)), (xb, xb_n)) in z[1..].iter_mut().zip(&self.twiddle[1..]).zip(ar).zip(br) {
+            *zk = pre(*xa, *xa_n, *xb, *xb_n, *t);
+        }
+        self.inverse.process_with_scratch(z, fs);
+        let half = n.div_ceil(2);
+        for (i, zi) in z[..half].iter().enumerate() {
+            a[2 * i] = zi.re;
+            b[2 * i] = zi.im;
+        }
+        for (i, zi) in z[half..].iter().rev().enumerate() {
+            a[2 * i + 1] = zi.re;
+            b[2 * i + 1] = zi.im;
+        }
+    }
+}
