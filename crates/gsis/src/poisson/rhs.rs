@@ -53,8 +53,8 @@ pub(crate) fn divergence_flat<T: Copy + Into<f64> + Sync>(
         let gu = |u: usize| scale * cur[2 * u].into();
         // u: right face minus left face; inside, the pixel's own value cancels.
         out[0] = 0.5 * (gu(0) + gu(1)) - face_out(gu(0), cols);
-        for u in 1..w - 1 {
-            out[u] = 0.5 * (gu(u + 1) - gu(u - 1));
+        for (u, o) in out.iter_mut().enumerate().take(w - 1).skip(1) {
+            *o = 0.5 * (gu(u + 1) - gu(u - 1));
         }
         out[w - 1] = face_out(gu(w - 1), cols) - 0.5 * (gu(w - 2) + gu(w - 1));
         // v: lower face minus upper face.
