@@ -65,14 +65,14 @@ def line_integral(w, c):
     return rho - np.median(edge)
 
 
-def median_ms(fn, reps):
+def timings_ms(fn, reps):
     fn()
     ts = []
     for _ in range(reps):
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(ts))
+    return 1e3 * float(np.median(ts)), 1e3 * float(np.min(ts))
 
 
 def main():
@@ -81,11 +81,15 @@ def main():
     f = divergence(w, C)
     rho = line_integral(w, C)
     err = float(np.sqrt(np.mean((rho - truth) ** 2)) / np.abs(truth).max())
+    solve_med, solve_min = timings_ms(lambda: solve(f), reps)
+    li_med, li_min = timings_ms(lambda: line_integral(w, C), reps)
     out = {
         "scipy_version": scipy.__version__,
         "numpy_version": np.__version__,
-        "solve_ms": median_ms(lambda: solve(f), reps),
-        "line_integral_ms": median_ms(lambda: line_integral(w, C), reps),
+        "solve_ms": solve_med,
+        "solve_min_ms": solve_min,
+        "line_integral_ms": li_med,
+        "line_integral_min_ms": li_min,
         "peak_normalised_rms": err,
     }
     print(json.dumps(out))

@@ -177,6 +177,13 @@ fn independent_lab_pipe_truth_is_reproduced() {
     let n0 = ambient_refractive_index(&rig.ambient, rig.rig.wavelength_nm);
     let g = plume_gladstone_dale(&rig.plume, &rig.ambient, rig.rig.wavelength_nm);
     let c = cam.poisson_c_kg_m2(n0, g);
+    assert_eq!(gsis::poisson::camera_c_kg_m2(&rig, cam), c);
+    // By hand from section 2: s = pitch·Z_CM·(Z_CB − f)/(f·Z_CB), K = f·Z_MB/(Z_CB − f), all in m.
+    let (f, pitch, zcm, zmb) = (16e-3, 9.82e-6, 1.0, 0.8);
+    let s = pitch * zcm * (zcm + zmb - f) / (f * (zcm + zmb));
+    let k = f * zmb / (zcm + zmb - f);
+    let c_hand = pitch * s * n0 / (k * g);
+    assert!((c / c_hand - 1.0).abs() < 1e-12, "c = {c}, by hand {c_hand}");
     let dir = root.join("truth/frame_0001/cam0");
     let w = read_npy(&dir.join("displacement_ray.npy")).unwrap().into_dimensionality::<Ix3>().unwrap();
     let truth = read_npy(&dir.join("line_integral.npy")).unwrap().into_dimensionality::<Ix2>().unwrap();
@@ -189,7 +196,7 @@ fn independent_lab_pipe_truth_is_reproduced() {
         (BoundaryMode::MeasuredFlux, 4, 0.02),
     ] {
         let params = PoissonParams { boundary, binning, ..Default::default() };
-        let rho = line_integral(w.view(), c, &params).unwrap();
+        let rho = gsis::poisson::line_integral_for_camera(w.view(), &rig, cam, &params).unwrap();
         let e = peak_normalised_rms(rho.view(), truth.view());
         let peak = rho.iter().fold(0.0f32, |m, &x| m.max(x));
         let tpeak = truth.iter().fold(0.0f32, |m, &x| m.max(x));

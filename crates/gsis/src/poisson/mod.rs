@@ -27,6 +27,8 @@ pub mod rhs;
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3, Axis};
 
 use crate::error::{Error, Result};
+use crate::geometry::{Camera, Rig};
+use crate::physics;
 pub use fast::{AxisBc, FastPoisson};
 pub use rhs::EdgeData;
 
@@ -139,6 +141,30 @@ fn finish(mut rho: Array2<f64>, rows: EdgeData, cols: EdgeData, params: &Poisson
         rho.mapv_inplace(|x| x - level);
     }
     rho.mapv(|x| x as f32)
+}
+
+/// The Poisson constant `c = pitch·s·n0/(K·G)` of `camera` (kg/m²) with the rig's ambient state,
+/// wavelength and plume Gladstone–Dale constant (DATASET.md section 2).
+pub fn camera_c_kg_m2(rig: &Rig, camera: &Camera) -> f64 {
+    let lambda = rig.rig.wavelength_nm;
+    let n0 = physics::ambient_refractive_index(&rig.ambient, lambda);
+    let g = physics::plume_gladstone_dale(&rig.plume, &rig.ambient, lambda);
+    camera.poisson_c_kg_m2(n0, g)
+}
+
+/// ρ* (kg/m², `(H, W)`) of one camera and frame: [`line_integral`] with [`camera_c_kg_m2`].
+/// Errors name the camera.
+pub fn line_integral_for_camera(
+    w_ray: ArrayView3<f32>,
+    rig: &Rig,
+    camera: &Camera,
+    params: &PoissonParams,
+) -> Result<Array2<f32>> {
+    line_integral(w_ray, camera_c_kg_m2(rig, camera), params).map_err(|e| match e {
+        Error::Stage { stage, reason } => Error::stage(format!("{stage} ({})", camera.name), reason),
+        Error::Param { name, reason } => Error::param(format!("{name} (camera {})", camera.name), reason),
+        other => other,
+    })
 }
 
 /// As [`line_integral`] with a Poisson constant per pixel, `c` `(H, W)` kg/m² (the paper's
