@@ -34,6 +34,7 @@ fn main() {
         ("rot0.5".into(), Field::Rotation { deg: 0.5 }, &clean),
         ("rot1".into(), Field::Rotation { deg: 1.0 }, &clean),
         ("jet2".into(), Field::Jet { peak_px: 2.0, sigma_px: 24.0 }, &clean),
+        ("jet2s16".into(), Field::Jet { peak_px: 2.0, sigma_px: 16.0 }, &clean),
         ("blob2".into(), Field::Blob { peak_px: 2.0, sigma_px: 30.0 }, &clean),
         ("jet2-n8".into(), Field::Jet { peak_px: 2.0, sigma_px: 24.0 }, &noisy),
         ("t(1.3,-0.7)-n8".into(), Field::Translation { du_px: 1.3, dv_px: -0.7 }, &noisy),
@@ -42,7 +43,11 @@ fn main() {
         "{:<16} {:>11} {:>11} {:>10} {:>9} {:>8}",
         "case", "mean_rel_%", "rel_mean_%", "rms_px", "max_px", "ms"
     );
+    let only = std::env::var("CASE").ok();
     for (i, (name, field, pat)) in cases.iter().enumerate() {
+        if only.as_ref().is_some_and(|o| o != name) {
+            continue;
+        }
         let pair = render_pair(*field, w, h, pat, 100 + i as u64);
         let mut best = f64::INFINITY;
         let mut est = None;

@@ -184,21 +184,42 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
             (None, None) => FlowPlanes { u: Plane::zeros(w, h), v: Plane::zeros(w, h) },
         };
         let mut work = Work::new(w, h);
+        let prof = std::env::var("PROF").is_ok();
+        let mut tt = [0.0f64; 6];
+        let mut t0 = std::time::Instant::now();
+        let mut lap = |i: usize, tt: &mut [f64; 6]| {
+            if prof {
+                tt[i] += t0.elapsed().as_secs_f64() * 1e3;
+                t0 = std::time::Instant::now();
+            }
+        };
         for _ in 0..p.iterations {
             if p.warp {
                 warp_image(&lb_coef, &f, p.interp, &mut warped);
+                lap(0, &mut tt);
                 rb = basis.expand(&warped);
+                lap(1, &mut tt);
             }
             update_matrices(&ra, &rb, &f, p.poly_n, p.interp, p.warp, &mut work);
+            lap(2, &mut tt);
             for c in 0..5 {
                 let src = std::mem::replace(&mut work.m[c], Plane::zeros(0, 0));
                 smooth(&src, &mut work.blurred[c], &window, &window, &mut work.tmp);
                 work.m[c] = src;
             }
+            lap(3, &mut tt);
             if p.warp && p.flow_smooth_px > 0.0 {
                 smooth_flow(&mut f, &dog, &mut work.tmp, &mut work.scratch);
             }
+            lap(4, &mut tt);
             solve(&work.blurred, &mut f, p.warp);
+            lap(5, &mut tt);
+        }
+        if prof {
+            eprintln!(
+                "level {k} {w}x{h}: warp {:.1} expand {:.1} update {:.1} window {:.1} dog {:.1} solve {:.1}",
+                tt[0], tt[1], tt[2], tt[3], tt[4], tt[5]
+            );
         }
         flow = Some(f);
     }

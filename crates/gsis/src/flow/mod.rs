@@ -1,6 +1,8 @@
 //! Dense displacement between a reference and a flow image (paper Sect. 2.3; DATASET.md
 //! section 2): the measured `w` on the reference grid by Farnebäck optical flow or multi-pass
 //! correlation (DIC), and the ray displacement `w_ray` with `w(q) = w_ray(q + w(q))`.
+// Index loops over small fixed arrays (coefficients, taps) read as the equations do.
+#![allow(clippy::needless_range_loop)]
 
 pub mod cases;
 pub mod dic;

@@ -1,1 +1,121 @@
+//! Accuracy of the displacement estimators against the analytic truth of rendered random-dot
+//! pairs (small images here; the 640×480 figures are in `bench/flow/RESULTS.md`).
 
+use ndarray::Array2;
+
+use super::cases::{errors, render_pair, Field, Pair};
+use super::*;
+use crate::simulate::background::DotPattern;
+
+const W: usize = 192;
+const H: usize = 144;
+
+fn pair(field: Field, pattern: &DotPattern, seed: u64) -> Pair {
+    render_pair(field, W, H, pattern, seed)
+}
+
+fn run(p: &Pair, m: &Method) -> Array3<f32> {
+    displacement(p.reference.view(), p.flow.view(), m).expect("flow")
+}
+
+#[test]
+fn oblique_subpixel_translation() {
+    let p = pair(Field::Translation { du_px: 1.3, dv_px: -0.7 }, &DotPattern::default(), 11);
+    let e = errors(run(&p, &Method::default()).view(), p.w.view(), 24, 0.1);
+    // 640×480 benchmark: 0.06 %.
+    assert!(e.mean_rel_mag < 3e-3 && e.rms_epe_px < 0.006, "{e:?}");
+}
+
+#[test]
+fn larger_translation_through_the_pyramid() {
+    let p = pair(Field::Translation { du_px: -4.1, dv_px: 2.3 }, &DotPattern::default(), 12);
+    let e = errors(run(&p, &Method::default()).view(), p.w.view(), 24, 0.1);
+    assert!(e.mean_rel_mag < 2e-3, "{e:?}");
+}
+
+#[test]
+fn rotation_half_degree() {
+    let p = pair(Field::Rotation { deg: 0.5 }, &DotPattern::default(), 13);
+    let e = errors(run(&p, &Method::default()).view(), p.w.view(), 24, 0.1);
+    assert!(e.mean_rel_mag < 5e-3, "{e:?}");
+}
+
+#[test]
+fn plume_jet_and_its_ray_displacement() {
+    let p = pair(Field::Jet { peak_px: 2.0, sigma_px: 20.0 }, &DotPattern::default(), 14);
+    let m = Method::default();
+    let w = run(&p, &m);
+    let e = errors(w.view(), p.w.view(), 24, 0.1);
+    // 640×480, σ = 24 px: 0.002 px.
+    assert!(e.rms_epe_px < 0.01, "w: {e:?}");
+    // w and w_ray differ by up to ~0.3 px here: the ray field must match its own truth.
+    let gap = errors(p.w.view(), p.w_ray.view(), 24, 0.1);
+    assert!(gap.max_epe_px > 0.1, "test field too gentle: {gap:?}");
+    let r = ray_from_measured(&w);
+    let e = errors(r.view(), p.w_ray.view(), 24, 0.1);
+    assert!(e.rms_epe_px < 0.01, "w_ray: {e:?}");
+    let direct = ray_displacement(p.reference.view(), p.flow.view(), &m).unwrap();
+    assert_eq!(direct, r);
+}
+
+#[test]
+fn noisy_eight_bit_pair() {
+    let pat = DotPattern { bits: 8, noise_rms_counts: 2.0, ..Default::default() };
+    let p = pair(Field::Translation { du_px: 0.8, dv_px: 0.45 }, &pat, 15);
+    let e = errors(run(&p, &Method::default()).view(), p.w.view(), 24, 0.1);
+    // 640×480 benchmark: 0.019 px.
+    assert!(e.rms_epe_px < 0.035, "{e:?}");
+}
+
+#[test]
+fn opencv_setting_is_accurate_too() {
+    let p = pair(Field::Translation { du_px: 0.6, dv_px: 0.35 }, &DotPattern::default(), 16);
+    let m = Method::Farneback(FarnebackParams { levels: 2, ..FarnebackParams::opencv() });
+    let e = errors(run(&p, &m).view(), p.w.view(), 32, 0.1);
+    assert!(e.mean_rel_mag < 1e-2, "{e:?}");
+    // Bilinear look-up (OpenCV's) is measurably more biased than the B-spline one.
+    let lin =
+        Method::Farneback(FarnebackParams { levels: 2, interp: Interp::Linear, ..FarnebackParams::opencv() });
+    let el = errors(run(&p, &lin).view(), p.w.view(), 32, 0.1);
+    assert!(el.rel_mean_mag > 2.0 * e.rel_mean_mag, "linear {el:?} vs spline {e:?}");
+}
+
+#[test]
+fn truth_of_a_rotation_is_analytic() {
+    // The fixed point w(q) = w_ray(q + w(q)) must be R(θ)(q − c) + c − q.
+    let f = Field::Rotation { deg: 0.8 };
+    let (s, c) = 0.8f64.to_radians().sin_cos();
+    for (u, v) in [(0.0, 0.0), (150.0, 20.0), (37.5, 140.0)] {
+        let (x, y) = (u - (W as f64 - 1.0) / 2.0, v - (H as f64 - 1.0) / 2.0);
+        let want = [c * x - s * y - x, s * x + c * y - y];
+        let got = f.w(u, v, W, H);
+        assert!((got[0] - want[0]).abs() < 1e-10 && (got[1] - want[1]).abs() < 1e-10);
+    }
+}
+
+#[test]
+fn bad_pairs_are_errors() {
+    let a = Array2::<f32>::from_shape_fn((40, 50), |(v, u)| ((u * 7 + v * 13) % 11) as f32);
+    let b = Array2::<f32>::zeros((40, 51));
+    let m = Method::default();
+    assert!(matches!(displacement(a.view(), b.view(), &m), Err(Error::Shape { .. })));
+    let flat = Array2::<f32>::from_elem((40, 50), 100.0);
+    assert!(matches!(displacement(a.view(), flat.view(), &m), Err(Error::Param { .. })));
+    let mut nan = a.clone();
+    nan[[3, 3]] = f32::NAN;
+    assert!(matches!(displacement(nan.view(), a.view(), &m), Err(Error::Param { .. })));
+    let tiny = Array2::<f32>::zeros((8, 8));
+    assert!(matches!(displacement(tiny.view(), tiny.view(), &m), Err(Error::Shape { .. })));
+    let even = Method::Farneback(FarnebackParams { winsize: 20, ..Default::default() });
+    assert!(
+        matches!(displacement(a.view(), a.view(), &even), Err(Error::Param { name, .. }) if name == "winsize")
+    );
+}
+
+#[test]
+fn method_names() {
+    assert_eq!("farneback".parse::<Method>().unwrap().name(), "farneback");
+    assert_eq!("DIC".parse::<Method>().unwrap().name(), "dic");
+    assert!("lucas".parse::<Method>().is_err());
+    assert_eq!(Method::default().name(), "farneback");
+}
