@@ -56,6 +56,9 @@ pub struct FarnebackParams {
     /// flows unchanged (no curvature bias on plumes) and stops the increments from piling up
     /// pixel noise; 0 turns it off.
     pub flow_smooth_px: f64,
+    /// Ours: a level stops iterating once the root-mean-square change of the flow falls under
+    /// this (pixels of that level); `iterations` is then the most it runs. 0: always all.
+    pub tolerance_px: f64,
 }
 
 impl Default for FarnebackParams {
@@ -73,6 +76,7 @@ impl Default for FarnebackParams {
             interp: Interp::Spline,
             warp: true,
             flow_smooth_px: 3.0,
+            tolerance_px: 1e-4,
         }
     }
 }
@@ -91,6 +95,7 @@ impl FarnebackParams {
             interp: Interp::Spline,
             warp: false,
             flow_smooth_px: 0.0,
+            tolerance_px: 1e-4,
         }
     }
 
@@ -110,6 +115,9 @@ impl FarnebackParams {
         }
         if !(self.poly_sigma > 0.0 && self.poly_sigma < 10.0) {
             return Err(Error::param("poly_sigma", format!("{} is not in (0, 10) px", self.poly_sigma)));
+        }
+        if !(self.tolerance_px >= 0.0) {
+            return Err(Error::param("tolerance_px", format!("{} is not ≥ 0", self.tolerance_px)));
         }
         if !(self.flow_smooth_px >= 0.0 && self.flow_smooth_px <= 50.0) {
             return Err(Error::param(
@@ -167,9 +175,10 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
         let ra = basis.expand(&la);
         // Without warping: the flow image's coefficients, looked up at displaced positions.
         // With warping: the flow image itself, resampled each iteration.
-        let mut rb = if p.warp { Vec::new() } else { basis.expand(&lb) };
+        let warp = p.warp;
+        let mut rb = if warp { Vec::new() } else { basis.expand(&lb) };
         let mut lb_coef: Vec<[f32; 1]> = Vec::new();
-        if p.warp {
+        if warp {
             lb_coef = lb.data.iter().map(|&x| [x]).collect();
             if p.interp == Interp::Spline {
                 bspline_prefilter(&mut lb_coef, w, h);
@@ -184,42 +193,25 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
             (None, None) => FlowPlanes { u: Plane::zeros(w, h), v: Plane::zeros(w, h) },
         };
         let mut work = Work::new(w, h);
-        let prof = std::env::var("PROF").is_ok();
-        let mut tt = [0.0f64; 6];
-        let mut t0 = std::time::Instant::now();
-        let mut lap = |i: usize, tt: &mut [f64; 6]| {
-            if prof {
-                tt[i] += t0.elapsed().as_secs_f64() * 1e3;
-                t0 = std::time::Instant::now();
-            }
-        };
         for _ in 0..p.iterations {
-            if p.warp {
+            if warp {
                 warp_image(&lb_coef, &f, p.interp, &mut warped);
-                lap(0, &mut tt);
                 rb = basis.expand(&warped);
-                lap(1, &mut tt);
             }
-            update_matrices(&ra, &rb, &f, p.poly_n, p.interp, p.warp, &mut work);
-            lap(2, &mut tt);
+            update_matrices(&ra, &rb, &f, p.poly_n, p.interp, warp, &mut work);
             for c in 0..5 {
                 let src = std::mem::replace(&mut work.m[c], Plane::zeros(0, 0));
                 smooth(&src, &mut work.blurred[c], &window, &window, &mut work.tmp);
                 work.m[c] = src;
             }
-            lap(3, &mut tt);
-            if p.warp && p.flow_smooth_px > 0.0 {
+            if warp && p.flow_smooth_px > 0.0 {
                 smooth_flow(&mut f, &dog, &mut work.tmp, &mut work.scratch);
             }
-            lap(4, &mut tt);
-            solve(&work.blurred, &mut f, p.warp);
-            lap(5, &mut tt);
-        }
-        if prof {
-            eprintln!(
-                "level {k} {w}x{h}: warp {:.1} expand {:.1} update {:.1} window {:.1} dog {:.1} solve {:.1}",
-                tt[0], tt[1], tt[2], tt[3], tt[4], tt[5]
-            );
+            let change = solve(&work.blurred, &mut f, warp);
+            // Converged: further iterations would not move the flow measurably.
+            if change < p.tolerance_px {
+                break;
+            }
         }
         flow = Some(f);
     }
@@ -285,21 +277,47 @@ fn sample<const N: usize>(r: &[[f32; N]], w: usize, h: usize, x: f32, y: f32, in
             }
         }
         Interp::Cubic | Interp::Spline => {
-            let (ix, tx) = cubic_index(x, w);
-            let (iy, ty) = cubic_index(y, h);
-            let wts = if interp == Interp::Cubic { cubic_weights } else { bspline_weights };
-            let (cx, cy) = (wts(tx), wts(ty));
-            for j in 0..4 {
-                let row = &r[iy[j] * w..(iy[j] + 1) * w];
-                let mut acc = [0.0f32; N];
-                for i in 0..4 {
-                    let c = &row[ix[i]];
+            let (cx, cy, xb, yb);
+            let (fx, fy) = (x.floor(), y.floor());
+            let (tx, ty) = (x - fx, y - fy);
+            if interp == Interp::Cubic {
+                (cx, cy) = (cubic_weights(tx), cubic_weights(ty));
+            } else {
+                (cx, cy) = (bspline_weights(tx), bspline_weights(ty));
+            }
+            (xb, yb) = (fx as isize - 1, fy as isize - 1);
+            if xb >= 0 && yb >= 0 && xb + 4 <= w as isize && yb + 4 <= h as isize {
+                // Interior: the 4×4 taps are four contiguous runs, no clamping.
+                let base = yb as usize * w + xb as usize;
+                for j in 0..4 {
+                    let row: &[[f32; N]; 4] = r[base + j * w..base + j * w + 4].try_into().expect("4 taps");
+                    let mut acc = [0.0f32; N];
+                    for (c, wx) in row.iter().zip(cx) {
+                        for k in 0..N {
+                            acc[k] += wx * c[k];
+                        }
+                    }
                     for k in 0..N {
-                        acc[k] += cx[i] * c[k];
+                        out[k] += cy[j] * acc[k];
                     }
                 }
-                for k in 0..N {
-                    out[k] += cy[j] * acc[k];
+            } else {
+                let (ix, tx) = cubic_index(x, w);
+                let (iy, ty) = cubic_index(y, h);
+                let wts = if interp == Interp::Cubic { cubic_weights } else { bspline_weights };
+                let (cx, cy) = (wts(tx), wts(ty));
+                for j in 0..4 {
+                    let row = &r[iy[j] * w..(iy[j] + 1) * w];
+                    let mut acc = [0.0f32; N];
+                    for i in 0..4 {
+                        let c = &row[ix[i]];
+                        for k in 0..N {
+                            acc[k] += cx[i] * c[k];
+                        }
+                    }
+                    for k in 0..N {
+                        out[k] += cy[j] * acc[k];
+                    }
                 }
             }
         }
@@ -319,9 +337,7 @@ fn update_matrices(
     warped: bool,
     work: &mut Work,
 ) {
-    let (w, h) = (f.u.w, f.u.h);
-    let ramp = (n + 1) as f32;
-    let edge = |x: f32, len: usize| ((x.min(len as f32 - 1.0 - x) + 1.0) / ramp).clamp(0.0, 1.0);
+    let w = f.u.w;
     let [m0, m1, m2, m3, m4] = &mut work.m[..] else { unreachable!() };
     m0.data
         .par_chunks_mut(w)
@@ -331,39 +347,65 @@ fn update_matrices(
         .zip(m4.data.par_chunks_mut(w))
         .enumerate()
         .for_each(|(v, ((((o0, o1), o2), o3), o4))| {
-            let ey = edge(v as f32, h);
-            for u in 0..w {
-                let i = v * w + u;
-                let (du, dv) = (f.u.data[i], f.v.data[i]);
-                let (x, y) = (u as f32 + du, v as f32 + dv);
-                let wt = if x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32 {
-                    ey.min(edge(u as f32, w)).min(edge(x, w)).min(edge(y, h))
-                } else {
-                    0.0
-                };
-                if wt == 0.0 {
-                    (o0[u], o1[u], o2[u], o3[u], o4[u]) = (0.0, 0.0, 0.0, 0.0, 0.0);
-                    continue;
-                }
-                let r1 = &ra[i];
-                // A warped flow image already holds its content from x + d at x.
-                let r2 = if warped { rb[i] } else { sample(rb, w, h, x, y, interp) };
-                let a11 = 0.5 * (r1[2] + r2[2]);
-                let a22 = 0.5 * (r1[3] + r2[3]);
-                let a12 = 0.5 * (r1[4] + r2[4]);
-                // Warped: the residual motion only (added to the flow after the window), so the
-                // window does not re-smooth the flow already found.
-                let (pu, pv) = if warped { (0.0, 0.0) } else { (du, dv) };
-                let db1 = 0.5 * (r1[0] - r2[0]) + a11 * pu + a12 * pv;
-                let db2 = 0.5 * (r1[1] - r2[1]) + a12 * pu + a22 * pv;
-                let (a11, a12, a22, db1, db2) = (wt * a11, wt * a12, wt * a22, wt * db1, wt * db2);
-                o0[u] = a11 * a11 + a12 * a12;
-                o1[u] = a12 * (a11 + a22);
-                o2[u] = a22 * a22 + a12 * a12;
-                o3[u] = a11 * db1 + a12 * db2;
-                o4[u] = a12 * db1 + a22 * db2;
-            }
+            let rows = Rows { ra, rb, f, n, interp, warped };
+            update_row(&rows, v, [o0, o1, o2, o3, o4]);
         });
+}
+
+/// What one row of [`update_matrices`] reads.
+struct Rows<'a> {
+    ra: &'a [Coeffs],
+    rb: &'a [Coeffs],
+    f: &'a FlowPlanes,
+    n: usize,
+    interp: Interp,
+    warped: bool,
+}
+
+super::filters::dispatch!(
+    /// Row `v` of the normal-equation fields.
+    fn update_row(rows: &Rows, v: usize, out: [&mut [f32]; 5]) => update_row_body
+);
+
+#[inline(always)]
+fn update_row_body(rows: &Rows, v: usize, out: [&mut [f32]; 5]) {
+    let Rows { ra, rb, f, n, interp, warped } = *rows;
+    let [o0, o1, o2, o3, o4] = out;
+    let (w, h) = (f.u.w, f.u.h);
+    let ramp = (n + 1) as f32;
+    let edge = |x: f32, len: usize| ((x.min(len as f32 - 1.0 - x) + 1.0) / ramp).clamp(0.0, 1.0);
+    let ey = edge(v as f32, h);
+    for u in 0..w {
+        let i = v * w + u;
+        let (du, dv) = (f.u.data[i], f.v.data[i]);
+        let (x, y) = (u as f32 + du, v as f32 + dv);
+        let wt = if x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32 {
+            ey.min(edge(u as f32, w)).min(edge(x, w)).min(edge(y, h))
+        } else {
+            0.0
+        };
+        if wt == 0.0 {
+            (o0[u], o1[u], o2[u], o3[u], o4[u]) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            continue;
+        }
+        let r1 = &ra[i];
+        // A warped flow image already holds its content from x + d at x.
+        let r2 = if warped { rb[i] } else { sample(rb, w, h, x, y, interp) };
+        let a11 = 0.5 * (r1[2] + r2[2]);
+        let a22 = 0.5 * (r1[3] + r2[3]);
+        let a12 = 0.5 * (r1[4] + r2[4]);
+        // Warped: the residual motion only (added to the flow after the window), so the
+        // window does not re-smooth the flow already found.
+        let (pu, pv) = if warped { (0.0, 0.0) } else { (du, dv) };
+        let db1 = 0.5 * (r1[0] - r2[0]) + a11 * pu + a12 * pv;
+        let db2 = 0.5 * (r1[1] - r2[1]) + a12 * pu + a22 * pv;
+        let (a11, a12, a22, db1, db2) = (wt * a11, wt * a12, wt * a22, wt * db1, wt * db2);
+        o0[u] = a11 * a11 + a12 * a12;
+        o1[u] = a12 * (a11 + a22);
+        o2[u] = a22 * a22 + a12 * a12;
+        o3[u] = a11 * db1 + a12 * db2;
+        o4[u] = a12 * db1 + a22 * db2;
+    }
 }
 
 /// Smooths both flow components with the half kernel `k`, through the scratch planes.
@@ -389,26 +431,36 @@ fn warp_image(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, out: &mut Plane
 /// Solves the window-averaged 2×2 systems, regularised toward the current flow so that
 /// textureless windows keep it instead of jumping to zero; `increment`: the systems hold the
 /// residual motion, added to the flow.
-fn solve(m: &[Plane], f: &mut FlowPlanes, increment: bool) {
+/// Returns the root-mean-square change of the flow, pixels.
+fn solve(m: &[Plane], f: &mut FlowPlanes, increment: bool) -> f64 {
     let w = f.u.w;
     // λ relative to the image's typical structure tensor: scale-free.
     let mean_tr: f64 = m[0].data.par_iter().zip(&m[2].data).map(|(&a, &b)| (a + b) as f64).sum::<f64>()
         / m[0].data.len() as f64;
     let lambda = (1e-4 * mean_tr).max(1e-30) as f32;
-    f.u.data.par_chunks_mut(w).zip(f.v.data.par_chunks_mut(w)).enumerate().for_each(|(v, (fu, fv))| {
-        for u in 0..w {
-            let i = v * w + u;
-            let (g11, g12, g22) = (m[0].data[i] + lambda, m[1].data[i], m[2].data[i] + lambda);
-            let det = g11 * g22 - g12 * g12;
-            if increment {
-                let (h1, h2) = (m[3].data[i], m[4].data[i]);
-                fu[u] += (g22 * h1 - g12 * h2) / det;
-                fv[u] += (g11 * h2 - g12 * h1) / det;
-            } else {
-                let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
-                fu[u] = (g22 * h1 - g12 * h2) / det;
-                fv[u] = (g11 * h2 - g12 * h1) / det;
-            }
-        }
-    });
+    let sq: f64 =
+        f.u.data
+            .par_chunks_mut(w)
+            .zip(f.v.data.par_chunks_mut(w))
+            .enumerate()
+            .map(|(v, (fu, fv))| {
+                let mut sq = 0.0f32;
+                for u in 0..w {
+                    let i = v * w + u;
+                    let (g11, g12, g22) = (m[0].data[i] + lambda, m[1].data[i], m[2].data[i] + lambda);
+                    let det = g11 * g22 - g12 * g12;
+                    let (nu, nv) = if increment {
+                        let (h1, h2) = (m[3].data[i], m[4].data[i]);
+                        (fu[u] + (g22 * h1 - g12 * h2) / det, fv[u] + (g11 * h2 - g12 * h1) / det)
+                    } else {
+                        let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
+                        ((g22 * h1 - g12 * h2) / det, (g11 * h2 - g12 * h1) / det)
+                    };
+                    sq += (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
+                    (fu[u], fv[u]) = (nu, nv);
+                }
+                sq as f64
+            })
+            .sum();
+    (sq / f.u.data.len() as f64).sqrt()
 }

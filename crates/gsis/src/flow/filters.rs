@@ -3,6 +3,45 @@
 
 use rayon::prelude::*;
 
+/// Whether this CPU runs AVX2 with FMA: the hot loops are compiled twice, and the wide
+/// version is taken where it exists (the results differ only by FMA rounding).
+#[inline]
+pub fn wide() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Defines `$name` calling the `#[inline(always)]` body `$body` through an AVX2+FMA-enabled
+/// copy when [`wide`] says so, else through the baseline one.
+macro_rules! dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),*) => $body:ident) => {
+        $(#[$m])*
+        #[inline]
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn wide_copy($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                if $crate::flow::filters::wide() {
+                    // SAFETY: the CPU was just checked to have AVX2 and FMA.
+                    unsafe { wide_copy($($arg),*) };
+                    return;
+                }
+            }
+            $body($($arg),*)
+        }
+    };
+}
+pub(crate) use dispatch;
+
 /// A row-major `f32` image plane (`h` rows of `w` pixels), the working buffer of the estimators.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plane {
@@ -45,10 +84,14 @@ pub fn box_half(radius: usize) -> HalfKernel {
     vec![1.0 / (2 * radius + 1) as f32; radius + 1]
 }
 
-/// Correlates every row with the symmetric half kernel `k` (edges replicated), into `dst`.
-/// `pad` is scratch of at least `w + 2·radius`.
-#[inline]
-fn row_symmetric(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) {
+dispatch!(
+    /// Correlates one row with the symmetric half kernel `k` (edges replicated), into `dst`;
+    /// `pad` is scratch.
+    fn row_symmetric(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) => row_symmetric_body
+);
+
+#[inline(always)]
+fn row_symmetric_body(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) {
     let r = k.len() - 1;
     let w = src.len();
     fill_padded(src, r, pad);
@@ -87,9 +130,20 @@ pub fn smooth(src: &Plane, dst: &mut Plane, kx: &[f32], ky: &[f32], tmp: &mut Pl
 
 /// Correlates every column of `src` with the symmetric half kernel `k`, edges replicated.
 pub fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
+    let w = src.w;
+    dst.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| column_row(src, v, o, k));
+}
+
+dispatch!(
+    /// Output row `v` of the column correlation.
+    fn column_row(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) => column_row_body
+);
+
+#[inline(always)]
+fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
     let (w, h) = (src.w, src.h);
     let r = k.len() - 1;
-    dst.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
+    {
         let row = |j: isize| {
             let j = j.clamp(0, h as isize - 1) as usize;
             &src.data[j * w..(j + 1) * w]
@@ -103,7 +157,7 @@ pub fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
                 *x += ki * (p + q);
             }
         }
-    });
+    }
 }
 
 /// Resamples `src` bilinearly to `w × h`, pixel centres aligned (`x_src = (x + ½)·W/w − ½`).

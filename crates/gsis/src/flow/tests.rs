@@ -119,3 +119,34 @@ fn method_names() {
     assert!("lucas".parse::<Method>().is_err());
     assert_eq!(Method::default().name(), "farneback");
 }
+
+#[test]
+fn dic_translation_rotation_and_quality() {
+    let dic = Method::Dic(DicParams { windows_px: vec![32, 16, 16], ..Default::default() });
+    let p = pair(Field::Translation { du_px: 1.3, dv_px: -0.7 }, &DotPattern::default(), 17);
+    let e = errors(run(&p, &dic).view(), p.w.view(), 24, 0.1);
+    // 640×480 benchmark: 0.14 % (the paper's DIC: 1.9 %).
+    assert!(e.mean_rel_mag < 5e-3, "{e:?}");
+    let p = pair(Field::Rotation { deg: 1.0 }, &DotPattern::default(), 18);
+    let e = errors(run(&p, &dic).view(), p.w.view(), 24, 0.1);
+    assert!(e.mean_rel_mag < 1e-2, "{e:?}");
+    // A textured pair correlates with a clear single peak.
+    let (a, b) = super::prepare(p.reference.view(), p.flow.view()).unwrap();
+    let r = dic::dic(&a, &b, &DicParams::default()).unwrap();
+    let mut q = r.quality.data.clone();
+    q.sort_by(f32::total_cmp);
+    assert!(q[q.len() / 2] > 1.5, "median peak ratio {}", q[q.len() / 2]);
+}
+
+#[test]
+fn dic_rejects_bad_windows() {
+    let p = pair(Field::Translation { du_px: 0.5, dv_px: 0.5 }, &DotPattern::default(), 19);
+    for windows_px in [vec![], vec![4], vec![16, 32], vec![400]] {
+        let m = Method::Dic(DicParams { windows_px, ..Default::default() });
+        assert!(matches!(run_err(&p, &m), Error::Param { .. }));
+    }
+}
+
+fn run_err(p: &Pair, m: &Method) -> Error {
+    displacement(p.reference.view(), p.flow.view(), m).unwrap_err()
+}
