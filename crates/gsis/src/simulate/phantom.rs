@@ -130,8 +130,8 @@ pub struct Support {
 const HALF_MAX_TO_SIGMA: f64 = 0.849_321_800_288_019_1; // 1/√(2 ln 2)
 /// Top-hat reach: erfc(5) ≈ 1.5e-12.
 const TOPHAT_REACH: f64 = 5.0;
-/// Gaussian reach: exp(−7²/2) ≈ 2e-11.
-const GAUSS_REACH: f64 = 7.0;
+/// Gaussian reach: exp(−6.5²/2) ≈ 7e-10.
+const GAUSS_REACH: f64 = 6.5;
 
 fn resolve_amplitude(
     what: &str,
@@ -217,18 +217,21 @@ impl Phantom {
 
     /// Δρ (kg/m³) and its gradient (kg/m³ per mm) at `p` = (X, Y, Z) mm.
     pub fn value_gradient(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
+        self.slice(p[2]).value_gradient(p[0], p[1])
+    }
+
+    /// The component in the slice at `z_mm`, with everything that depends on Z alone worked
+    /// out once (a ray runs at fixed Z).
+    pub fn slice(&self, z_mm: f64) -> Slice {
         match self {
-            Phantom::Jet(j) => j.value_gradient(p),
-            Phantom::Blob(b) => b.value_gradient(p),
+            Phantom::Jet(j) => j.slice(z_mm),
+            Phantom::Blob(b) => b.slice(z_mm),
         }
     }
 
     /// The component's support in the slice at `z_mm`; None where it is negligible.
     pub fn support(&self, z_mm: f64) -> Option<Support> {
-        match self {
-            Phantom::Jet(j) => j.support(z_mm),
-            Phantom::Blob(b) => b.support(z_mm),
-        }
+        self.slice(z_mm).support
     }
 
     /// Signed peak amplitude of the component (its largest |Δρ|), kg/m³.
@@ -236,6 +239,87 @@ impl Phantom {
         match self {
             Phantom::Jet(j) => j.delta_density_kg_m3,
             Phantom::Blob(b) => b.delta_density_kg_m3,
+        }
+    }
+}
+
+/// One component at one Z.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slice {
+    /// Where it matters (None: negligible in this slice).
+    pub support: Option<Support>,
+    kind: SliceKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SliceKind {
+    Jet {
+        tophat: bool,
+        /// Amplitude times the nozzle factor, and their Z derivatives' parts.
+        amp_noz: f64,
+        damp_dz_noz: f64,
+        amp_dnoz: f64,
+        r_z: f64,
+        dr_dz: f64,
+        edge_or_sigma: f64,
+        centre: [f64; 2],
+        drift: [f64; 2],
+    },
+    Blob {
+        amp_z: f64,
+        dz_over_s3: f64,
+        centre: [f64; 2],
+        cos_sin: (f64, f64),
+        inv_s2: [f64; 2],
+    },
+}
+
+impl Slice {
+    /// Δρ (kg/m³) and its gradient (kg/m³ per mm) at (X, Y) of this slice.
+    pub fn value_gradient(&self, x: f64, y: f64) -> (f64, [f64; 3]) {
+        match self.kind {
+            SliceKind::Jet {
+                tophat,
+                amp_noz,
+                damp_dz_noz,
+                amp_dnoz,
+                r_z,
+                dr_dz,
+                edge_or_sigma,
+                centre,
+                drift,
+            } => {
+                let (dx, dy) = (x - centre[0], y - centre[1]);
+                let r = (dx * dx + dy * dy).sqrt();
+                // Profile value P, ∂P/∂r and ∂P/∂R at fixed r.
+                let (prof, dp_dr, dp_dradius) = if tophat {
+                    let e = edge_or_sigma;
+                    let s = (r - r_z) / e;
+                    let g = -(-s * s).exp() / (e * std::f64::consts::PI.sqrt());
+                    (0.5 * erfc(s), g, -g)
+                } else {
+                    let sig = edge_or_sigma;
+                    let q = (-0.5 * r * r / (sig * sig)).exp();
+                    // ∂P/∂σ = r²/σ³·P and σ ∝ R.
+                    (q, -r / (sig * sig) * q, r * r / (sig * sig * sig) * q * HALF_MAX_TO_SIGMA)
+                };
+                // Radial unit vector (0 on the axis, where ∂P/∂r = 0 for both profiles).
+                let (ux, uy) = if r > 1e-12 { (dx / r, dy / r) } else { (0.0, 0.0) };
+                let dr_dz_at_p = -(ux * drift[0] + uy * drift[1]);
+                let gz = damp_dz_noz * prof
+                    + amp_noz * (dp_dradius * dr_dz + dp_dr * dr_dz_at_p)
+                    + amp_dnoz * prof;
+                (amp_noz * prof, [amp_noz * dp_dr * ux, amp_noz * dp_dr * uy, gz])
+            }
+            SliceKind::Blob { amp_z, dz_over_s3, centre, cos_sin: (cs, sn), inv_s2 } => {
+                let (dx, dy) = (x - centre[0], y - centre[1]);
+                let xi = cs * dx + sn * dy;
+                let eta = -sn * dx + cs * dy;
+                let (a, b) = (xi * inv_s2[0], eta * inv_s2[1]);
+                let v = amp_z * (-0.5 * (xi * a + eta * b)).exp();
+                // ∂/∂x = ∂ξ/∂x·∂/∂ξ + ∂η/∂x·∂/∂η.
+                (v, [-v * (cs * a - sn * b), -v * (sn * a + cs * b), -v * dz_over_s3])
+            }
         }
     }
 }
@@ -272,8 +356,7 @@ impl Jet {
         }
     }
 
-    fn value_gradient(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
-        let z = p[2];
+    fn slice(&self, z: f64) -> Slice {
         let (r_z, dr_dz) = self.radius_at(z);
         let amp = if r_z == self.radius_mm {
             self.delta_density_kg_m3
@@ -281,87 +364,64 @@ impl Jet {
             self.delta_density_kg_m3 * (self.radius_mm / r_z).powf(self.decay_exponent)
         };
         let damp_dz = -self.decay_exponent * amp * dr_dz / r_z;
-        let c = self.centre_at(z);
-        let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
-        let r = (dx * dx + dy * dy).sqrt();
-        // Profile value P, ∂P/∂r and ∂P/∂R at fixed r.
-        let (prof, dp_dr, dp_dradius) = match self.profile {
-            Profile::Tophat => {
-                let e = self.edge_mm;
-                let s = (r - r_z) / e;
-                let g = -(-s * s).exp() / (e * std::f64::consts::PI.sqrt());
-                (0.5 * erfc(s), g, -g)
-            }
-            Profile::Gaussian => {
-                let sig = r_z * HALF_MAX_TO_SIGMA;
-                let q = (-0.5 * r * r / (sig * sig)).exp();
-                // ∂P/∂σ = r²/σ³·P and σ ∝ R.
-                (q, -r / (sig * sig) * q, r * r / (sig * sig * sig) * q * HALF_MAX_TO_SIGMA)
-            }
-        };
         let (noz, dnoz_dz) = self.nozzle(z);
-        let value = amp * prof * noz;
-        // Radial unit vector (0 on the axis, where ∂P/∂r = 0 for both profiles anyway).
-        let (ux, uy) = if r > 1e-12 { (dx / r, dy / r) } else { (0.0, 0.0) };
-        let gx = amp * noz * dp_dr * ux;
-        let gy = amp * noz * dp_dr * uy;
-        let dr_dz_at_p = -(ux * self.drift[0] + uy * self.drift[1]);
-        let gz =
-            noz * (damp_dz * prof + amp * (dp_dradius * dr_dz + dp_dr * dr_dz_at_p)) + amp * prof * dnoz_dz;
-        (value, [gx, gy, gz])
-    }
-
-    fn support(&self, z: f64) -> Option<Support> {
-        if let Some(z0) = self.nozzle_z_mm {
-            if z < z0 - TOPHAT_REACH * self.nozzle_edge_mm {
-                return None;
-            }
+        let tophat = self.profile == Profile::Tophat;
+        let sig = r_z * HALF_MAX_TO_SIGMA;
+        let centre = self.centre_at(z);
+        let below_nozzle = self.nozzle_z_mm.is_some_and(|z0| z < z0 - TOPHAT_REACH * self.nozzle_edge_mm);
+        let support = (!below_nozzle).then(|| {
+            let (radius_mm, flat_radius_mm, feature_mm) = if tophat {
+                (
+                    r_z + TOPHAT_REACH * self.edge_mm,
+                    (r_z - TOPHAT_REACH * self.edge_mm).max(0.0),
+                    // 8-point Gauss–Legendre over 1.5 edge widths integrates the edge's
+                    // exp(−s²) to ~1e-9 relative.
+                    1.5 * self.edge_mm,
+                )
+            } else {
+                // Over 2σ the Gaussian is a degree-15 polynomial to ~1e-10.
+                (GAUSS_REACH * sig, 0.0, 2.0 * sig)
+            };
+            Support { centre_mm: centre, radius_mm, flat_radius_mm, feature_mm }
+        });
+        Slice {
+            support,
+            kind: SliceKind::Jet {
+                tophat,
+                amp_noz: amp * noz,
+                damp_dz_noz: damp_dz * noz,
+                amp_dnoz: amp * dnoz_dz,
+                r_z,
+                dr_dz,
+                edge_or_sigma: if tophat { self.edge_mm } else { sig },
+                centre,
+                drift: self.drift,
+            },
         }
-        let (r_z, _) = self.radius_at(z);
-        let (radius_mm, flat_radius_mm, feature_mm) = match self.profile {
-            Profile::Tophat => (
-                r_z + TOPHAT_REACH * self.edge_mm,
-                (r_z - TOPHAT_REACH * self.edge_mm).max(0.0),
-                // 8-point Gauss–Legendre over 1.5 edge widths integrates the edge's
-                // exp(−s²) to ~1e-9 relative.
-                1.5 * self.edge_mm,
-            ),
-            Profile::Gaussian => {
-                let sig = r_z * HALF_MAX_TO_SIGMA;
-                (GAUSS_REACH * sig, 0.0, sig)
-            }
-        };
-        // Near the nozzle exit the jet also varies along Z, but rays run at fixed Z, so the
-        // radial feature length is what sets the step along a ray.
-        Some(Support { centre_mm: self.centre_at(z), radius_mm, flat_radius_mm, feature_mm })
     }
 }
 
 impl Blob {
-    fn value_gradient(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
-        let (sn, cs) = self.angle_deg.to_radians().sin_cos();
-        let (dx, dy, dz) = (p[0] - self.centre_mm[0], p[1] - self.centre_mm[1], p[2] - self.centre_mm[2]);
-        let xi = cs * dx + sn * dy;
-        let eta = -sn * dx + cs * dy;
-        let [s1, s2, s3] = self.sigma_mm;
-        let (a, b, c) = (xi / (s1 * s1), eta / (s2 * s2), dz / (s3 * s3));
-        let v = self.delta_density_kg_m3 * (-0.5 * (xi * a + eta * b + dz * c)).exp();
-        // ∂/∂x = ∂ξ/∂x·∂/∂ξ + ∂η/∂x·∂/∂η.
-        (v, [-v * (cs * a - sn * b), -v * (sn * a + cs * b), -v * c])
-    }
-
-    fn support(&self, z: f64) -> Option<Support> {
+    fn slice(&self, z: f64) -> Slice {
         let [s1, s2, s3] = self.sigma_mm;
         let dz = z - self.centre_mm[2];
-        if dz.abs() > GAUSS_REACH * s3 {
-            return None;
-        }
-        Some(Support {
+        let (sn, cs) = self.angle_deg.to_radians().sin_cos();
+        let support = (dz.abs() <= GAUSS_REACH * s3).then(|| Support {
             centre_mm: [self.centre_mm[0], self.centre_mm[1]],
             radius_mm: GAUSS_REACH * s1.max(s2),
             flat_radius_mm: 0.0,
-            feature_mm: s1.min(s2),
-        })
+            feature_mm: 2.0 * s1.min(s2),
+        });
+        Slice {
+            support,
+            kind: SliceKind::Blob {
+                amp_z: self.delta_density_kg_m3 * (-0.5 * dz * dz / (s3 * s3)).exp(),
+                dz_over_s3: dz / (s3 * s3),
+                centre: [self.centre_mm[0], self.centre_mm[1]],
+                cos_sin: (cs, sn),
+                inv_s2: [1.0 / (s1 * s1), 1.0 / (s2 * s2)],
+            },
+        }
     }
 }
 

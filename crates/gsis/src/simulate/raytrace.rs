@@ -78,7 +78,8 @@ pub fn trace(view: &CameraView, phantoms: &[Phantom], u: f64, v: f64) -> RaySamp
     let base = [t * view.e_t[0], t * view.e_t[1], z];
     let (mut rho_star, mut gz, mut gt) = (0.0, 0.0, 0.0);
     for comp in phantoms {
-        let Some(sup) = comp.support(z) else { continue };
+        let slice = comp.slice(z);
+        let Some(sup) = slice.support else { continue };
         let c = sup.centre_mm;
         let off = t - (c[0] * view.e_t[0] + c[1] * view.e_t[1]);
         if off.abs() >= sup.radius_mm {
@@ -93,8 +94,7 @@ pub fn trace(view: &CameraView, phantoms: &[Phantom], u: f64, v: f64) -> RaySamp
                 let mid = a + (k as f64 + 0.5) * h;
                 for &(x, wgt) in &GL8 {
                     let l = mid + 0.5 * h * x;
-                    let p = [base[0] + l * view.d[0], base[1] + l * view.d[1], base[2]];
-                    let (val, g) = comp.value_gradient(p);
+                    let (val, g) = slice.value_gradient(base[0] + l * view.d[0], base[1] + l * view.d[1]);
                     let wl = 0.5 * h * wgt;
                     rho_star += wl * val;
                     gz += wl * g[2];
@@ -141,43 +141,55 @@ pub fn w_ray(view: &CameraView, phantoms: &[Phantom], u: f64, v: f64) -> [f64; 2
 /// (section 2), by Newton's method with a finite-difference Jacobian, to 1e-7 px. Plain
 /// fixed-point iteration contracts only by |∂w_ray/∂p|, which reaches 0.9 at a pipe's edge.
 pub fn solve_w(view: &CameraView, phantoms: &[Phantom], q: [f64; 2]) -> [f64; 2] {
-    solve_w_from(view, phantoms, q, w_ray(view, phantoms, q[0], q[1]))
+    solve_w_from(view, phantoms, q, w_ray(view, phantoms, q[0], q[1]), None)
 }
 
-/// [`solve_w`] given `w_ray(q)` already traced (the first guess).
-pub fn solve_w_from(view: &CameraView, phantoms: &[Phantom], q: [f64; 2], w_ray_q: [f64; 2]) -> [f64; 2] {
+/// [`solve_w`] given `w_ray(q)` already traced (the first guess) and optionally a guess of
+/// `∂w_ray/∂p` near `q` (`[[∂w_u/∂u, ∂w_u/∂v], [∂w_v/∂u, ∂w_v/∂v]]`, e.g. from neighbouring
+/// pixels); the Jacobian is re-measured by finite differences whenever a step fails to halve
+/// the residual, so a poor guess costs time, never accuracy.
+pub fn solve_w_from(
+    view: &CameraView,
+    phantoms: &[Phantom],
+    q: [f64; 2],
+    w_ray_q: [f64; 2],
+    gradient_guess: Option<[[f64; 2]; 2]>,
+) -> [f64; 2] {
     let f = |w: [f64; 2]| w_ray(view, phantoms, q[0] + w[0], q[1] + w[1]);
     let mut w = w_ray_q;
     if w == [0.0, 0.0] && !meets_support(view, phantoms, q[0], q[1]) {
         return w;
     }
     const H: f64 = 1e-3;
-    // Newton's Jacobian J = I − ∂w_ray/∂p, refreshed while the step is large; near the root
-    // the frozen J still converges within a few steps and saves two traces per step.
-    let mut j = [[1.0, 0.0], [0.0, 1.0]];
-    for it in 0..40 {
+    let jac = |g: [[f64; 2]; 2]| [[1.0 - g[0][0], -g[0][1]], [-g[1][0], 1.0 - g[1][1]]];
+    // J = I − ∂w_ray/∂p.
+    let mut j = gradient_guess.map(jac);
+    let mut last = f64::INFINITY;
+    for _ in 0..40 {
         let r0 = f(w);
         let res = [w[0] - r0[0], w[1] - r0[1]];
         let size = res[0].abs().max(res[1].abs());
         if size < 1e-7 {
             break;
         }
-        if it == 0 || size > 1e-3 {
+        if j.is_none() || size > 0.5 * last {
             let ru = f([w[0] + H, w[1]]);
             let rv = f([w[0], w[1] + H]);
-            j = [
-                [1.0 - (ru[0] - r0[0]) / H, -(rv[0] - r0[0]) / H],
-                [-(ru[1] - r0[1]) / H, 1.0 - (rv[1] - r0[1]) / H],
-            ];
+            j = Some(jac([
+                [(ru[0] - r0[0]) / H, (rv[0] - r0[0]) / H],
+                [(ru[1] - r0[1]) / H, (rv[1] - r0[1]) / H],
+            ]));
         }
-        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+        last = size;
+        let jj = j.expect("set above");
+        let det = jj[0][0] * jj[1][1] - jj[0][1] * jj[1][0];
         if !(det.abs() > 1e-6) {
             // A caustic: the flow image folds here; keep the fixed-point value.
             w = r0;
             continue;
         }
-        w[0] -= (j[1][1] * res[0] - j[0][1] * res[1]) / det;
-        w[1] -= (-j[1][0] * res[0] + j[0][0] * res[1]) / det;
+        w[0] -= (jj[1][1] * res[0] - jj[0][1] * res[1]) / det;
+        w[1] -= (-jj[1][0] * res[0] + jj[0][0] * res[1]) / det;
     }
     w
 }

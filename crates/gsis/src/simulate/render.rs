@@ -51,40 +51,62 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
     let c = view.centre_px;
     let phantoms = &scene.phantoms;
 
-    // Truth in the aligned frame at integer pixels.
+    // Truth in the aligned frame at integer pixels: ρ* and w_ray first, then w, whose Newton
+    // solve starts from the neighbours' slope of w_ray.
     let mut rho = Array2::<f32>::zeros((h, w));
-    let mut wr = Array3::<f32>::zeros((h, w, 2));
-    let mut wm = Array3::<f32>::zeros((h, w, 2));
+    let mut wr64 = vec![[0.0f64; 2]; w * h];
     rho.as_slice_mut()
         .expect("contiguous")
         .par_chunks_mut(w)
-        .zip(wr.as_slice_mut().expect("contiguous").par_chunks_mut(2 * w))
-        .zip(wm.as_slice_mut().expect("contiguous").par_chunks_mut(2 * w))
+        .zip(wr64.par_chunks_mut(w))
         .enumerate()
-        .for_each(|(v, ((rho_row, wr_row), wm_row))| {
+        .for_each(|(v, (rho_row, wr_row))| {
             for u in 0..w {
                 let (uf, vf) = (u as f64, v as f64);
-                if !super::raytrace::meets_support(&view, phantoms, uf, vf) {
-                    continue;
+                if super::raytrace::meets_support(&view, phantoms, uf, vf) {
+                    let r = trace(&view, phantoms, uf, vf);
+                    rho_row[u] = r.line_integral_kg_m2 as f32;
+                    wr_row[u] = r.w_ray_px;
                 }
-                let r = trace(&view, phantoms, uf, vf);
-                rho_row[u] = r.line_integral_kg_m2 as f32;
-                wr_row[2 * u] = r.w_ray_px[0] as f32;
-                wr_row[2 * u + 1] = r.w_ray_px[1] as f32;
-                let m = solve_w_from(&view, phantoms, [uf, vf], r.w_ray_px);
-                wm_row[2 * u] = m[0] as f32;
-                wm_row[2 * u + 1] = m[1] as f32;
             }
         });
+    let mut wm = Array3::<f32>::zeros((h, w, 2));
+    wm.as_slice_mut().expect("contiguous").par_chunks_mut(2 * w).enumerate().for_each(|(v, row)| {
+        for u in 0..w {
+            let (uf, vf) = (u as f64, v as f64);
+            if !super::raytrace::meets_support(&view, phantoms, uf, vf) {
+                continue;
+            }
+            let at = |uu: usize, vv: usize| wr64[vv * w + uu];
+            let (u0, u1) = (u.saturating_sub(1), (u + 1).min(w - 1));
+            let (v0, v1) = (v.saturating_sub(1), (v + 1).min(h - 1));
+            let (du, dv) = ((u1 - u0).max(1) as f64, (v1 - v0).max(1) as f64);
+            let g = [
+                [(at(u1, v)[0] - at(u0, v)[0]) / du, (at(u, v1)[0] - at(u, v0)[0]) / dv],
+                [(at(u1, v)[1] - at(u0, v)[1]) / du, (at(u, v1)[1] - at(u, v0)[1]) / dv],
+            ];
+            let m = solve_w_from(&view, phantoms, [uf, vf], at(u, v), Some(g));
+            row[2 * u] = m[0] as f32;
+            row[2 * u + 1] = m[1] as f32;
+        }
+    });
+    let wr =
+        Array3::from_shape_vec((h, w, 2), wr64.iter().flat_map(|x| [x[0] as f32, x[1] as f32]).collect())
+            .expect("h*w*2 values");
 
     // Images in the raw frame: raw pixel x sees the aligned ray at q(x); the texture, fixed in
-    // raw coordinates, moves by w_raw(x) = R(−a)·w_ray_al(q(x))/scale.
+    // raw coordinates, moves by w_raw(x) = R(−a)·w_ray_al(q(x))/scale. Without misalignment
+    // the aligned grid's w_ray is that field already.
     let bg = DotBackground::new(w, h, 8.0, &scene.pattern, seed(scene.seed, k, 0));
     let reference_i = bg.render(w, h, |_, _| [0.0, 0.0]);
-    let flow_i = bg.render(w, h, |u, v| {
-        let q = mis.raw_to_aligned([u as f64, v as f64], c);
-        mis.w_to_raw(w_ray(&view, phantoms, q[0], q[1]))
-    });
+    let flow_i = if mis.is_identity() {
+        bg.render(w, h, |u, v| wr64[v * w + u])
+    } else {
+        bg.render(w, h, |u, v| {
+            let q = mis.raw_to_aligned([u as f64, v as f64], c);
+            mis.w_to_raw(w_ray(&view, phantoms, q[0], q[1]))
+        })
+    };
     let reference = to_counts(&reference_i, &scene.pattern, seed(scene.seed, k, 1));
     let frames = (0..scene.frames)
         .map(|f| to_counts(&flow_i, &scene.pattern, seed(scene.seed, k, 2 + f as u64)))

@@ -108,25 +108,57 @@ pub fn slice_truth(phantoms: &[Phantom], diameter_mm: f64, z_mm: f64, step_mm: f
         return None;
     }
     let sign = peak.signum();
-    let mut mask: Vec<bool> = vals.iter().map(|&v| !v.is_nan() && sign * v >= 0.5 * peak.abs()).collect();
+    let above = |x: f64, y: f64| {
+        x * x + y * y <= r2 && sign * field_value(phantoms, [x, y, z_mm]) >= 0.5 * peak.abs()
+    };
+    let raw: Vec<bool> = vals.iter().map(|&v| !v.is_nan() && sign * v >= 0.5 * peak.abs()).collect();
+    let mut mask = raw.clone();
     fill_holes(&mut mask, m);
-    let (mut count, mut sx, mut sy) = (0usize, 0.0, 0.0);
+    // Each sample stands for its cell; cells on the mask's border are split 4×4 so the area
+    // does not carry the lattice's staircase (~0.01 mm on a 22 mm pipe otherwise).
+    let (mut weight, mut sx, mut sy) = (0.0, 0.0, 0.0);
     for iy in 0..m {
         for ix in 0..m {
-            if mask[iy * m + ix] {
-                count += 1;
-                sx += coord(ix);
-                sy += coord(iy);
+            let idx = iy * m + ix;
+            let border = (ix > 0 && mask[idx - 1] != mask[idx])
+                || (ix + 1 < m && mask[idx + 1] != mask[idx])
+                || (iy > 0 && mask[idx - m] != mask[idx])
+                || (iy + 1 < m && mask[idx + m] != mask[idx]);
+            let filled = mask[idx] && !raw[idx];
+            let (x, y) = (coord(ix), coord(iy));
+            if border && !filled {
+                let (mut n, mut nx, mut ny) = (0.0, 0.0, 0.0);
+                for a in 0..4 {
+                    for b in 0..4 {
+                        let (px, py) = (
+                            x + ((a as f64 + 0.5) / 4.0 - 0.5) * step_mm,
+                            y + ((b as f64 + 0.5) / 4.0 - 0.5) * step_mm,
+                        );
+                        if above(px, py) {
+                            n += 1.0 / 16.0;
+                            nx += px / 16.0;
+                            ny += py / 16.0;
+                        }
+                    }
+                }
+                weight += n;
+                sx += nx;
+                sy += ny;
+            } else if mask[idx] {
+                weight += 1.0;
+                sx += x;
+                sy += y;
             }
         }
     }
-    let area_mm2 = count as f64 * step_mm * step_mm;
+    let count = weight;
+    let area_mm2 = weight * step_mm * step_mm;
     Some(SliceTruth {
         z_mm,
         peak_delta_density_kg_m3: peak,
         area_mm2,
         diameter_mm: 2.0 * (area_mm2 / std::f64::consts::PI).sqrt(),
-        centre_mm: if count > 0 { [sx / count as f64, sy / count as f64] } else { [0.0, 0.0] },
+        centre_mm: if count > 0.0 { [sx / count, sy / count] } else { [0.0, 0.0] },
     })
 }
 
@@ -337,7 +369,7 @@ mod tests {
         let grid = Grid { voxel_mm: 0.5, n: 120, diameter_mm: 60.0, z0_mm: -10.0, dz_mm: 0.5, nz: 41 };
         let ph = [pipe(0.6, 11.0, [2.0, -1.0])];
         let s = slice_truth(&ph, grid.diameter_mm, 0.0, slice_step_mm(&grid)).unwrap();
-        assert!((s.diameter_mm - 22.0).abs() < 0.01, "{s:?}");
+        assert!((s.diameter_mm - 22.0).abs() < 0.003, "{s:?}");
         assert!((s.centre_mm[0] - 2.0).abs() < 1e-3 && (s.centre_mm[1] + 1.0).abs() < 1e-3);
         assert!((s.peak_delta_density_kg_m3 - 0.6).abs() < 1e-9);
         let beam = Beam { name: "b".into(), origin_mm: [-500.0, -1.0, 0.0], direction: [2.0, 0.0, 0.0] };
