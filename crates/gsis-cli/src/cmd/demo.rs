@@ -4,10 +4,9 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use gsis::io::StagedDir;
 use gsis::simulate::{builtin_scene, simulate};
 
-use super::simulate::{print_report, write_dataset};
+use super::simulate::{print_report, stage_out, write_dataset};
 
 /// Arguments of `gsis demo`.
 #[derive(clap::Args)]
@@ -22,7 +21,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     // Replace only what an earlier demo (or simulation) wrote, never an unrelated folder.
     let previous = a.out.join("truth").join("truth.json").is_file();
-    let staged = StagedDir::new(&a.out, previous)?;
+    let staged = stage_out(&a.out, previous)?;
     let scene = builtin_scene("lab-pipe")?;
     let sim = simulate(&scene)?;
     let out = write_dataset(&scene, &sim, staged, &a.out)?;

@@ -74,6 +74,17 @@ pub fn load_scene(a: &Args) -> anyhow::Result<Scene> {
     Ok(scene)
 }
 
+/// Opens the staged folder for `out`, first refusing an `out` below something that is not a
+/// folder (the operating system's message would not say which part is wrong).
+pub fn stage_out(out: &Path, replace: bool) -> anyhow::Result<StagedDir> {
+    for anc in out.ancestors().skip(1) {
+        if !anc.as_os_str().is_empty() && anc.exists() && !anc.is_dir() {
+            anyhow::bail!("--out {}: {} is not a folder", out.display(), anc.display());
+        }
+    }
+    Ok(StagedDir::new(out, replace)?)
+}
+
 /// Writes `sim` of `scene` into the staged folder and commits it to its target name; on any
 /// failure the staged folder is removed and nothing is left behind.
 pub fn write_dataset(
@@ -132,7 +143,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let scene = load_scene(&a)?;
     // Check the target before the work: an unusable --out fails at once.
-    let staged = StagedDir::new(&a.out, a.force)?;
+    let staged = stage_out(&a.out, a.force)?;
     let sim = simulate(&scene)?;
     let out = write_dataset(&scene, &sim, staged, &a.out)?;
     print_report(&scene, &sim, &out, t0.elapsed().as_secs_f64());

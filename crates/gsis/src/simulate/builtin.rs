@@ -146,16 +146,18 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
         "lab-co2-50" | "lab-co2-70" | "lab-co2-100" => {
             let x: f64 = name.trim_start_matches("lab-co2-").parse::<f64>().expect("known names") / 100.0;
             // Table 1: 1.436 / 1.556 / 1.736 kg/m³ at the nozzle. A round jet from a 22 mm
-            // nozzle at Z = −126 mm: Gaussian profile, half-width growing 0.08 per mm, centre
+            // nozzle at Z = −130 mm (full strength from −120): Gaussian profile, half-width growing 0.08 per mm, centre
             // line excess ∝ 1/width (the far-field round-jet law).
             let mut j = jet(Profile::Gaussian, physics::mixture_density_kg_m3(&amb, x) - rho0, 11.0);
             j.z_ref_mm = -120.0;
-            j.nozzle_z_mm = Some(-126.0);
+            j.nozzle_z_mm = Some(-130.0);
             j.spread = 0.08;
+            // The volume starts at the nozzle's density (the paper measures "very close to
+            // the nozzle").
             let recon = ReconstructionSpec {
                 diameter_mm: Some(200.0),
                 voxel_mm: Some(1.0),
-                z_range_mm: Some([-110.0, 110.0]),
+                z_range_mm: Some([-120.0, 110.0]),
                 dz_mm: Some(2.0),
             };
             scene(
@@ -179,12 +181,12 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
             j.temperature_c = Some(t_core_c);
             j.delta_density_kg_m3 = 0.0;
             j.z_ref_mm = -120.0;
-            j.nozzle_z_mm = Some(-126.0);
+            j.nozzle_z_mm = Some(-130.0);
             j.spread = 0.1;
             let recon = ReconstructionSpec {
                 diameter_mm: Some(200.0),
                 voxel_mm: Some(1.0),
-                z_range_mm: Some([-110.0, 110.0]),
+                z_range_mm: Some([-120.0, 110.0]),
                 dz_mm: Some(2.0),
             };
             scene(
@@ -254,8 +256,9 @@ fn road_car() -> Result<Scene> {
     let rho0 = physics::ambient_density_kg_m3(&ambient);
     let mut j = jet(Profile::Gaussian, rho - rho0, 45.0);
     j.centre_mm = [0.0, 0.0];
+    // 90 mm across at Z = 0, widening slowly downstream.
     j.spread = 0.02;
-    j.z_ref_mm = -200.0;
+    j.z_ref_mm = 0.0;
     let rig = Rig {
         rig: RigSection { wavelength_nm, ..Default::default() },
         ambient,
