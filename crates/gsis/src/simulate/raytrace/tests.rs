@@ -247,3 +247,37 @@ fn measured_displacement_solves_its_equation() {
     // The pipe's edge makes w and w_ray differ by tenths of a pixel (section 2).
     assert!(max_diff > 0.05, "{max_diff}");
 }
+
+/// Against the independent implementation of the contract (data/lab-pipe-independent): the
+/// same 22 mm CO₂ pipe and rig give the same ρ* and w_ray along a column of cam0, away from
+/// the edge whose exact smoothing each implementation chooses for itself.
+#[test]
+fn lab_pipe_agrees_with_the_independent_dataset() {
+    let root = crate::example_dataset();
+    let dir = root.join("truth/frame_0001/cam0");
+    if !dir.exists() {
+        return;
+    }
+    let rho_ex = crate::io::npy::read_npy(&dir.join("line_integral.npy")).unwrap();
+    let w_ex = crate::io::npy::read_npy(&dir.join("displacement_ray.npy")).unwrap();
+    let scene = crate::simulate::builtin_scene("lab-pipe").unwrap();
+    let (n0, g) = scene.optics();
+    let view = CameraView::new(&scene.rig.cameras[0], 640, 480, n0, g);
+    let s = view.s_mm;
+    let (mut worst_rho, mut worst_w, mut n) = (0.0f64, 0.0f64, 0);
+    for v in 0..480 {
+        let t = (v as f64 - 239.5) * s;
+        // Skip the 2 mm either side of the edge at |t| = 11 mm.
+        if (t.abs() - 11.0).abs() < 2.0 {
+            continue;
+        }
+        let r = trace(&view, &scene.phantoms, 320.0, v as f64);
+        worst_rho = worst_rho.max((r.line_integral_kg_m2 - rho_ex[[v, 320]] as f64).abs());
+        worst_w = worst_w.max((r.w_ray_px[1] - w_ex[[v, 320, 1]] as f64).abs());
+        n += 1;
+    }
+    eprintln!("vs independent over {n} rows: max |Δρ*| {worst_rho:.3e} kg/m², max |Δw_v| {worst_w:.3e} px");
+    // ρ* peaks at 0.0132 kg/m² and w_ray at 0.72 px; the two differ in ρ0 by 3e-5 kg/m³.
+    assert!(worst_rho < 0.002 * 0.0132, "{worst_rho}");
+    assert!(worst_w < 0.005, "{worst_w}");
+}
