@@ -222,6 +222,13 @@ impl Scene {
         let rig_text = toml::to_string(&table).map_err(|e| Error::config(path, "(rig)", e.to_string()))?;
         let loaded = crate::io::rig::parse_rig(&rig_text, path)?;
         let rig = loaded.rig;
+        let mut warnings = loaded.warnings;
+        if rig.alignment.is_none() && !entries.is_empty() {
+            warnings.push(format!(
+                "{}: [[misalignment]] ignored: without [alignment] the images are taken as aligned",
+                path.display()
+            ));
+        }
         let mut misalignment = match section.misalignment.as_str() {
             "default" if rig.alignment.is_some() => {
                 (0..rig.cameras.len()).map(Misalignment::default_for).collect()
@@ -266,7 +273,7 @@ impl Scene {
             Error::Param { name, reason } => Error::config(path, name, reason),
             other => other,
         })?;
-        Ok((scene, loaded.warnings))
+        Ok((scene, warnings))
     }
 
     /// Resolves the phantom's amplitudes and checks the scene as a whole.
