@@ -185,3 +185,50 @@ fn calibration(
     });
     rgb
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The markers drawn into the raw calibration image, found again as green blobs and mapped
+    /// by the injected raw → aligned map, land on the axis row at `u_c + (i − 2)·spacing/s`
+    /// (section 5): the map is applied in the direction the alignment stage will invert.
+    #[test]
+    fn calibration_markers_map_onto_the_axis_row() {
+        let mut scene = crate::simulate::builtin_scene("lab-pipe").unwrap();
+        scene.height_px = 100;
+        scene.misalignment[0] =
+            crate::simulate::Misalignment { rotation_deg: 0.8, scale: 1.012, shift_px: [3.0, -2.0] };
+        let r = render_camera(&scene, 0);
+        let rgb = r.calibration_rgb.expect("rig has [alignment]");
+        let (w, h) = (scene.width_px, scene.height_px);
+        let view = CameraView::new(&scene.rig.cameras[0], w, h, 1.0, 1.0);
+        let c = view.centre_px;
+        let spacing_px = 50.0 / view.s_mm;
+        for i in 0..5 {
+            let want = [c[0] + (i as f64 - 2.0) * spacing_px, c[1]];
+            let guess = scene.misalignment[0].aligned_to_raw(want, c);
+            // Coverage-weighted centroid of the green excess around the guess.
+            let (mut m, mut mu, mut mv) = (0.0, 0.0, 0.0);
+            for v in 0..h {
+                for u in 0..w {
+                    if (u as f64 - guess[0]).abs() > 15.0 || (v as f64 - guess[1]).abs() > 15.0 {
+                        continue;
+                    }
+                    let p = &rgb[3 * (v * w + u)..3 * (v * w + u) + 3];
+                    let g = (p[1] as f64 - p[0] as f64).max(0.0);
+                    m += g;
+                    mu += g * u as f64;
+                    mv += g * v as f64;
+                }
+            }
+            let raw = [mu / m, mv / m];
+            let q = scene.misalignment[0].raw_to_aligned(raw, c);
+            assert!(
+                (q[0] - want[0]).abs() < 0.1 && (q[1] - want[1]).abs() < 0.1,
+                "marker {i}: {q:?} vs {want:?}"
+            );
+        }
+        assert_eq!(r.markers_aligned_px.len(), 5);
+    }
+}

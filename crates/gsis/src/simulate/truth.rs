@@ -386,6 +386,17 @@ mod tests {
     }
 
     #[test]
+    fn gaussian_half_max_diameter_is_twice_its_radius() {
+        let mut ph = pipe(0.3, 7.0, [-3.0, 4.0]);
+        if let Phantom::Jet(j) = &mut ph {
+            j.profile = Profile::Gaussian;
+        }
+        let s = slice_truth(&[ph], 60.0, 5.0, 0.125).unwrap();
+        assert!((s.diameter_mm - 14.0).abs() < 0.003, "{s:?}");
+        assert!((s.centre_mm[0] + 3.0).abs() < 1e-3 && (s.centre_mm[1] - 4.0).abs() < 1e-3);
+    }
+
+    #[test]
     fn ring_hole_is_filled_and_lighter_plume_masks_its_low_side() {
         // A hot (negative) ring: a wide pipe minus a narrower one of the same depth leaves a
         // hole of ambient air; section 6 fills it.
