@@ -33,7 +33,7 @@ pub struct Args {
     /// the markers.
     #[arg(long)]
     pub no_misalignment: bool,
-    /// Replace DATASET if it exists.
+    /// Replace the --out folder if it exists and is not empty.
     #[arg(long)]
     pub force: bool,
 }
