@@ -37,7 +37,7 @@ pub struct TvParams {
     /// Iterations on the half-resolution grid before the full one (default 60; 0 turns the
     /// coarse start off and the full-resolution budget is then `iterations`).
     pub coarse_iterations: usize,
-    /// Full-resolution iterations after a coarse start (default 15).
+    /// Full-resolution iterations after a coarse start (default 8).
     pub fine_iterations: usize,
     /// More than two levels: halve the grid until it is under 128 voxels across, run
     /// `coarse_iterations` there and `fine_iterations` on every finer level (default false).
@@ -62,7 +62,7 @@ impl Default for TvParams {
             sign: None,
             tv_scale: 1.0,
             coarse_iterations: 60,
-            fine_iterations: 15,
+            fine_iterations: 8,
             pyramid: false,
             warm_iterations: 8,
             warm_start_batch: true,
@@ -111,9 +111,24 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
     let bins = g.bins;
     let trig: Vec<(f64, f64)> = g.angles_deg.iter().map(|a| a.to_radians().sin_cos()).collect();
     let mut mask = vec![false; n * n];
-    proj.disc().for_each(|p| {
+    // Each view bounds the hull to the strip t_lo ≤ t ≤ t_hi where it sees anything; per row
+    // the strips give a column range, and only voxels there are tested in full.
+    let strips: Vec<(f64, f64)> = (0..g.views())
+        .map(|k| {
+            let above: Vec<usize> = (0..bins).filter(|&j| b[[k, j]] as f64 > threshold).collect();
+            match (above.first(), above.last()) {
+                // A plume reaching the detector's end may go on beyond it: no bound there.
+                (Some(&lo), Some(&hi)) => (
+                    if lo == 0 { f64::NEG_INFINITY } else { g.bin_t_mm(lo - 1) },
+                    if hi + 1 >= bins { f64::INFINITY } else { g.bin_t_mm(hi + 1) },
+                ),
+                _ => (f64::INFINITY, f64::NEG_INFINITY),
+            }
+        })
+        .collect();
+    let test = |p: usize| -> bool {
         let (x, y) = (g.coord_mm(p % n), g.coord_mm(p / n));
-        mask[p] = trig.iter().enumerate().all(|(k, &(s, c))| {
+        trig.iter().enumerate().all(|(k, &(s, c))| {
             let f = (-x * s + y * c) / g.pixel_mm + (bins as f64 - 1.0) / 2.0;
             if f < 0.0 || f > (bins - 1) as f64 {
                 return true;
@@ -122,8 +137,39 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
             let a = f - i as f64;
             let v = (1.0 - a) * b[[k, i]] as f64 + a * b[[k, i + 1]] as f64;
             v > threshold
-        });
-    });
+        })
+    };
+    for &(iy, a, e) in proj.disc().runs() {
+        let (mut lo, mut hi) = (a as f64, e as f64 - 1.0);
+        let y = g.coord_mm(iy as usize);
+        for (k, &(s, c)) in trig.iter().enumerate() {
+            let (t_lo, t_hi) = strips[k];
+            // t(ix) = −X(ix)·sin θ + Y·cos θ, X(ix) = coord(0) + ix·h.
+            let t0 = -g.coord_mm(0) * s + y * c;
+            let dt = -g.voxel_mm * s;
+            if t_lo > t_hi {
+                lo = f64::INFINITY;
+                break;
+            }
+            if dt.abs() < 1e-12 {
+                if t0 < t_lo || t0 > t_hi {
+                    lo = f64::INFINITY;
+                    break;
+                }
+                continue;
+            }
+            let (i1, i2) = ((t_lo - t0) / dt, (t_hi - t0) / dt);
+            lo = lo.max(i1.min(i2).floor());
+            hi = hi.min(i1.max(i2).ceil());
+        }
+        if lo > hi {
+            continue;
+        }
+        let row = iy as usize * n;
+        for ix in lo.max(a as f64) as usize..=(hi.min(e as f64 - 1.0) as usize) {
+            mask[row + ix] = test(row + ix);
+        }
+    }
     for _ in 0..margin {
         let prev = mask.clone();
         for iy in 0..n {
