@@ -113,10 +113,15 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
     let mut mask = vec![false; n * n];
     // Each view bounds the hull to the strip t_lo ≤ t ≤ t_hi where it sees anything; per row
     // the strips give a column range, and only voxels there are tested in full.
+    let r_disc = 0.5 * g.diameter_mm;
     let strips: Vec<(f64, f64)> = (0..g.views())
         .map(|k| {
             let above: Vec<usize> = (0..bins).filter(|&j| b[[k, j]] as f64 > threshold).collect();
             match (above.first(), above.last()) {
+                // Voxels beyond a detector that does not cover the disc stay in: no bound.
+                _ if g.bin_t_mm(0) > -r_disc || g.bin_t_mm(bins - 1) < r_disc => {
+                    (f64::NEG_INFINITY, f64::INFINITY)
+                }
                 // A plume reaching the detector's end may go on beyond it: no bound there.
                 (Some(&lo), Some(&hi)) => (
                     if lo == 0 { f64::NEG_INFINITY } else { g.bin_t_mm(lo - 1) },

@@ -263,6 +263,42 @@ fn noisy_data_still_reconstructs() {
 }
 
 #[test]
+fn visual_hull_matches_brute_force() {
+    // The strip-bounded hull equals testing every disc voxel against every view: detectors
+    // wider than the disc (strip bounds used), as wide, and narrower (plume cut off).
+    for (bins, ph) in [
+        (100, Phantom::two_blobs()),
+        (100, Phantom::pipe()),
+        (96, Phantom::two_blobs()),
+        (40, Phantom::jet()),
+    ] {
+        let g =
+            Geometry::new(vec![40.0, 60.0, 80.0, 100.0, 120.0, 140.0], bins, 1.25, 96, 1.25, 120.0).unwrap();
+        let proj = Projector::new(&g);
+        let b = ph.sinogram_kg_m2(&g).mapv(|v| v * 1e3);
+        let thr = 0.01 * b.iter().cloned().fold(0.0, f32::max) as f64;
+        let fast = regularised::visual_hull(&proj, b.view(), thr, 0).mask();
+        let n = g.n;
+        for iy in 0..n {
+            for ix in 0..n {
+                let inside = g.in_disc(iy, ix)
+                    && (0..g.views()).all(|k| {
+                        let f = g.t_mm(k, g.coord_mm(ix), g.coord_mm(iy)) / g.pixel_mm
+                            + (bins as f64 - 1.0) / 2.0;
+                        if f < 0.0 || f > (bins - 1) as f64 {
+                            return true;
+                        }
+                        let i = (f as usize).min(bins - 2);
+                        let a = f - i as f64;
+                        (1.0 - a) * b[[k, i]] as f64 + a * b[[k, i + 1]] as f64 > thr
+                    });
+                assert_eq!(fast[iy * n + ix], inside, "bins {bins}, voxel [{iy}, {ix}]");
+            }
+        }
+    }
+}
+
+#[test]
 #[ignore]
 fn explore() {
     let n: usize = std::env::var("N").ok().and_then(|s| s.parse().ok()).unwrap_or(160);
