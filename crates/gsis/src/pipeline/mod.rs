@@ -38,23 +38,7 @@ struct Setup {
     gladstone_dale: f64,
     c_kg_m2: Vec<f64>,
     flow_method: flow::Method,
-    tomo_method: TomoChoice,
-}
-
-/// The reconstruction of a run: a few-view method, or Abel inversion for one or two cameras.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum TomoChoice {
-    FewView(tomo::Method),
-    Abel,
-}
-
-impl std::fmt::Display for TomoChoice {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            TomoChoice::FewView(m) => write!(f, "{m}"),
-            TomoChoice::Abel => f.write_str("abel"),
-        }
-    }
+    tomo_method: tomo::Method,
 }
 
 fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -70,13 +54,13 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
         Some(m) => m.parse()?,
         None => flow::Method::default(),
     };
+    // Two views cannot fix a general cross-section; the roadside rig assumes a round plume.
     let tomo_method = match opts.tomo_method.as_deref() {
-        Some("abel") => TomoChoice::Abel,
-        Some(m) => TomoChoice::FewView(m.parse()?),
-        None if rig.cameras.len() <= 2 => TomoChoice::Abel,
-        None => TomoChoice::FewView(tomo::Method::default()),
+        Some(m) => m.parse()?,
+        None if rig.cameras.len() <= 2 => tomo::Method::Abel,
+        None => tomo::Method::default(),
     };
-    if rig.cameras.len() < 3 && matches!(tomo_method, TomoChoice::FewView(_)) && opts.tomo_method.is_some() {
+    if rig.cameras.len() < 3 && tomo_method != tomo::Method::Abel {
         progress.warn(
             "fewer than three cameras: a few-view reconstruction is badly under-determined; abel is advised",
         );
@@ -238,12 +222,7 @@ fn reconstruct(
     let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
     let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
     progress.begin("tomography", st.grid.nz as u64);
-    let vol = match st.tomo_method {
-        TomoChoice::FewView(m) => tomo::reconstruct_batch(sinos.view(), &geom, m, &tomo::Params::default())?,
-        TomoChoice::Abel => {
-            return Err(Error::stage("tomo", "Abel inversion is not available yet; choose --tomo-method tv"))
-        }
-    };
+    let vol = tomo::reconstruct_batch(sinos.view(), &geom, st.tomo_method, &tomo::Params::default())?;
     progress.advance(st.grid.nz as u64);
     Ok(vol)
 }
