@@ -150,3 +150,16 @@ fn dic_rejects_bad_windows() {
 fn run_err(p: &Pair, m: &Method) -> Error {
     displacement(p.reference.view(), p.flow.view(), m).unwrap_err()
 }
+
+#[test]
+fn tiny_and_odd_sizes_run() {
+    // Windows larger than the image, no coarse level, odd sizes: results, not panics.
+    for (w, h) in [(16, 16), (23, 17), (70, 33)] {
+        let p = render_pair(Field::Translation { du_px: 0.4, dv_px: 0.3 }, w, h, &DotPattern::default(), 20);
+        let f = run(&p, &Method::default());
+        assert_eq!(f.dim(), (h, w, 2));
+        assert!(f.iter().all(|x| x.is_finite()));
+        let d = displacement(p.reference.view(), p.flow.view(), &Method::Dic(DicParams::default()));
+        assert!(matches!(d, Err(Error::Param { .. })) || h >= 64);
+    }
+}
