@@ -1,0 +1,84 @@
+//! `gsis run` against truths it did not produce: the independent lab-pipe dataset (another
+//! implementation of the contract) and the simulator's road-car scene, at the scale CI
+//! allows. The full-size figures of every scene are in BENCHMARKS.md.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn gsis() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gsis"))
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn f64_at(v: &serde_json::Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or_else(|| panic!("`{key}` missing in {v}"))
+}
+
+fn run_ok(ds: &Path, out: &Path) -> serde_json::Value {
+    let o = gsis().arg("run").arg(ds).arg("--out").arg(out).args(["--no-pictures", "-q"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    json(&out.join("summary.json"))
+}
+
+/// The independent dataset catches what a simulator and a pipeline written together can share:
+/// a sign (ρ* of the wrong sign), a frame (rows and columns swapped, angles mirrored) or a
+/// scale (G, n0, pitch, mm against m) mistake each moves these figures by tens of per cent or
+/// more. The bounds are therefore sized to those mistakes plus the accuracy measured on this
+/// sharp-edged pipe (BENCHMARKS.md), not to the accuracy targets of the issues.
+#[test]
+fn independent_lab_pipe_agrees_with_its_truth() {
+    let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/lab-pipe-independent");
+    let tmp = tempfile::tempdir().unwrap();
+    let s = run_ok(&example, &tmp.path().join("out"));
+    let truth = json(&example.join("truth/truth.json"));
+    let f = &s["frames"][0];
+    let rel = |a: f64, b: f64| a / b - 1.0;
+    let amb = rel(f64_at(&s["ambient"], "density_kg_m3"), f64_at(&truth["ambient"], "density_kg_m3"));
+    assert!(amb.abs() < 1e-4, "ambient density off by {amb}");
+    let peak = rel(f64_at(f, "peak_delta_density_kg_m3"), f64_at(&truth, "peak_delta_density_kg_m3"));
+    assert!(peak > -0.1 && peak < 0.3, "peak Δρ off by {:+.1} %", 100.0 * peak);
+    let beam = &f["beams"][0];
+    let tb = &truth["beams"][0];
+    let col = rel(f64_at(beam, "column_density_kg_m2"), f64_at(tb, "column_density_kg_m2"));
+    assert!(col.abs() < 0.08, "column density off by {:+.1} %", 100.0 * col);
+    let path = rel(f64_at(beam, "path_length_mm"), f64_at(tb, "path_length_mm"));
+    assert!(path.abs() < 0.08, "path length off by {:+.1} %", 100.0 * path);
+    // Entry and exit on the beam's line (Y = Z = 0), on either side of the axis.
+    let entry: Vec<f64> = beam["entry_mm"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let exit: Vec<f64> = beam["exit_mm"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!(entry[0] < -9.0 && exit[0] > 9.0, "entry {entry:?} exit {exit:?}");
+    assert!(entry[1].abs() < 1e-9 && exit[2].abs() < 1e-9);
+    // Every slice's centre within 1 mm of the axis; the mean diameter within 8 % of 22 mm.
+    let slices = f["slices"].as_array().unwrap();
+    assert_eq!(slices.len(), f64_at(&s["grid"], "nz") as usize, "every slice holds the pipe");
+    for sl in slices {
+        let c = sl["centre_mm"].as_array().unwrap();
+        let (x, y) = (c[0].as_f64().unwrap(), c[1].as_f64().unwrap());
+        assert!(x.hypot(y) < 1.0, "centre ({x}, {y}) at Z = {}", sl["z_mm"]);
+    }
+    let mean = slices.iter().map(|x| f64_at(x, "diameter_mm")).sum::<f64>() / slices.len() as f64;
+    assert!(rel(mean, 22.0).abs() < 0.08, "mean diameter {mean:.2} mm");
+}
+
+/// Issue 6: the two-camera roadside rig (Abel inversion) gets the 90 mm exhaust plume's
+/// diameter within 3 %.
+#[test]
+fn road_car_two_cameras_diameter_within_3_percent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("road-car");
+    let o = gsis().args(["simulate", "road-car", "--out"]).arg(&ds).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = run_ok(&ds, &tmp.path().join("out"));
+    assert_eq!(s["methods"]["tomo"], "abel");
+    let truth = json(&ds.join("truth/truth.json"));
+    let want = f64_at(&truth, "diameter_mm");
+    let slices = s["frames"][0]["slices"].as_array().unwrap();
+    assert!(!slices.is_empty());
+    let mean = slices.iter().map(|x| f64_at(x, "diameter_mm")).sum::<f64>() / slices.len() as f64;
+    assert!((mean / want - 1.0).abs() < 0.03, "diameter {mean:.2} mm, true {want:.2} mm");
+    // The plume is lighter than the air (hot exhaust): the peak is negative.
+    assert!(f64_at(&s["frames"][0], "peak_delta_density_kg_m3") < 0.0);
+}
