@@ -23,8 +23,7 @@ pub struct Args {
     /// Also write the ray displacement w_ray (I_flow(p) = I_ref(p − w_ray(p))), same layout.
     #[arg(long, value_name = "W_RAY.npy")]
     pub ray_out: Option<PathBuf>,
-    /// Write a picture of |w|: for now a 16-bit grey PNG scaled so that the largest |w| is
-    /// 65535 (a colour map with a colour bar comes with the picture module).
+    /// Write a picture of |w| in pixels with a colour bar (PNG).
     #[arg(long, value_name = "W.png")]
     pub preview: Option<PathBuf>,
     /// Farneback: scale between pyramid levels (OpenCV's pyr_scale).
@@ -119,10 +118,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(path) = &a.preview {
         let (h, wd, _) = w.dim();
         let mag = Array2::from_shape_fn((h, wd), |(v, u)| w[[v, u, 0]].hypot(w[[v, u, 1]]));
-        let max = mag.iter().fold(0.0f32, |m, &x| m.max(x));
-        let scale = if max > 0.0 { 65535.0 / max } else { 0.0 };
-        gsis::io::image::write_png16(path, &mag.mapv(|x| x * scale))?;
-        eprintln!("preview {}: 65535 = |w| of {max:.4} px", path.display());
+        let plot = gsis::volume::picture::FieldPlot {
+            title: format!("|w| from {}", a.reference.file_name().unwrap_or_default().to_string_lossy()),
+            x_label: "u (px)".into(),
+            y_label: "v (px)".into(),
+            unit: "|w| (px)".into(),
+            x_range: (0.0, (wd - 1) as f64),
+            y_range: (0.0, (h - 1) as f64),
+            rows_down: true,
+            colours: gsis::volume::picture::ColourMap::Sequential,
+            ..Default::default()
+        };
+        gsis::volume::picture::write_field_png(path, mag.view(), &plot)?;
     }
     Ok(())
 }
