@@ -30,6 +30,10 @@ enum Command {
     Tomo(cmd::tomo::Args),
     /// Densities, refractive index and Gladstone–Dale constants of ambient air and CO₂.
     Gas(cmd::gas::Args),
+    /// Trigger every camera node of a rig at once and store the frame in the dataset.
+    Capture(cmd::capture::Args),
+    /// Serve one camera's frames to `gsis capture` (runs on the camera's computer).
+    Node(cmd::node::Args),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +45,8 @@ fn main() -> ExitCode {
         Command::Flow(a) => cmd::flow::run(a),
         Command::Tomo(a) => cmd::tomo::run(a),
         Command::Gas(a) => cmd::gas::run(a),
+        Command::Capture(a) => cmd::capture::run(a),
+        Command::Node(a) => cmd::node::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,8 +1,10 @@
 //! One file per subcommand: argument parsing and file handling over the library's stages.
 
+pub mod capture;
 pub mod demo;
 pub mod flow;
 pub mod gas;
+pub mod node;
 pub mod progress;
 pub mod run;
 pub mod simulate;
