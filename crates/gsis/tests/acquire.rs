@@ -69,11 +69,11 @@ fn every_camera_delivers_and_files_are_byte_identical() {
     let opts = CaptureOptions { lead_ms: 50, ..Default::default() };
     let got = capture_frame(&rig(&addrs), &ds, "frame_0001", &opts).unwrap();
     assert_eq!(got.len(), 3);
-    for k in 0..3 {
+    for (k, d) in got.iter().enumerate() {
         let sent = std::fs::read(nodes.join(format!("n{k}/frame_0001.png"))).unwrap();
         let stored = std::fs::read(ds.join(format!("cam{k}/frame_0001.png"))).unwrap();
         assert_eq!(sent, stored);
-        assert_eq!(got[k].size, (64, 48));
+        assert_eq!(d.size, (64, 48));
     }
     // A second capture of the same name is refused rather than overwriting data.
     let e = capture_frame(&rig(&addrs), &ds, "frame_0001", &opts).unwrap_err().to_string();
