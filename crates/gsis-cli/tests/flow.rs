@@ -38,9 +38,15 @@ fn flow_writes_w_and_w_ray_of_a_translation() {
     assert!(e.mean_rel_mag < 3e-3, "{e:?}");
     let wr = read3(&dir.path().join("wr.npy"));
     assert!(errors(wr.view(), pair.w_ray.view(), 24, 0.1).mean_rel_mag < 3e-3);
-    let prev = gsis::io::image::read_luminance(&dir.path().join("w.png")).unwrap();
-    assert_eq!(prev.dim(), (120, 160));
-    assert_eq!(prev.iter().fold(0.0f32, |m, &x| m.max(x)), 65535.0);
+    // The preview is a colour picture of |w| with axes and a colour bar around the field.
+    let prev = gsis::io::image::read_rgb(&dir.path().join("w.png")).unwrap();
+    let (_, h, w) = prev.dim();
+    assert!(h > 120 && w > 160, "{h}×{w}");
+    let coloured = (0..h * w).any(|i| {
+        let (y, x) = (i / w, i % w);
+        (prev[[0, y, x]] - prev[[2, y, x]]).abs() > 0.2
+    });
+    assert!(coloured, "the preview has no colour map");
 }
 
 #[test]
