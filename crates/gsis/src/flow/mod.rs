@@ -9,6 +9,7 @@ pub mod dic;
 pub mod farneback;
 pub mod filters;
 pub mod poly;
+pub mod refine;
 
 use std::str::FromStr;
 
@@ -18,6 +19,7 @@ use crate::error::{Error, Result};
 pub use dic::DicParams;
 pub use farneback::{FarnebackParams, Interp};
 use filters::Plane;
+pub use refine::RefineParams;
 
 /// The estimator and its parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -118,6 +120,29 @@ pub fn ray_from_measured(w: &Array3<f32>) -> Array3<f32> {
         }
     }
     out
+}
+
+/// `w_ray` refined at pixel scale on the image equation `I_flow(p) = I_ref(p − w_ray(p))`
+/// from a first estimate `w_ray_init` `(H, W, 2)` (e.g. [`ray_from_measured`] of a windowed
+/// flow): see [`refine`]. The result is curl-free (`w_ray = −∇φ`, central differences).
+pub fn refine_ray(
+    reference: ArrayView2<f32>,
+    flow: ArrayView2<f32>,
+    w_ray_init: ndarray::ArrayView3<f32>,
+    params: &RefineParams,
+) -> Result<Array3<f32>> {
+    let (a, b) = prepare(reference, flow)?;
+    let (h, w) = reference.dim();
+    if w_ray_init.dim() != (h, w, 2) {
+        return Err(Error::Shape {
+            what: "initial w_ray".into(),
+            expected: vec![h, w, 2],
+            found: w_ray_init.shape().to_vec(),
+        });
+    }
+    let phi0 = crate::poisson::line_integral(w_ray_init, 1.0, &Default::default())?.mapv(f64::from);
+    let phi = refine::refine_potential(&a, &b, phi0, params)?;
+    Ok(refine::ray_from_potential(&phi))
 }
 
 /// Checks the pair and returns both images as planes scaled to zero mean and unit variance

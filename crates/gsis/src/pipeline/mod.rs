@@ -177,17 +177,17 @@ fn process_frame(
             flow::displacement(st.references[k].view(), img.view(), &st.flow_method)
                 .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame})"), e.to_string()))
         })?;
-        // w_ray two ways: resampled from w, and as minus the flow from the flow image back to
-        // the reference. Their errors at sharp, near-caustic edges (a pipe's shear layer) have
-        // opposite signs, so the mean halves the bias of ρ* (measured on the independent
-        // lab-pipe example: −2.1 % and +3.8 % alone, +0.9 % together).
-        let w_back = timed(timings, "flow", || {
-            flow::displacement(img.view(), st.references[k].view(), &st.flow_method)
-                .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame}, backward)"), e.to_string()))
+        // w_ray: the windowed flow carried to the flow-image grid, then refined at pixel scale
+        // on the image equation itself (flow::refine). Windowed estimators mis-integrate the
+        // near-caustic spike of w_ray at a sharp edge (a pipe's shear layer) by a
+        // texture-dependent few per cent of ρ*; the refinement resolves it (measured on the
+        // independent lab-pipe example: bench/flow/RHO_RESULTS.md).
+        let w_ray = timed(timings, "flow", || {
+            let init = flow::ray_from_measured(&wref);
+            flow::refine_ray(st.references[k].view(), img.view(), init.view(), &flow::RefineParams::default())
+                .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string()))
         })?;
         let (w_meas, w_ray) = timed(timings, "align", || {
-            let mut w_ray = flow::ray_from_measured(&wref);
-            w_ray.zip_mut_with(&w_back, |a, &b| *a = 0.5 * (*a - b));
             Ok(match &st.alignments[k] {
                 Some(al) => (
                     align::apply_to_displacement(wref.view(), al)?,
