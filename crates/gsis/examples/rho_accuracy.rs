@@ -32,6 +32,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Ok(s) = std::env::var("EDGE") {
         rp.edge_scale = s.parse()?;
     }
+    if let Ok(s) = std::env::var("DEGREE") {
+        rp.spline_degree = s.parse()?;
+    }
+    if let Ok(s) = std::env::var("BLUR") {
+        rp.presmooth_px = s.parse()?;
+    }
     if let Ok(s) = std::env::var("STEPS") {
         rp.steps = s.parse()?;
     }
@@ -69,6 +75,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .ok_or("no truth w_ray")?
                 .into_dimensionality::<Ix3>()?,
             "refine" => refine_ray(reference.view(), img.view(), fb()?.view(), &rp)?,
+            "refine-truth" => {
+                let t = truth(&root, k, "displacement_ray.npy")
+                    .ok_or("no truth w_ray")?
+                    .into_dimensionality::<Ix3>()?;
+                refine_ray(reference.view(), img.view(), t.view(), &rp)?
+            }
             "refine-fwd" => refine_ray(reference.view(), img.view(), fwd()?.view(), &rp)?,
             other => return Err(format!("unknown variant {other}").into()),
         };

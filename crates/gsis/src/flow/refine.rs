@@ -13,7 +13,7 @@
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 
-use super::filters::{bspline_prefilter, Plane};
+use super::filters::{gaussian_half, smooth, Plane};
 use crate::error::Result;
 use crate::poisson::fast::{apply_laplacian, AxisBc, FastPoisson};
 
@@ -34,45 +34,119 @@ pub struct RefineParams {
     /// weight `1/√(1 + (Δφ/scale)²)` refreshed every step): the prior can then be strong on
     /// the noise of a smooth field yet let a sharp edge's divergence spike through. 0: quadratic.
     pub edge_scale: f64,
+    /// Degree of the B-spline that interpolates the reference, 3 or 5: the quintic's smaller
+    /// phase error lowers the texture-dependent sub-pixel bias that the fit inherits.
+    pub spline_degree: usize,
+    /// σ (px) of a Gaussian applied to both images before the fit (0: none): it takes out the
+    /// content near the sampling limit that no interpolator reproduces (the source of
+    /// pixel-locking bias).
+    pub presmooth_px: f64,
 }
 
 impl Default for RefineParams {
     fn default() -> Self {
-        RefineParams { steps: 3, cg_iterations: 20, cg_tolerance: 1e-3, smoothness: 1.0, edge_scale: 0.02 }
+        RefineParams {
+            steps: 3,
+            cg_iterations: 20,
+            cg_tolerance: 1e-3,
+            smoothness: 1.0,
+            edge_scale: 0.02,
+            spline_degree: 3,
+            presmooth_px: 0.0,
+        }
     }
 }
 
-/// Cubic B-spline coefficients of an image, for value and gradient look-ups.
+/// B-spline coefficients of an image (degree 3 or 5), for value and gradient look-ups.
 struct Spline {
     w: usize,
     h: usize,
-    c: Vec<[f32; 1]>,
+    degree: usize,
+    c: Vec<f64>,
+}
+
+/// Poles of the B-spline interpolation prefilter of `degree` (Unser 1999).
+fn poles(degree: usize) -> &'static [f64] {
+    const CUBIC: [f64; 1] = [-0.267_949_192_431_122_7];
+    const QUINTIC: [f64; 2] = [-0.430_575_347_099_973_7, -0.043_096_288_203_264_65];
+    if degree == 5 {
+        &QUINTIC
+    } else {
+        &CUBIC
+    }
+}
+
+/// In-place interpolation prefilter of one line with stride `stride` (mirror boundaries).
+fn prefilter_line(x: &mut [f64], n: usize, stride: usize, degree: usize) {
+    if n < 2 {
+        return;
+    }
+    let at = |i: usize| i * stride;
+    let mut gain = 1.0;
+    for &z in poles(degree) {
+        gain *= (1.0 - z) * (1.0 - 1.0 / z);
+    }
+    for i in 0..n {
+        x[at(i)] *= gain;
+    }
+    for &z in poles(degree) {
+        let horizon = ((1e-12f64).ln() / z.abs().ln()).ceil() as usize;
+        let mut s = 0.0;
+        let mut zk = 1.0;
+        for k in 0..horizon.min(4 * n) {
+            s += zk * x[at(mirror(k as isize, n))];
+            zk *= z;
+        }
+        x[at(0)] = s;
+        for k in 1..n {
+            x[at(k)] += z * x[at(k - 1)];
+        }
+        x[at(n - 1)] = z / (z * z - 1.0) * (x[at(n - 1)] + z * x[at(n - 2)]);
+        for k in (0..n - 1).rev() {
+            x[at(k)] = z * (x[at(k + 1)] - x[at(k)]);
+        }
+    }
 }
 
 impl Spline {
-    fn new(p: &Plane) -> Self {
-        let mut c: Vec<[f32; 1]> = p.data.iter().map(|&x| [x]).collect();
-        bspline_prefilter(&mut c, p.w, p.h);
-        Spline { w: p.w, h: p.h, c }
+    fn new(p: &Plane, degree: usize) -> Self {
+        let (w, h) = (p.w, p.h);
+        let mut c: Vec<f64> = p.data.iter().map(|&x| f64::from(x)).collect();
+        c.par_chunks_mut(w).for_each(|row| prefilter_line(row, w, 1, degree));
+        // Columns: transpose, filter rows, transpose back.
+        let mut t = vec![0.0; w * h];
+        for v in 0..h {
+            for u in 0..w {
+                t[u * h + v] = c[v * w + u];
+            }
+        }
+        t.par_chunks_mut(h).for_each(|col| prefilter_line(col, h, 1, degree));
+        for v in 0..h {
+            for u in 0..w {
+                c[v * w + u] = t[u * h + v];
+            }
+        }
+        Spline { w, h, degree, c }
     }
 
-    /// Value and gradient (d/du, d/dv) at `(x, y)`, mirror-clamped taps.
+    /// Value and gradient (d/du, d/dv) at `(x, y)`, mirror-extended coefficients.
     #[inline]
     fn eval(&self, x: f64, y: f64) -> (f64, f64, f64) {
         let x = x.clamp(0.0, (self.w - 1) as f64);
         let y = y.clamp(0.0, (self.h - 1) as f64);
         let (bx, by) = (x.floor(), y.floor());
-        let (tx, ty) = (x - bx, y - by);
-        let (wx, dx) = weights(tx);
-        let (wy, dy) = weights(ty);
-        let (bx, by) = (bx as isize, by as isize);
+        let n = self.degree + 1;
+        let (wx, dx) = weights(x - bx, self.degree);
+        let (wy, dy) = weights(y - by, self.degree);
+        let first = -((self.degree as isize - 1) / 2);
+        let (bx, by) = (bx as isize + first, by as isize + first);
         let (mut val, mut gu, mut gv) = (0.0, 0.0, 0.0);
-        for j in 0..4 {
-            let v = mirror(by + j as isize - 1, self.h);
+        for j in 0..n {
+            let v = mirror(by + j as isize, self.h);
             let row = &self.c[v * self.w..(v + 1) * self.w];
             let (mut a, mut b) = (0.0, 0.0);
-            for i in 0..4 {
-                let c = row[mirror(bx + i as isize - 1, self.w)][0] as f64;
+            for i in 0..n {
+                let c = row[mirror(bx + i as isize, self.w)];
                 a += wx[i] * c;
                 b += dx[i] * c;
             }
@@ -87,25 +161,41 @@ impl Spline {
 #[inline]
 fn mirror(k: isize, n: usize) -> usize {
     let n = n as isize;
-    let k = if k < 0 { -k } else { k };
-    let k = if k >= n { 2 * n - 2 - k } else { k };
-    k.clamp(0, n - 1) as usize
+    let p = 2 * n - 2;
+    let k = k.rem_euclid(p.max(1));
+    (if k < n { k } else { p - k }) as usize
 }
 
-/// Cubic B-spline weights and their derivatives for taps −1..=2 about `t ∈ [0, 1)`.
+/// Weights of the taps `first..first+degree+1` (first = −1 cubic, −2 quintic) about `t ∈ [0, 1)`
+/// and their derivatives, from the centred B-spline `β(x) = Σ_k (−1)^k C(d+1,k) (x+(d+1)/2−k)₊^d / d!`.
 #[inline]
-fn weights(t: f64) -> ([f64; 4], [f64; 4]) {
-    let s = 1.0 - t;
-    let t2 = t * t;
-    (
-        [
-            s * s * s / 6.0,
-            (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0,
-            (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0,
-            t2 * t / 6.0,
-        ],
-        [-0.5 * s * s, 1.5 * t2 - 2.0 * t, -1.5 * t2 + t + 0.5, 0.5 * t2],
-    )
+fn weights(t: f64, degree: usize) -> ([f64; 6], [f64; 6]) {
+    let d = degree as i32;
+    let m = degree + 1;
+    let (mut w, mut dw) = ([0.0; 6], [0.0; 6]);
+    let binom: [f64; 7] = if degree == 5 {
+        [1.0, 6.0, 15.0, 20.0, 15.0, 6.0, 1.0]
+    } else {
+        [1.0, 4.0, 6.0, 4.0, 1.0, 0.0, 0.0]
+    };
+    let fact: f64 = (1..=degree).map(|i| i as f64).product();
+    let first = -((degree as isize - 1) / 2);
+    for i in 0..m {
+        // Tap at offset `first + i` from floor: β(t − offset).
+        let x = t - (first + i as isize) as f64 + 0.5 * m as f64;
+        let (mut b, mut db) = (0.0, 0.0);
+        for (k, &c) in binom.iter().enumerate().take(m + 1) {
+            let y = x - k as f64;
+            if y > 0.0 {
+                let sign = if k % 2 == 0 { c } else { -c };
+                b += sign * y.powi(d);
+                db += sign * y.powi(d - 1);
+            }
+        }
+        w[i] = b / fact;
+        dw[i] = db * degree as f64 / fact;
+    }
+    (w, dw)
 }
 
 /// Central-difference gradient of `phi` (one-sided on the first and last row/column):
@@ -183,7 +273,17 @@ pub fn refine_potential(
     p: &RefineParams,
 ) -> Result<Array2<f64>> {
     let (h, w) = (reference.h, reference.w);
-    let spline = Spline::new(reference);
+    let blur = |x: &Plane| {
+        if p.presmooth_px <= 0.0 {
+            return x.clone();
+        }
+        let k = gaussian_half(p.presmooth_px, (3.0 * p.presmooth_px).ceil() as usize);
+        let (mut out, mut tmp) = (Plane::zeros(w, h), Plane::zeros(w, h));
+        smooth(x, &mut out, &k, &k, &mut tmp);
+        out
+    };
+    let (reference, flow) = (&blur(reference), &blur(flow));
+    let spline = Spline::new(reference, p.spline_degree);
     let mut phi = phi;
     let mut pre = FastPoisson::new(h, w, AxisBc::Neumann, AxisBc::Neumann)?;
     let nn = AxisBc::Neumann;
@@ -280,4 +380,49 @@ pub fn refine_potential(
 /// `w_ray = −∇φ` as the `(H, W, 2)` f32 array of the contract.
 pub fn ray_from_potential(phi: &Array2<f64>) -> Array3<f32> {
     grad(phi).mapv(|x| -x as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flow::cases::{render_pair, Field};
+    use crate::simulate::background::DotPattern;
+
+    /// CG needs the exact adjoint: ⟨D x, a⟩ = ⟨x, Dᵀ a⟩ for arbitrary fields.
+    #[test]
+    fn gradient_adjoint_is_exact() {
+        let (h, w) = (7, 9);
+        let x = Array2::from_shape_fn((h, w), |(v, u)| ((v * 13 + u * 7) % 11) as f64 - 5.0);
+        let a = Array3::from_shape_fn((h, w, 2), |(v, u, c)| ((v * 5 + u * 3 + c * 17) % 7) as f64 - 3.0);
+        let lhs: f64 = (&grad(&x) * &a).sum();
+        let rhs: f64 = (&x * &grad_t(&a)).sum();
+        assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
+    }
+
+    /// From no prior estimate at all, a sub-pixel translation (w_ray = w) is found to a few
+    /// thousandths of a pixel: the fit follows the image equation, not its initial value.
+    #[test]
+    fn translation_is_recovered_from_zero() {
+        let (du, dv) = (0.4f32, -0.25f32);
+        let p = render_pair(
+            Field::Translation { du_px: du as f64, dv_px: dv as f64 },
+            96,
+            80,
+            &DotPattern::default(),
+            5,
+        );
+        let init = Array3::<f32>::zeros((80, 96, 2));
+        let params = RefineParams { steps: 4, ..Default::default() };
+        let w = crate::flow::refine_ray(p.reference.view(), p.flow.view(), init.view(), &params).unwrap();
+        let (mut su, mut sv, mut n) = (0.0f64, 0.0f64, 0.0f64);
+        for v in 8..72 {
+            for u in 8..88 {
+                su += w[[v, u, 0]] as f64;
+                sv += w[[v, u, 1]] as f64;
+                n += 1.0;
+            }
+        }
+        let (mu, mv) = (su / n, sv / n);
+        assert!((mu - du as f64).abs() < 5e-3 && (mv - dv as f64).abs() < 5e-3, "mean w_ray ({mu}, {mv})");
+    }
 }
