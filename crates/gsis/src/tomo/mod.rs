@@ -24,6 +24,7 @@ pub mod projector;
 pub mod regularised;
 pub mod sart;
 pub mod sinogram;
+pub mod wedge;
 
 pub use abel::{AbelParams, AbelResult};
 pub use fbp::{FbpParams, Filter};
@@ -120,11 +121,38 @@ pub fn reconstruct_with(
 ) -> Result<Array2<f32>> {
     check_sino(&sino, proj.geometry())?;
     match method {
-        Method::Tv => regularised::reconstruct_tv(proj, sino, &params.tv).map(|(x, _)| x),
+        Method::Tv => {
+            let ext = filled_projector(proj.geometry(), &params.tv)?;
+            tv_slice(proj, ext.as_ref(), sino, &params.tv, None)
+        }
         Method::Sart => sart::sart(proj, sino, &params.sart),
         Method::Paper => paper::paper(sino, proj.geometry(), &params.paper),
         Method::Fbp => Ok(fbp::fbp(proj, sino, &params.fbp)),
         Method::Abel => abel::reconstruct_two_view(sino, proj.geometry(), &params.abel).map(|r| r.slice),
+    }
+}
+
+/// The projector of the geometry with the missing wedge filled ([`wedge`]), when
+/// [`TvParams::fill_gap_deg`] asks for views that are not there.
+fn filled_projector(geom: &Geometry, p: &TvParams) -> Result<Option<Projector>> {
+    Ok(wedge::fill_geometry(geom, p.fill_gap_deg)?.map(|g| Projector::new(&g)))
+}
+
+/// One TV slice, on the wedge-filled sinogram when `ext` is given, from `init` if any.
+fn tv_slice(
+    proj: &Projector,
+    ext: Option<&Projector>,
+    sino: ArrayView2<f32>,
+    p: &TvParams,
+    init: Option<ArrayView2<f32>>,
+) -> Result<Array2<f32>> {
+    let g = proj.geometry();
+    match ext {
+        Some(pe) => {
+            let filled = wedge::fill_sinogram(sino, &g.angles_deg, p.fill_gap_deg);
+            regularised::reconstruct_tv_filled(pe, filled.view(), p, init, g.views()).map(|r| r.0)
+        }
+        None => regularised::reconstruct_tv_warm(proj, sino, p, init).map(|r| r.0),
     }
 }
 
@@ -158,6 +186,7 @@ pub fn reconstruct_batch(
         });
     }
     let proj = Projector::new(geom);
+    let ext = if method == Method::Tv { filled_projector(geom, &params.tv)? } else { None };
     let n = geom.n;
     let mut out = Array3::<f32>::zeros((nz, n, n));
     if nz == 0 {
@@ -177,7 +206,10 @@ pub fn reconstruct_batch(
                 let x = if warm && iz > 0 {
                     check_sino(&s, geom)?;
                     let prev = dst.index_axis(Axis(0), iz - 1).to_owned();
-                    regularised::reconstruct_tv_warm(&proj, s, &params.tv, Some(prev.view()))?.0
+                    tv_slice(&proj, ext.as_ref(), s, &params.tv, Some(prev.view()))?
+                } else if method == Method::Tv {
+                    check_sino(&s, geom)?;
+                    tv_slice(&proj, ext.as_ref(), s, &params.tv, None)?
                 } else {
                     reconstruct_with(&proj, s, method, params)?
                 };

@@ -49,6 +49,11 @@ pub struct TvParams {
     /// In [`crate::tomo::reconstruct_batch`], start each slice from its predecessor's result
     /// (default true: neighbouring slices of a plume differ little).
     pub warm_start_batch: bool,
+    /// Fill the missing wedge ([`crate::tomo::wedge`]): views are added, interpolated in angle,
+    /// wherever neighbouring directions lie more than this many degrees apart (0: off).
+    pub fill_gap_deg: f64,
+    /// Weight of the filled views in the data term, relative to the measured ones.
+    pub filled_view_weight: f64,
 }
 
 impl Default for TvParams {
@@ -66,6 +71,8 @@ impl Default for TvParams {
             pyramid: false,
             warm_iterations: 8,
             warm_start_batch: true,
+            fill_gap_deg: 20.0,
+            filled_view_weight: 1.0,
         }
     }
 }
@@ -211,13 +218,20 @@ pub fn data_sign(b: ArrayView2<f32>) -> f64 {
     }
 }
 
+/// Weights of the objective: TV weight λ (kg/m³·mm) and each view's data weight.
+#[derive(Clone, Copy)]
+struct Weights<'a> {
+    lambda: f32,
+    view_w: &'a [f32],
+}
+
 /// Solves on the grid of half the resolution: returns the coarse slice and its geometry.
 fn coarse_solve(
     proj: &Projector,
     b: ArrayView2<f32>,
     threshold: f64,
     p: &TvParams,
-    lambda: f32,
+    w: Weights,
 ) -> Result<(Vec<f32>, Geometry)> {
     let g = proj.geometry();
     let nc = g.n / 2;
@@ -256,11 +270,11 @@ fn coarse_solve(
     if !support.is_empty() {
         if p.pyramid && nc / 2 >= 64 && bc >= 64 {
             // A further level below: its result starts this one.
-            let (xcc, gcc) = coarse_solve(&pc, bview, threshold, p, lambda)?;
+            let (xcc, gcc) = coarse_solve(&pc, bview, threshold, p, w)?;
             upsample_into(&xcc, &gcc, &gc, &support, &mut x);
-            pdhg(&pc, &support, &bcoarse, &mut x, p.fine_iterations, p, lambda);
+            pdhg(&pc, &support, &bcoarse, &mut x, p.fine_iterations, p, w);
         } else {
-            pdhg(&pc, &support, &bcoarse, &mut x, p.coarse_iterations, p, lambda);
+            pdhg(&pc, &support, &bcoarse, &mut x, p.coarse_iterations, p, w);
         }
     }
     Ok((x, gc))
@@ -291,8 +305,9 @@ fn pdhg(
     x: &mut [f32],
     iterations: usize,
     p: &TvParams,
-    lambda: f32,
+    w: Weights,
 ) -> usize {
+    let Weights { lambda, view_w } = w;
     let g = proj.geometry();
     let (n, views, bins) = (g.n, g.views(), g.bins);
     let m = views * bins;
@@ -332,7 +347,8 @@ fn pdhg(
         proj.forward(&xbar, support, &mut ax, &mut scratch);
         for i in 0..m {
             let s = sigma_y[i];
-            y[i] = (y[i] + s * (ax[i] - b[i])) / (1.0 + s);
+            let w = view_w[i / bins];
+            y[i] = if w > 0.0 { (y[i] + s * (ax[i] - b[i])) / (1.0 + s / w) } else { 0.0 };
         }
         for iy in r0..r1 {
             for ix in c0..c1 {
@@ -402,7 +418,22 @@ pub fn reconstruct_tv_warm(
     p: &TvParams,
     init: Option<ArrayView2<f32>>,
 ) -> Result<(Array2<f32>, TvReport)> {
+    let views = proj.geometry().views();
+    reconstruct_tv_filled(proj, sino, p, init, views)
+}
+
+/// [`reconstruct_tv_warm`] on a sinogram whose first `measured` views are measured and the
+/// rest filled in ([`crate::tomo::wedge`]), those weighted by [`TvParams::filled_view_weight`].
+pub fn reconstruct_tv_filled(
+    proj: &Projector,
+    sino: ArrayView2<f32>,
+    p: &TvParams,
+    init: Option<ArrayView2<f32>>,
+    measured: usize,
+) -> Result<(Array2<f32>, TvReport)> {
     let g = proj.geometry();
+    let view_w: Vec<f32> =
+        (0..g.views()).map(|k| if k < measured { 1.0 } else { p.filled_view_weight as f32 }).collect();
     let (n, views, bins) = (g.n, g.views(), g.bins);
     if sino.dim() != (views, bins) {
         return Err(Error::Shape {
@@ -451,11 +482,11 @@ pub fn reconstruct_tv_warm(
     } else if p.coarse_iterations > 0 && n >= 64 && bins >= 32 {
         // Coarse-to-fine: most iterations on a grid twice as coarse (a quarter of the voxels,
         // half the bins), then a few at full resolution from its upsampled result.
-        let (xc, gc) = coarse_solve(proj, b_arr, threshold, p, lambda)?;
+        let (xc, gc) = coarse_solve(proj, b_arr, threshold, p, Weights { lambda, view_w: &view_w })?;
         upsample_into(&xc, &gc, g, &support, &mut x);
         fine_iterations = p.fine_iterations;
     }
-    let it = pdhg(proj, &support, &b, &mut x, fine_iterations, p, lambda);
+    let it = pdhg(proj, &support, &b, &mut x, fine_iterations, p, Weights { lambda, view_w: &view_w });
     let m = views * bins;
     let mut ax = vec![0.0f32; m];
     let mut scratch = vec![0.0f64; proj.scratch_len()];

@@ -389,3 +389,38 @@ fn explore() {
         eprintln!("{rep:?} {:.2} ms", t0.elapsed().as_secs_f64() * 1e3);
     }
 }
+
+#[test]
+fn filled_wedge_views_match_exact_projections_of_an_off_centre_disc() {
+    // A disc projects to the same chord profile at every angle, centred at the projection of
+    // its centre: the centre-shifted blend of the two views bounding the wedge is then exact,
+    // while a plain blend at fixed t (the paper's) shows the disc twice.
+    let g = geometry(160);
+    let ph = Phantom::pipe();
+    let sino = ph.sinogram_kg_m2(&g);
+    let filled = wedge::fill_sinogram(sino.view(), &g.angles_deg, 20.0);
+    let ge = wedge::fill_geometry(&g, 20.0).unwrap().expect("the 80° wedge gets views");
+    assert_eq!(ge.views(), filled.nrows());
+    assert!(ge.views() > g.views());
+    let exact = ph.sinogram_kg_m2(&ge);
+    let (plain, _) = paper::extend_sinogram(sino.view(), &g, 18);
+    for k in g.views()..ge.views() {
+        let row_err = |row: ndarray::ArrayView1<f32>| {
+            let num: f64 = (0..ge.bins).map(|j| ((row[j] - exact[[k, j]]) as f64).powi(2)).sum();
+            let den: f64 = (0..ge.bins).map(|j| (exact[[k, j]] as f64).powi(2)).sum();
+            (num / den).sqrt()
+        };
+        let err = row_err(filled.row(k));
+        eprintln!("view at {}°: relative L2 {err:.4}", ge.angles_deg[k]);
+        assert!(err < 0.03, "view at {}°: relative L2 {err}", ge.angles_deg[k]);
+        // The fixed-t blend of the paper at the same angle (18 angles hold 160°, 180°, 200°).
+        let i = ((ge.angles_deg[k].rem_euclid(180.0) / 10.0).round() as usize) % 18;
+        let mirrored = ge.angles_deg[k] >= 180.0;
+        let row: Vec<f32> =
+            (0..ge.bins).map(|j| plain[[i, if mirrored { ge.bins - 1 - j } else { j }]]).collect();
+        let plain_err = row_err(ndarray::ArrayView1::from(&row[..]));
+        assert!(plain_err > 5.0 * err, "fixed-t blend {plain_err} vs shifted {err}");
+    }
+    // Views already spread closely get nothing added.
+    assert!(wedge::fill_plan(&[0.0, 30.0, 60.0, 90.0, 120.0, 150.0], 30.0).is_empty());
+}
