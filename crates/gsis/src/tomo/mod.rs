@@ -37,7 +37,8 @@ pub use sart::{Bounds, Order, SartParams};
 /// Reconstruction algorithm, chosen by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Method {
-    /// `tv` (default): TV with sign and visual-hull constraints, primal–dual solver.
+    /// `tv` (default): TV with sign and visual-hull constraints, primal–dual solver, on the
+    /// sinogram with its missing wedge filled ([`wedge`]).
     #[default]
     Tv,
     /// `sart`: SART with relaxation, view order, bounds and the disc as support.

@@ -50,9 +50,12 @@ pub struct TvParams {
     /// (default true: neighbouring slices of a plume differ little).
     pub warm_start_batch: bool,
     /// Fill the missing wedge ([`crate::tomo::wedge`]): views are added, interpolated in angle,
-    /// wherever neighbouring directions lie more than this many degrees apart (0: off).
+    /// wherever neighbouring directions lie more than this many degrees apart (0: off; default
+    /// 20: on six views over 40–140° it adds 160°, 180° and 200°; the jets' peak error goes
+    /// from −8 % to −1 %, see bench/tomo/PIPELINE_RESULTS.md).
     pub fill_gap_deg: f64,
-    /// Weight of the filled views in the data term, relative to the measured ones.
+    /// Weight of the filled views in the data term, relative to the measured ones (default 1;
+    /// 0.3 and 0.5 measured the same).
     pub filled_view_weight: f64,
 }
 
