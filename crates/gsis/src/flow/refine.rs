@@ -51,7 +51,7 @@ impl Default for RefineParams {
             cg_tolerance: 1e-3,
             smoothness: 1.0,
             edge_scale: 0.02,
-            spline_degree: 3,
+            spline_degree: 5,
             presmooth_px: 0.0,
         }
     }
