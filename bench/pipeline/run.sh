@@ -36,7 +36,7 @@ for name, ds in cases:
     for q, m, tr in rows:
         print(f"| {name} | {q} | {m:.5g} | {tr:.5g} | {100 * (m / tr - 1):+.2f} % |")
 PY
-hyperfine -N --warmup 1 --runs "$RUNS" \
+hyperfine -N --warmup 0 --runs "$RUNS" \
   "$GSIS run $PWD/data/lab-pipe-independent --out $CACHE/t1 --no-pictures -q" \
   "$GSIS run $CACHE/lab-co2-100 --out $CACHE/t2 --no-pictures -q" \
   "$GSIS run $CACHE/lab-co2-100 --out $CACHE/t3 -q"

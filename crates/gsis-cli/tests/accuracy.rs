@@ -26,8 +26,8 @@ fn run_ok(ds: &Path, out: &Path) -> serde_json::Value {
 /// The independent dataset catches what a simulator and a pipeline written together can share:
 /// a sign (ρ* of the wrong sign), a frame (rows and columns swapped, angles mirrored) or a
 /// scale (G, n0, pitch, mm against m) mistake each moves these figures by tens of per cent or
-/// more. The bounds are therefore sized to those mistakes plus the accuracy measured on this
-/// sharp-edged pipe (BENCHMARKS.md), not to the accuracy targets of the issues.
+/// more. Measured (BENCHMARKS.md): peak density +1.1 %, mean diameter −0.4 %, path −1.0 %,
+/// column −1.6 %; the bounds leave a margin over those.
 #[test]
 fn independent_lab_pipe_agrees_with_its_truth() {
     let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/lab-pipe-independent");
@@ -39,28 +39,28 @@ fn independent_lab_pipe_agrees_with_its_truth() {
     let amb = rel(f64_at(&s["ambient"], "density_kg_m3"), f64_at(&truth["ambient"], "density_kg_m3"));
     assert!(amb.abs() < 1e-4, "ambient density off by {amb}");
     let peak = rel(f64_at(f, "peak_delta_density_kg_m3"), f64_at(&truth, "peak_delta_density_kg_m3"));
-    assert!(peak > -0.1 && peak < 0.3, "peak Δρ off by {:+.1} %", 100.0 * peak);
+    assert!(peak.abs() < 0.08, "peak Δρ off by {:+.1} %", 100.0 * peak);
     let beam = &f["beams"][0];
     let tb = &truth["beams"][0];
     let col = rel(f64_at(beam, "column_density_kg_m2"), f64_at(tb, "column_density_kg_m2"));
-    assert!(col.abs() < 0.08, "column density off by {:+.1} %", 100.0 * col);
+    assert!(col.abs() < 0.03, "column density off by {:+.1} %", 100.0 * col);
     let path = rel(f64_at(beam, "path_length_mm"), f64_at(tb, "path_length_mm"));
-    assert!(path.abs() < 0.08, "path length off by {:+.1} %", 100.0 * path);
+    assert!(path.abs() < 0.02, "path length off by {:+.1} %", 100.0 * path);
     // Entry and exit on the beam's line (Y = Z = 0), on either side of the axis.
     let entry: Vec<f64> = beam["entry_mm"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
     let exit: Vec<f64> = beam["exit_mm"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
     assert!(entry[0] < -9.0 && exit[0] > 9.0, "entry {entry:?} exit {exit:?}");
     assert!(entry[1].abs() < 1e-9 && exit[2].abs() < 1e-9);
-    // Every slice's centre within 1 mm of the axis; the mean diameter within 8 % of 22 mm.
+    // Every slice's centre within 1 mm of the axis; the mean diameter within 2 % of 22 mm.
     let slices = f["slices"].as_array().unwrap();
     assert_eq!(slices.len(), f64_at(&s["grid"], "nz") as usize, "every slice holds the pipe");
     for sl in slices {
         let c = sl["centre_mm"].as_array().unwrap();
         let (x, y) = (c[0].as_f64().unwrap(), c[1].as_f64().unwrap());
-        assert!(x.hypot(y) < 1.0, "centre ({x}, {y}) at Z = {}", sl["z_mm"]);
+        assert!(x.hypot(y) < 0.5, "centre ({x}, {y}) at Z = {}", sl["z_mm"]);
     }
     let mean = slices.iter().map(|x| f64_at(x, "diameter_mm")).sum::<f64>() / slices.len() as f64;
-    assert!(rel(mean, 22.0).abs() < 0.08, "mean diameter {mean:.2} mm");
+    assert!(rel(mean, 22.0).abs() < 0.02, "mean diameter {mean:.2} mm");
 }
 
 /// Issue 6: the two-camera roadside rig (Abel inversion) gets the 90 mm exhaust plume's
@@ -81,4 +81,41 @@ fn road_car_two_cameras_diameter_within_3_percent() {
     assert!((mean / want - 1.0).abs() < 0.03, "diameter {mean:.2} mm, true {want:.2} mm");
     // The plume is lighter than the air (hot exhaust): the peak is negative.
     assert!(f64_at(&s["frames"][0], "peak_delta_density_kg_m3") < 0.0);
+}
+
+/// Simulates `scene` into a temporary folder and runs the pipeline on it.
+fn simulate_and_run(scene: &str) -> (serde_json::Value, serde_json::Value, tempfile::TempDir) {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join(scene);
+    let o = gsis().args(["simulate", scene, "--out"]).arg(&ds).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = run_ok(&ds, &tmp.path().join("out"));
+    let truth = json(&ds.join("truth/truth.json"));
+    (s, truth, tmp)
+}
+
+/// Issue 6: the lab pipe's horizontal and vertical beams' path lengths within 1 % of 22 mm
+/// (the paper: 21.25 mm, −3.4 %), with misaligned cameras fixed by the markers.
+#[test]
+fn lab_pipe_beam_path_lengths_within_1_percent() {
+    let (s, truth, _tmp) = simulate_and_run("lab-pipe");
+    assert_eq!(s["alignment"].as_array().unwrap().len(), 6, "every camera aligned from its markers");
+    for b in s["frames"][0]["beams"].as_array().unwrap() {
+        let tb = truth["beams"].as_array().unwrap().iter().find(|t| t["name"] == b["name"]).unwrap();
+        let (got, want) = (f64_at(b, "path_length_mm"), f64_at(tb, "path_length_mm"));
+        assert!((want - 22.0).abs() < 0.01);
+        assert!((got / want - 1.0).abs() < 0.01, "{}: {got:.3} mm against {want:.3}", b["name"]);
+    }
+}
+
+/// Issue 6: 100 % CO₂ jet's peak density within 1 % of 1.736 kg/m³ (the paper's Table 1:
+/// 1.69, −2.6 %); hot air's within 2 % of 0.761 kg/m³ (Table 2: 0.730, −4.1 %).
+#[test]
+fn co2_and_hot_air_peak_densities_within_target() {
+    for (scene, tol) in [("lab-co2-100", 0.01), ("hot-air", 0.02)] {
+        let (s, truth, _tmp) = simulate_and_run(scene);
+        let got = f64_at(&s["frames"][0], "peak_density_kg_m3");
+        let want = f64_at(&truth, "peak_density_kg_m3");
+        assert!((got / want - 1.0).abs() < tol, "{scene}: {got:.4} against {want:.4} kg/m³");
+    }
 }
