@@ -3,7 +3,7 @@
 //! `I_flow(p) = I_ref(p + ∇φ(p))` itself, so that a near-caustic spike of `w_ray` at a sharp
 //! edge is resolved at pixel scale instead of being averaged over a texture-weighted window.
 //!
-//! Each step linearises the warped reference, `I_ref(p + ∇φ + ∇δφ) ≈ J(p) + g(p)·∇δφ(p)` (cubic
+//! Each step linearises the warped reference, `I_ref(p + ∇φ + ∇δφ) ≈ J(p) + g(p)·∇δφ(p)` (quintic
 //! B-spline reference, `g` its gradient at the warped point), and solves the normal equations
 //! `(Dᵀ g gᵀ D + λ L²) δφ = Dᵀ g r − λ L² φ` (D the central-difference gradient, L the 5-point
 //! Laplacian, `r = I_flow − J`) by conjugate gradients preconditioned with the exact Neumann
