@@ -15,6 +15,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use ndarray::{Array2, Array3, Axis};
+use rayon::prelude::*;
 
 use crate::align::{self, Alignment};
 use crate::error::{Error, Result};
@@ -157,6 +158,51 @@ pub struct FrameResult {
     pub figures: plume::FrameFigures,
 }
 
+/// One camera of one frame: displacement, ray displacement, alignment, line integral. The
+/// timings add up CPU-side wall time per stage (cameras run in parallel).
+fn process_camera(
+    ds: &Dataset,
+    st: &Setup,
+    k: usize,
+    frame: &str,
+    opts: &RunOptions,
+    timings: &mut BTreeMap<String, f64>,
+) -> Result<CameraFrame> {
+    let rig = &ds.rig.rig;
+    let (w, h) = st.sizes[k];
+    let img = timed(timings, "read", || ds.frame(k, frame, (h, w)))?;
+    let cam_name = &rig.cameras[k].name;
+    let wref = timed(timings, "flow", || {
+        flow::displacement(st.references[k].view(), img.view(), &st.flow_method)
+            .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame})"), e.to_string()))
+    })?;
+    // w_ray: the windowed flow carried to the flow-image grid, then refined at pixel scale
+    // on the image equation itself (flow::refine). Windowed estimators mis-integrate the
+    // near-caustic spike of w_ray at a sharp edge (a pipe's shear layer) by a
+    // texture-dependent few per cent of ρ*; the refinement resolves it (measured on the
+    // independent lab-pipe example: bench/flow/RHO_RESULTS.md).
+    let w_ray = timed(timings, "flow", || {
+        let init = flow::ray_from_measured(&wref);
+        flow::refine_ray(st.references[k].view(), img.view(), init.view(), &flow::RefineParams::default())
+            .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string()))
+    })?;
+    let (w_meas, w_ray) = timed(timings, "align", || {
+        Ok(match &st.alignments[k] {
+            Some(al) => (
+                align::apply_to_displacement(wref.view(), al)?,
+                align::apply_to_displacement(w_ray.view(), al)?,
+            ),
+            None => (wref, w_ray),
+        })
+    })?;
+    let params = poisson::PoissonParams { binning: opts.binning, ..Default::default() };
+    let rho_star = timed(timings, "poisson", || {
+        poisson::line_integral(w_ray.view(), st.c_kg_m2[k], &params)
+            .map_err(|e| Error::stage(format!("poisson ({cam_name}, {frame})"), e.to_string()))
+    })?;
+    Ok(CameraFrame { displacement: w_meas, line_integral: rho_star })
+}
+
 fn process_frame(
     ds: &Dataset,
     st: &Setup,
@@ -167,42 +213,24 @@ fn process_frame(
 ) -> Result<FrameResult> {
     let rig = &ds.rig.rig;
     let ncam = rig.cameras.len();
-    let mut cameras = Vec::with_capacity(ncam);
     progress.begin(&format!("{frame}: displacement and line integrals"), ncam as u64);
-    for k in 0..ncam {
-        let (w, h) = st.sizes[k];
-        let img = timed(timings, "read", || ds.frame(k, frame, (h, w)))?;
-        let cam_name = &rig.cameras[k].name;
-        let wref = timed(timings, "flow", || {
-            flow::displacement(st.references[k].view(), img.view(), &st.flow_method)
-                .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame})"), e.to_string()))
-        })?;
-        // w_ray: the windowed flow carried to the flow-image grid, then refined at pixel scale
-        // on the image equation itself (flow::refine). Windowed estimators mis-integrate the
-        // near-caustic spike of w_ray at a sharp edge (a pipe's shear layer) by a
-        // texture-dependent few per cent of ρ*; the refinement resolves it (measured on the
-        // independent lab-pipe example: bench/flow/RHO_RESULTS.md).
-        let w_ray = timed(timings, "flow", || {
-            let init = flow::ray_from_measured(&wref);
-            flow::refine_ray(st.references[k].view(), img.view(), init.view(), &flow::RefineParams::default())
-                .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string()))
-        })?;
-        let (w_meas, w_ray) = timed(timings, "align", || {
-            Ok(match &st.alignments[k] {
-                Some(al) => (
-                    align::apply_to_displacement(wref.view(), al)?,
-                    align::apply_to_displacement(w_ray.view(), al)?,
-                ),
-                None => (wref, w_ray),
-            })
-        })?;
-        let params = poisson::PoissonParams { binning: opts.binning, ..Default::default() };
-        let rho_star = timed(timings, "poisson", || {
-            poisson::line_integral(w_ray.view(), st.c_kg_m2[k], &params)
-                .map_err(|e| Error::stage(format!("poisson ({cam_name}, {frame})"), e.to_string()))
-        })?;
-        cameras.push(CameraFrame { displacement: w_meas, line_integral: rho_star });
-        progress.advance(1);
+    // Cameras in parallel: the pixel-scale refinement is serial within one image.
+    let per_camera: Vec<Result<(CameraFrame, BTreeMap<String, f64>)>> = (0..ncam)
+        .into_par_iter()
+        .map(|k| {
+            let mut t = BTreeMap::new();
+            let cf = process_camera(ds, st, k, frame, opts, &mut t)?;
+            progress.advance(1);
+            Ok((cf, t))
+        })
+        .collect();
+    let mut cameras = Vec::with_capacity(ncam);
+    for r in per_camera {
+        let (cf, t) = r?;
+        for (stage, secs) in t {
+            *timings.entry(stage).or_insert(0.0) += secs;
+        }
+        cameras.push(cf);
     }
     let views: Vec<_> = cameras.iter().map(|c| c.line_integral.view()).collect();
     let volume = timed(timings, "tomo", || reconstruct(&views, rig, st, progress))?;
