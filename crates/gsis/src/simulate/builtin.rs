@@ -121,6 +121,22 @@ pub fn exhaust_state(ambient: &Ambient, x_co2: f64, temperature_c: f64, waveleng
     (rho, (1.0 + n_minus_1 - n0) / (rho - physics::ambient_density_kg_m3(ambient)))
 }
 
+/// The lab jets' volume: a 200 mm disc of 1 mm voxels from the nozzle's full-strength plane
+/// (Z = −120 mm) up to 110 mm, every 2 mm.
+const LAB_JET_GRID: ReconstructionSpec = ReconstructionSpec {
+    diameter_mm: Some(200.0),
+    voxel_mm: Some(1.0),
+    z_range_mm: Some([-120.0, 110.0]),
+    dz_mm: Some(2.0),
+};
+
+/// Puts a lab jet's nozzle at Z = −130 mm, full strength from −120 mm (the first slice of
+/// [`LAB_JET_GRID`]).
+fn at_lab_nozzle(j: &mut Jet) {
+    j.z_ref_mm = -120.0;
+    j.nozzle_z_mm = Some(-130.0);
+}
+
 /// The built-in scene `name`; the error lists the known names.
 pub fn builtin_scene(name: &str) -> Result<Scene> {
     let amb = lab_ambient();
@@ -149,24 +165,17 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
             // nozzle at Z = −130 mm (full strength from −120): Gaussian profile, half-width growing 0.08 per mm, centre
             // line excess ∝ 1/width (the far-field round-jet law).
             let mut j = jet(Profile::Gaussian, physics::mixture_density_kg_m3(&amb, x) - rho0, 11.0);
-            j.z_ref_mm = -120.0;
-            j.nozzle_z_mm = Some(-130.0);
+            at_lab_nozzle(&mut j);
             j.spread = 0.08;
             // The volume starts at the nozzle's density (the paper measures "very close to
             // the nozzle").
-            let recon = ReconstructionSpec {
-                diameter_mm: Some(200.0),
-                voxel_mm: Some(1.0),
-                z_range_mm: Some([-120.0, 110.0]),
-                dz_mm: Some(2.0),
-            };
             scene(
                 name,
                 &format!(
                     "round jet of {} % CO2 from a 22 mm nozzle, spreading and decaying along Z",
                     x * 100.0
                 ),
-                lab_rig(Gas::Co2, None, recon),
+                lab_rig(Gas::Co2, None, LAB_JET_GRID),
                 vec![Phantom::Jet(j)],
             )
         }
@@ -180,19 +189,12 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
             let mut j = jet(Profile::Gaussian, 0.0, 10.0);
             j.temperature_c = Some(t_core_c);
             j.delta_density_kg_m3 = 0.0;
-            j.z_ref_mm = -120.0;
-            j.nozzle_z_mm = Some(-130.0);
+            at_lab_nozzle(&mut j);
             j.spread = 0.1;
-            let recon = ReconstructionSpec {
-                diameter_mm: Some(200.0),
-                voxel_mm: Some(1.0),
-                z_range_mm: Some([-120.0, 110.0]),
-                dz_mm: Some(2.0),
-            };
             scene(
                 name,
                 "heat-gun jet (350 C setting, 0.761 kg/m3 at the core), lighter than ambient",
-                lab_rig(Gas::Air, None, recon),
+                lab_rig(Gas::Air, None, LAB_JET_GRID),
                 vec![Phantom::Jet(j)],
             )
         }
