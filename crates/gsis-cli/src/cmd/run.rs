@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use gsis::io::dataset::open_dataset;
 use gsis::io::StagedDir;
-use gsis::pipeline::{self, RunOptions, Summary};
+use gsis::pipeline::{self, RunOptions, StreamOptions, Summary};
 
 use super::progress::Reporter;
 
@@ -36,6 +36,18 @@ pub struct Args {
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
+    /// Streaming mode for sequences: OUT is written in place, each frame's folder appears when
+    /// whole, a row per frame is appended to OUT/frames.jsonl as it completes and summary.json
+    /// is rewritten after every frame; a stream cut short resumes where it stopped; a frame
+    /// that fails is reported and skipped.
+    #[arg(long)]
+    stream: bool,
+    /// With --stream: keep watching DATASET for new frames (as `gsis capture` writes them).
+    #[arg(long, requires = "stream")]
+    follow: bool,
+    /// With --follow: stop after this many seconds without a new frame.
+    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    idle_exit_s: f64,
 }
 
 /// True when `dir` holds what an earlier `gsis run` wrote (so replacing it loses nothing else).
@@ -46,6 +58,9 @@ pub fn is_previous_output(dir: &Path) -> bool {
 /// Runs the pipeline and prints a one-screen report.
 pub fn run(a: Args) -> anyhow::Result<()> {
     let reporter = Reporter::new(a.quiet);
+    if a.stream {
+        return stream(&a, &reporter);
+    }
     let summary = execute(&a.dataset, a.out.as_deref(), &a, &reporter)?;
     if !a.quiet {
         print_summary(&summary);
@@ -53,9 +68,43 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Opens the dataset, merges the options and runs into a staged OUT.
-pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter) -> anyhow::Result<Summary> {
-    let ds = open_dataset(dataset)?;
+/// The streaming run: frames processed as they are read (or appear, with --follow).
+fn stream(a: &Args, reporter: &Reporter) -> anyhow::Result<()> {
+    if a.idle_exit_s.is_nan() || a.idle_exit_s < 0.0 {
+        anyhow::bail!("--idle-exit-s: {} must be zero or positive", a.idle_exit_s);
+    }
+    let ds = open_dataset(&a.dataset)?;
+    let opts = options(&ds, &a.dataset, a)?;
+    let out = a.out.clone().unwrap_or_else(|| a.dataset.join("gsis-out"));
+    reporter.info(&format!(
+        "gsis run --stream: {} cameras, {} frame(s) present{} -> {}",
+        ds.cameras.len(),
+        ds.frames.len(),
+        if a.follow { ", following new ones" } else { "" },
+        out.display()
+    ));
+    let so = StreamOptions { follow: a.follow, idle_exit_s: a.idle_exit_s, ..Default::default() };
+    let report = pipeline::run_stream(&a.dataset, &out, &opts, &so, reporter)?;
+    if !a.quiet {
+        print_summary(&report.summary);
+        println!(
+            "{} frame(s) processed ({} resumed, {} failed) in {:.2} s: {:.2} frames/s",
+            report.processed,
+            report.resumed,
+            report.failed.len(),
+            report.frames_wall_s,
+            report.processed as f64 / report.frames_wall_s.max(1e-9)
+        );
+    }
+    if !report.failed.is_empty() {
+        let list: Vec<String> = report.failed.iter().map(|(f, e)| format!("{f}: {e}")).collect();
+        anyhow::bail!("{} frame(s) failed:\n  {}", report.failed.len(), list.join("\n  "));
+    }
+    Ok(())
+}
+
+/// rig.toml's `[processing]` with the command line's flags over it.
+fn options(ds: &gsis::io::dataset::Dataset, dataset: &Path, a: &Args) -> anyhow::Result<RunOptions> {
     let mut opts = RunOptions::from_processing(ds.rig.rig.processing.as_ref(), &dataset.join("rig.toml"))?;
     if let Some(m) = &a.flow_method {
         opts.flow_method = Some(m.clone());
@@ -73,6 +122,13 @@ pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter
         opts.pictures = false;
     }
     opts.validate().map_err(|(k, why)| anyhow::anyhow!("--{}: {why}", k.replace('_', "-")))?;
+    Ok(opts)
+}
+
+/// Opens the dataset, merges the options and runs into a staged OUT.
+pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter) -> anyhow::Result<Summary> {
+    let ds = open_dataset(dataset)?;
+    let opts = options(&ds, dataset, a)?;
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| dataset.join("gsis-out"));
     let staged = StagedDir::new(&out, is_previous_output(&out))?;
     reporter.info(&format!(

@@ -8,6 +8,7 @@
 pub mod options;
 mod outputs;
 pub mod progress;
+pub mod stream;
 pub mod summary;
 
 use std::collections::BTreeMap;
@@ -26,6 +27,7 @@ use crate::{flow, physics, plume, poisson, tomo};
 
 pub use options::RunOptions;
 pub use progress::{Progress, Silent};
+pub use stream::{run_stream, StreamOptions, StreamReport};
 pub use summary::Summary;
 
 /// What the run derives from the rig once, before any frame.
@@ -66,45 +68,26 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
             "fewer than three cameras: a few-view reconstruction is badly under-determined; abel is advised",
         );
     }
+    // Each camera's reference and calibration are independent: read and fit them in parallel.
     progress.begin("references", rig.cameras.len() as u64);
+    let per_camera: Vec<Result<(Array2<f32>, Option<Alignment>)>> = (0..rig.cameras.len())
+        .into_par_iter()
+        .map(|k| {
+            let r = ds.reference(k)?;
+            check_texture(&r, &ds.cameras[k].references[0])?;
+            let al = camera_alignment(ds, k, &r, progress)?;
+            progress.advance(1);
+            Ok((r, al))
+        })
+        .collect();
     let mut references = Vec::with_capacity(rig.cameras.len());
-    for k in 0..rig.cameras.len() {
-        let r = ds.reference(k)?;
-        check_texture(&r, &ds.cameras[k].references[0])?;
-        references.push(r);
-        progress.advance(1);
+    let mut alignments = Vec::with_capacity(rig.cameras.len());
+    for r in per_camera {
+        let (reference, al) = r?;
+        references.push(reference);
+        alignments.push(al);
     }
     let sizes: Vec<(usize, usize)> = references.iter().map(|r| (r.ncols(), r.nrows())).collect();
-    let mut alignments = vec![None; rig.cameras.len()];
-    if let Some(spec) = &rig.alignment {
-        for (k, cam) in rig.cameras.iter().enumerate() {
-            let Some(path) = &ds.cameras[k].calibration else {
-                progress.warn(&format!(
-                    "[alignment] is set but {} has no calibration image: camera `{}` is taken as aligned",
-                    ds.root.join("calibration").display(),
-                    cam.name
-                ));
-                continue;
-            };
-            let rgb = read_rgb(path)?;
-            let rgb = turn_rgb(rgb, cam.z_axis_in_image);
-            let (w, h) = sizes[k];
-            if rgb.dim().1 != h || rgb.dim().2 != w {
-                return Err(Error::dataset(
-                    path,
-                    format!(
-                        "is {}×{} but camera `{}`'s images are {w}×{h}",
-                        rgb.dim().2,
-                        rgb.dim().1,
-                        cam.name
-                    ),
-                ));
-            }
-            let al = align::align_camera(rgb.view(), Some(references[k].view()), cam, spec)
-                .map_err(|e| Error::dataset(path, e.to_string()))?;
-            alignments[k] = Some(al);
-        }
-    }
     let grid = rig.grid(&sizes);
     let rho0_kg_m3 = physics::ambient_density_kg_m3(&rig.ambient);
     let n0 = physics::ambient_refractive_index(&rig.ambient, rig.rig.wavelength_nm);
@@ -122,6 +105,39 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
         flow_method,
         tomo_method,
     })
+}
+
+/// The fitted alignment of camera `k` from `calibration/`, or `None` (taken as aligned) when
+/// the rig has no `[alignment]` or the camera has no calibration image.
+fn camera_alignment(
+    ds: &Dataset,
+    k: usize,
+    reference: &Array2<f32>,
+    progress: &dyn Progress,
+) -> Result<Option<Alignment>> {
+    let rig = &ds.rig.rig;
+    let cam = &rig.cameras[k];
+    let Some(spec) = &rig.alignment else { return Ok(None) };
+    let Some(path) = &ds.cameras[k].calibration else {
+        progress.warn(&format!(
+            "[alignment] is set but {} has no calibration image: camera `{}` is taken as aligned",
+            ds.root.join("calibration").display(),
+            cam.name
+        ));
+        return Ok(None);
+    };
+    let rgb = read_rgb(path)?;
+    let rgb = turn_rgb(rgb, cam.z_axis_in_image);
+    let (h, w) = reference.dim();
+    if rgb.dim().1 != h || rgb.dim().2 != w {
+        return Err(Error::dataset(
+            path,
+            format!("is {}×{} but camera `{}`'s images are {w}×{h}", rgb.dim().2, rgb.dim().1, cam.name),
+        ));
+    }
+    let al = align::align_camera(rgb.view(), Some(reference.view()), cam, spec)
+        .map_err(|e| Error::dataset(path, e.to_string()))?;
+    Ok(Some(al))
 }
 
 /// A flat reference (lens cap on, wrong file) gives no displacement at all: say so early.
@@ -161,16 +177,14 @@ pub struct FrameResult {
 /// One camera of one frame: displacement, ray displacement, alignment, line integral. The
 /// timings add up CPU-side wall time per stage (cameras run in parallel).
 fn process_camera(
-    ds: &Dataset,
     st: &Setup,
+    rig: &crate::geometry::Rig,
     k: usize,
     frame: &str,
+    img: &Array2<f32>,
     opts: &RunOptions,
     timings: &mut BTreeMap<String, f64>,
 ) -> Result<CameraFrame> {
-    let rig = &ds.rig.rig;
-    let (w, h) = st.sizes[k];
-    let img = timed(timings, "read", || ds.frame(k, frame, (h, w)))?;
     let cam_name = &rig.cameras[k].name;
     let wref = timed(timings, "flow", || {
         flow::displacement(st.references[k].view(), img.view(), &st.flow_method)
@@ -203,42 +217,10 @@ fn process_camera(
     Ok(CameraFrame { displacement: w_meas, line_integral: rho_star })
 }
 
-fn process_frame(
-    ds: &Dataset,
-    st: &Setup,
-    frame: &str,
-    opts: &RunOptions,
-    timings: &mut BTreeMap<String, f64>,
-    progress: &dyn Progress,
-) -> Result<FrameResult> {
-    let rig = &ds.rig.rig;
-    let ncam = rig.cameras.len();
-    progress.begin(&format!("{frame}: displacement and line integrals"), ncam as u64);
-    // Cameras in parallel: the pixel-scale refinement is serial within one image.
-    let per_camera: Vec<Result<(CameraFrame, BTreeMap<String, f64>)>> = (0..ncam)
-        .into_par_iter()
-        .map(|k| {
-            let mut t = BTreeMap::new();
-            let cf = process_camera(ds, st, k, frame, opts, &mut t)?;
-            progress.advance(1);
-            Ok((cf, t))
-        })
-        .collect();
-    let mut cameras = Vec::with_capacity(ncam);
-    for r in per_camera {
-        let (cf, t) = r?;
-        for (stage, secs) in t {
-            *timings.entry(stage).or_insert(0.0) += secs;
-        }
-        cameras.push(cf);
-    }
-    let views: Vec<_> = cameras.iter().map(|c| c.line_integral.view()).collect();
-    let volume = timed(timings, "tomo", || reconstruct(&views, rig, st, progress))?;
-    let mut figures = timed(timings, "plume", || {
-        plume::frame_figures(volume.view(), &st.grid, &rig.beams, opts.threshold, st.rho0_kg_m3)
-    })?;
-    figures.frame = frame.to_string();
-    Ok(FrameResult { cameras, volume, figures })
+/// The images of one frame, every camera's, canonical orientation, checked against the
+/// references' sizes (read in parallel: decoding is most of it).
+pub fn read_frame(ds: &Dataset, frame: &str, sizes: &[(usize, usize)]) -> Result<Vec<Array2<f32>>> {
+    (0..ds.cameras.len()).into_par_iter().map(|k| ds.frame(k, frame, (sizes[k].1, sizes[k].0))).collect()
 }
 
 fn reconstruct(
@@ -255,90 +237,234 @@ fn reconstruct(
     Ok(vol)
 }
 
-/// Runs every stage on every frame of `ds` and writes the outputs of section 6 into
-/// `out_dir` (which the caller stages and renames when whole). Returns the summary, also
-/// written as `summary.json`.
-pub fn run(ds: &Dataset, out_dir: &Path, opts: &RunOptions, progress: &dyn Progress) -> Result<Summary> {
-    let t0 = Instant::now();
-    let mut timings = BTreeMap::new();
-    opts.validate().map_err(|(k, why)| Error::param(k, why))?;
-    if ds.frames.is_empty() {
-        return Err(Error::dataset(&ds.root, "no frame is present in every camera"));
+/// A run prepared for one dataset: references, alignments, grid and physics are set up once
+/// and shared by every frame, which is then processed and written one at a time, so memory
+/// does not grow with the number of frames.
+pub struct Runner<'a> {
+    ds: &'a Dataset,
+    st: Setup,
+    opts: RunOptions,
+    timings: BTreeMap<String, f64>,
+    frames: Vec<plume::FrameFigures>,
+    warnings: Vec<String>,
+    index: Vec<crate::volume::IndexEntry>,
+    t0: Instant,
+}
+
+impl<'a> Runner<'a> {
+    /// Checks the options and sets up everything the frames share (references read and
+    /// averaged, alignment fitted, grid and physics).
+    pub fn new(ds: &'a Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Self> {
+        let t0 = Instant::now();
+        let mut timings = BTreeMap::new();
+        opts.validate().map_err(|(k, why)| Error::param(k, why))?;
+        let warnings = ds.warnings.clone();
+        for w in &warnings {
+            progress.warn(w);
+        }
+        let st = timed(&mut timings, "setup", || setup(ds, opts, progress))?;
+        Ok(Runner {
+            ds,
+            st,
+            opts: opts.clone(),
+            timings,
+            frames: Vec::new(),
+            warnings,
+            index: Vec::new(),
+            t0,
+        })
     }
-    let mut warnings = ds.warnings.clone();
-    for w in &warnings {
-        progress.warn(w);
+
+    /// Image size `(W, H)` of each camera, in rig order.
+    pub fn sizes(&self) -> &[(usize, usize)] {
+        &self.st.sizes
     }
-    let st = timed(&mut timings, "setup", || setup(ds, opts, progress))?;
-    let rig = &ds.rig.rig;
-    let mut frames = Vec::with_capacity(ds.frames.len());
-    let mut index = Vec::new();
-    for frame in &ds.frames {
-        let result = process_frame(ds, &st, frame, opts, &mut timings, progress)?;
-        index.extend(timed(&mut timings, "write", || {
-            outputs::write_frame(out_dir, frame, rig, &st.grid, st.rho0_kg_m3, &result, opts)
-        })?);
+
+    /// Processes one frame from its images (one per camera, as [`read_frame`] returns them)
+    /// and returns the figures, volume and per-camera fields; `timings` receives this frame's
+    /// per-stage seconds (CPU-side, summed over cameras) as well as the run's totals.
+    pub fn process(
+        &mut self,
+        frame: &str,
+        images: &[Array2<f32>],
+        progress: &dyn Progress,
+        timings: &mut BTreeMap<String, f64>,
+    ) -> Result<FrameResult> {
+        let rig = &self.ds.rig.rig;
+        let ncam = rig.cameras.len();
+        if images.len() != ncam {
+            return Err(Error::stage(frame, format!("{} images for {ncam} cameras", images.len())));
+        }
+        let (st, opts) = (&self.st, &self.opts);
+        progress.begin(&format!("{frame}: displacement and line integrals"), ncam as u64);
+        // Cameras in parallel: the pixel-scale refinement is serial within one image.
+        let per_camera: Vec<Result<(CameraFrame, BTreeMap<String, f64>)>> = (0..ncam)
+            .into_par_iter()
+            .map(|k| {
+                let mut t = BTreeMap::new();
+                let cf = process_camera(st, rig, k, frame, &images[k], opts, &mut t)?;
+                progress.advance(1);
+                Ok((cf, t))
+            })
+            .collect();
+        let mut cameras = Vec::with_capacity(ncam);
+        for r in per_camera {
+            let (cf, t) = r?;
+            for (stage, secs) in t {
+                *timings.entry(stage).or_insert(0.0) += secs;
+            }
+            cameras.push(cf);
+        }
+        let views: Vec<_> = cameras.iter().map(|c| c.line_integral.view()).collect();
+        let volume = timed(timings, "tomo", || reconstruct(&views, rig, st, progress))?;
+        let mut figures = timed(timings, "plume", || {
+            plume::frame_figures(volume.view(), &st.grid, &rig.beams, opts.threshold, st.rho0_kg_m3)
+        })?;
+        figures.frame = frame.to_string();
+        Ok(FrameResult { cameras, volume, figures })
+    }
+
+    /// Writes the frame's files of section 6 into `frame_dir` (named in index.html as
+    /// `<frame>/…` under the output folder) and keeps its figures for the summary; the
+    /// per-slice masks are dropped once the pictures are drawn.
+    pub fn write(
+        &mut self,
+        frame_dir: &Path,
+        mut result: FrameResult,
+        progress: &dyn Progress,
+        timings: &mut BTreeMap<String, f64>,
+    ) -> Result<plume::FrameFigures> {
+        let rig = &self.ds.rig.rig;
+        let entries = timed(timings, "write", || {
+            outputs::write_frame(frame_dir, rig, &self.st.grid, self.st.rho0_kg_m3, &result, &self.opts)
+        })?;
+        self.index.extend(entries);
+        let frame = result.figures.frame.clone();
         if result.figures.slices.is_empty() {
             let w = format!("frame `{frame}`: no slice has a plume standing clear of the noise");
             progress.warn(&w);
-            warnings.push(w);
+            self.warnings.push(w);
         }
-        frames.push(result.figures);
+        result.figures.slice_figures = Vec::new();
+        self.frames.push(result.figures.clone());
+        Ok(result.figures)
     }
-    timings.insert("total".into(), t0.elapsed().as_secs_f64());
-    let mut methods = BTreeMap::new();
-    methods.insert("flow".to_string(), st.flow_method.name().to_string());
-    methods.insert("tomo".to_string(), st.tomo_method.to_string());
-    let summary = Summary {
-        gsis_version: crate::VERSION.to_string(),
-        ambient: summary::AmbientSummary {
-            density_kg_m3: st.rho0_kg_m3,
-            refractive_index: st.n0,
-            temperature_c: rig.ambient.temperature_c,
-            pressure_pa: rig.ambient.pressure_pa,
-            relative_humidity: rig.ambient.relative_humidity,
-        },
-        gladstone_dale_m3_per_kg: st.gladstone_dale,
-        grid: summary::GridSummary {
-            voxel_mm: st.grid.voxel_mm,
-            n: st.grid.n,
-            z0_mm: st.grid.z0_mm,
-            dz_mm: st.grid.dz_mm,
-            nz: st.grid.nz,
-            diameter_mm: st.grid.diameter_mm,
-        },
-        alignment: st.alignments.iter().flatten().cloned().collect(),
-        frames,
-        timing_s: timings,
-        methods,
-        cameras: rig
-            .cameras
-            .iter()
-            .zip(&st.sizes)
-            .zip(&st.c_kg_m2)
-            .map(|((c, &(w, h)), &ck)| summary::CameraSummary {
-                camera: c.name.clone(),
-                s_mm: c.object_pixel_mm(),
-                k_mm: c.lever_mm(),
-                c_kg_m2: ck,
-                width_px: w,
-                height_px: h,
-            })
-            .collect(),
-        warnings,
-    };
-    let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::stage("summary", e.to_string()))?;
-    crate::io::atomic_write(&out_dir.join("summary.json"), &json)?;
-    if opts.pictures {
-        index.insert(
-            0,
-            crate::volume::IndexEntry {
+
+    /// Adds `frame`'s stage times to the run's totals.
+    pub fn add_timings(&mut self, frame_timings: &BTreeMap<String, f64>) {
+        for (stage, secs) in frame_timings {
+            *self.timings.entry(stage.clone()).or_insert(0.0) += secs;
+        }
+    }
+
+    /// Records a warning for the summary (already shown by the caller).
+    pub fn push_warning(&mut self, warning: String) {
+        self.warnings.push(warning);
+    }
+
+    /// Figures of frames processed in an earlier, interrupted run (streaming resume), kept
+    /// in the summary before this run's.
+    pub fn adopt_frames(&mut self, frames: Vec<plume::FrameFigures>) {
+        self.frames.splice(0..0, frames);
+    }
+
+    /// The summary of every frame so far.
+    pub fn summary(&self) -> Summary {
+        let (ds, st) = (self.ds, &self.st);
+        let rig = &ds.rig.rig;
+        let mut timings = self.timings.clone();
+        timings.insert("total".into(), self.t0.elapsed().as_secs_f64());
+        let mut methods = BTreeMap::new();
+        methods.insert("flow".to_string(), st.flow_method.name().to_string());
+        methods.insert("tomo".to_string(), st.tomo_method.to_string());
+        Summary {
+            gsis_version: crate::VERSION.to_string(),
+            ambient: summary::AmbientSummary {
+                density_kg_m3: st.rho0_kg_m3,
+                refractive_index: st.n0,
+                temperature_c: rig.ambient.temperature_c,
+                pressure_pa: rig.ambient.pressure_pa,
+                relative_humidity: rig.ambient.relative_humidity,
+            },
+            gladstone_dale_m3_per_kg: st.gladstone_dale,
+            grid: summary::GridSummary {
+                voxel_mm: st.grid.voxel_mm,
+                n: st.grid.n,
+                z0_mm: st.grid.z0_mm,
+                dz_mm: st.grid.dz_mm,
+                nz: st.grid.nz,
+                diameter_mm: st.grid.diameter_mm,
+            },
+            alignment: st.alignments.iter().flatten().cloned().collect(),
+            frames: self.frames.clone(),
+            timing_s: timings,
+            methods,
+            cameras: rig
+                .cameras
+                .iter()
+                .zip(&st.sizes)
+                .zip(&st.c_kg_m2)
+                .map(|((c, &(w, h)), &ck)| summary::CameraSummary {
+                    camera: c.name.clone(),
+                    s_mm: c.object_pixel_mm(),
+                    k_mm: c.lever_mm(),
+                    c_kg_m2: ck,
+                    width_px: w,
+                    height_px: h,
+                })
+                .collect(),
+            warnings: self.warnings.clone(),
+        }
+    }
+
+    /// Writes `summary.json` (atomically) and, with pictures, `index.html` into `out_dir`.
+    pub fn write_summary(&self, out_dir: &Path) -> Result<Summary> {
+        let summary = self.summary();
+        let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::stage("summary", e.to_string()))?;
+        crate::io::atomic_write(&out_dir.join("summary.json"), &json)?;
+        if self.opts.pictures {
+            let mut index = vec![crate::volume::IndexEntry {
                 title: "Summary".into(),
                 file: "summary.json".into(),
                 caption: "plume figures, beams, alignment and timings".into(),
-            },
-        );
-        crate::volume::write_index_html(out_dir, &format!("gsis: {}", ds.root.display()), &index)?;
+            }];
+            index.extend(self.index.iter().cloned());
+            crate::volume::write_index_html(out_dir, &format!("gsis: {}", self.ds.root.display()), &index)?;
+        }
+        Ok(summary)
     }
-    Ok(summary)
+}
+
+/// Runs every stage on every frame of `ds` and writes the outputs of section 6 into
+/// `out_dir` (which the caller stages and renames when whole). Returns the summary, also
+/// written as `summary.json`. The next frame's images are decoded on a second thread while
+/// the current one is processed (one frame ahead, so memory stays bounded).
+pub fn run(ds: &Dataset, out_dir: &Path, opts: &RunOptions, progress: &dyn Progress) -> Result<Summary> {
+    if ds.frames.is_empty() {
+        return Err(Error::dataset(&ds.root, "no frame is present in every camera"));
+    }
+    let mut runner = Runner::new(ds, opts, progress)?;
+    let sizes = runner.sizes().to_vec();
+    std::thread::scope(|scope| -> Result<()> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(String, f64, Result<Vec<Array2<f32>>>)>(1);
+        let sizes = &sizes;
+        scope.spawn(move || {
+            for frame in &ds.frames {
+                let t = Instant::now();
+                let images = read_frame(ds, frame, sizes);
+                if tx.send((frame.clone(), t.elapsed().as_secs_f64(), images)).is_err() {
+                    break;
+                }
+            }
+        });
+        for (frame, read_s, images) in rx {
+            let mut t = BTreeMap::new();
+            t.insert("read".to_string(), read_s);
+            let result = runner.process(&frame, &images?, progress, &mut t)?;
+            runner.write(&out_dir.join(&frame), result, progress, &mut t)?;
+            runner.add_timings(&t);
+        }
+        Ok(())
+    })?;
+    runner.write_summary(out_dir)
 }

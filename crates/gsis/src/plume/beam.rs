@@ -3,7 +3,7 @@
 //! absorption path length of the paper's Sect. 3.3).
 
 use ndarray::ArrayView3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::slice::SliceFigures;
 use crate::geometry::{Beam, Grid};
@@ -15,7 +15,7 @@ const SAMPLES_PER_VOXEL: f64 = 20.0;
 const BISECTIONS: usize = 40;
 
 /// One beam's figures; the field names are the summary.json keys of DATASET.md section 6.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BeamFigures {
     /// The beam's name from rig.toml.
     pub name: String,

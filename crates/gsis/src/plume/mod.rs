@@ -12,7 +12,7 @@ mod tests;
 
 use ndarray::ArrayView3;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub use beam::{volume_chord, BeamFigures};
 pub use slice::{fill_holes, slice_figures, SliceFigures, PLUME_SIGMA};
@@ -24,7 +24,7 @@ use crate::geometry::{Beam, Grid};
 pub const DEFAULT_FRAC: f64 = 0.5;
 
 /// One plume slice in summary.json (`frames[].slices[]`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SliceSummary {
     /// Z of the slice, mm.
     pub z_mm: f64,
@@ -40,10 +40,10 @@ pub struct SliceSummary {
 
 /// One frame's figures (`frames[]` of summary.json, without `frame`, which the caller adds
 /// by setting [`FrameFigures::frame`]).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FrameFigures {
     /// The frame's name; left out of the JSON while empty.
-    #[serde(skip_serializing_if = "String::is_empty")]
+    #[serde(default, skip_serializing_if = "String::is_empty")]
     pub frame: String,
     /// Signed Δρ of largest magnitude over the plume slices, kg/m³ (`null` without plume).
     pub peak_delta_density_kg_m3: Option<f64>,

@@ -1,0 +1,276 @@
+//! Streaming mode of `gsis run` for sequences: frames are processed as they are read (and, in
+//! follow mode, as they appear in the dataset while `gsis capture` writes it), each frame's
+//! folder appears in OUT only when whole, a summary row per frame is appended to
+//! `OUT/frames.jsonl` the moment it completes, and `summary.json` is rewritten (atomically)
+//! after every frame, so a reader always finds whole files and an interrupted run loses at
+//! most the frame in progress.
+//!
+//! Memory is bounded: the reader decodes at most one frame ahead of the frame being
+//! processed, and only each frame's figures (no arrays) are kept for the summary.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, SyncSender};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use ndarray::Array2;
+use serde::{Deserialize, Serialize};
+
+use super::{read_frame, Progress, RunOptions, Runner, Summary};
+use crate::error::{Error, Result};
+use crate::io::dataset::{open_dataset, Dataset};
+use crate::io::StagedDir;
+use crate::plume::FrameFigures;
+
+/// The per-frame summary file of a streaming run (one JSON object per line).
+pub const FRAMES_FILE: &str = "frames.jsonl";
+
+/// How a streaming run finds its frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamOptions {
+    /// Keep watching the dataset for new frames after the ones present at the start.
+    pub follow: bool,
+    /// Seconds between two looks at the dataset in follow mode.
+    pub poll_s: f64,
+    /// Follow mode ends after this many seconds without a new frame.
+    pub idle_exit_s: f64,
+}
+
+impl Default for StreamOptions {
+    fn default() -> Self {
+        StreamOptions { follow: false, poll_s: 0.2, idle_exit_s: 30.0 }
+    }
+}
+
+/// One line of `frames.jsonl`: the frame's figures as in summary.json's `frames[]`, its stage
+/// times, and when it completed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FrameRow {
+    /// The frame's figures (`frames[]` of summary.json).
+    #[serde(flatten)]
+    pub figures: FrameFigures,
+    /// Seconds per stage for this frame (CPU-side, summed over cameras) and `total` (wall).
+    pub timing_s: BTreeMap<String, f64>,
+    /// Completion time, milliseconds since the Unix epoch.
+    pub completed_unix_ms: u64,
+}
+
+/// What a streaming run did.
+#[derive(Debug, Clone)]
+pub struct StreamReport {
+    /// The summary as last written.
+    pub summary: Summary,
+    /// Frames processed in this run.
+    pub processed: usize,
+    /// Frames found already done in OUT (an earlier, interrupted run) and skipped.
+    pub resumed: usize,
+    /// Frames that failed, with the reason; they are absent from OUT and from the rows.
+    pub failed: Vec<(String, String)>,
+    /// Wall seconds from the first frame read to the last frame written.
+    pub frames_wall_s: f64,
+}
+
+/// Frames already completed in `out_dir` by an earlier streaming run.
+fn done_rows(out_dir: &Path) -> Result<Vec<FrameRow>> {
+    let path = out_dir.join(FRAMES_FILE);
+    let file = match std::fs::File::open(&path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(Error::io(&path, e)),
+    };
+    let mut rows = Vec::new();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|e| Error::io(&path, e))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str::<FrameRow>(&line) {
+            // A row counts only if its folder is there too (the row is written after the rename).
+            Ok(r) if out_dir.join(&r.figures.frame).is_dir() => rows.push(r),
+            Ok(_) => {}
+            // A torn last line (killed while appending) is dropped; anything else is an error.
+            Err(_) if i + 1 == count_lines(&path) => {}
+            Err(e) => return Err(Error::dataset(&path, format!("line {}: {e}", i + 1))),
+        }
+    }
+    Ok(rows)
+}
+
+fn count_lines(path: &Path) -> usize {
+    std::fs::read_to_string(path).map(|s| s.lines().count()).unwrap_or(0)
+}
+
+/// Prepares OUT for streaming: created if absent; an earlier streaming output is resumed;
+/// any other non-empty folder is refused (nothing is ever deleted in streaming mode).
+fn prepare_out(out_dir: &Path) -> Result<()> {
+    if out_dir.exists() {
+        if !out_dir.is_dir() {
+            return Err(Error::dataset(out_dir, "exists and is not a folder"));
+        }
+        let empty = std::fs::read_dir(out_dir).map_err(|e| Error::io(out_dir, e))?.next().is_none();
+        if !empty && !out_dir.join(FRAMES_FILE).is_file() {
+            return Err(Error::dataset(
+                out_dir,
+                format!(
+                    "is not empty and holds no {FRAMES_FILE} of an earlier streaming run; choose another --out"
+                ),
+            ));
+        }
+    }
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))
+}
+
+/// The frame files of every camera with their size and modification time: a frame is taken in
+/// follow mode only once two looks see the same files, so a frame still being copied by
+/// something that does not write atomically is not read half-written.
+type Signature = Vec<(PathBuf, u64, Option<SystemTime>)>;
+
+fn signature(ds: &Dataset, frame: &str) -> Signature {
+    ds.cameras
+        .iter()
+        .filter_map(|c| c.frames.get(frame))
+        .map(|p| {
+            let m = std::fs::metadata(p).ok();
+            (p.clone(), m.as_ref().map(|m| m.len()).unwrap_or(0), m.and_then(|m| m.modified().ok()))
+        })
+        .collect()
+}
+
+type Delivery = (String, f64, Result<Vec<Array2<f32>>>);
+
+/// The reader: sends every frame's decoded images in order, one ahead; in follow mode it
+/// looks at the dataset again until `idle_exit_s` pass without a new frame.
+fn reader(
+    ds: &Dataset,
+    sizes: &[(usize, usize)],
+    skip: &BTreeSet<String>,
+    opts: &StreamOptions,
+    tx: SyncSender<Delivery>,
+    progress: &dyn Progress,
+) {
+    let mut sent: BTreeSet<String> = skip.clone();
+    let send = |frame: &str, ds: &Dataset| {
+        let t = Instant::now();
+        let images = read_frame(ds, frame, sizes);
+        tx.send((frame.to_string(), t.elapsed().as_secs_f64(), images)).is_ok()
+    };
+    for frame in &ds.frames {
+        if sent.insert(frame.clone()) && !send(frame, ds) {
+            return;
+        }
+    }
+    if !opts.follow {
+        return;
+    }
+    let mut last_new = Instant::now();
+    let mut seen: HashMap<String, Signature> = HashMap::new();
+    let poll = Duration::from_secs_f64(opts.poll_s.max(0.01));
+    while last_new.elapsed().as_secs_f64() < opts.idle_exit_s {
+        std::thread::sleep(poll);
+        let now = match open_dataset(&ds.root) {
+            Ok(d) => d,
+            Err(e) => {
+                progress.warn(&format!("follow: {e}; looking again"));
+                continue;
+            }
+        };
+        for frame in &now.frames {
+            if sent.contains(frame) {
+                continue;
+            }
+            let sig = signature(&now, frame);
+            if seen.get(frame) == Some(&sig) {
+                sent.insert(frame.clone());
+                last_new = Instant::now();
+                if !send(frame, &now) {
+                    return;
+                }
+            } else {
+                seen.insert(frame.clone(), sig);
+            }
+        }
+    }
+}
+
+fn unix_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
+}
+
+fn append_row(path: &Path, row: &FrameRow) -> Result<()> {
+    let mut line = serde_json::to_string(row).map_err(|e| Error::stage("frames.jsonl", e.to_string()))?;
+    line.push('\n');
+    let mut f =
+        std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| Error::io(path, e))?;
+    f.write_all(line.as_bytes()).map_err(|e| Error::io(path, e))?;
+    f.sync_data().map_err(|e| Error::io(path, e))
+}
+
+/// Streams the frames of the dataset at `root` into `out_dir` (see the module text). A frame
+/// that fails (unreadable image, wrong size, a stage error) is reported in
+/// [`StreamReport::failed`] and in the summary's warnings, and the stream goes on; errors of
+/// the dataset itself (rig.toml, references, OUT) stop it.
+pub fn run_stream(
+    root: &Path,
+    out_dir: &Path,
+    opts: &RunOptions,
+    stream: &StreamOptions,
+    progress: &dyn Progress,
+) -> Result<StreamReport> {
+    let ds = open_dataset(root)?;
+    if ds.frames.is_empty() && !stream.follow {
+        return Err(Error::dataset(&ds.root, "no frame is present in every camera"));
+    }
+    prepare_out(out_dir)?;
+    let rows_path = out_dir.join(FRAMES_FILE);
+    let earlier = done_rows(out_dir)?;
+    let skip: BTreeSet<String> = earlier.iter().map(|r| r.figures.frame.clone()).collect();
+    let mut runner = Runner::new(&ds, opts, progress)?;
+    let resumed = earlier.len();
+    runner.adopt_frames(earlier.into_iter().map(|r| r.figures).collect());
+    if resumed > 0 {
+        progress.warn(&format!("resuming: {resumed} frame(s) already in {}", out_dir.display()));
+    }
+    let sizes = runner.sizes().to_vec();
+    let mut failed = Vec::new();
+    let mut processed = 0;
+    let t_frames = Instant::now();
+    std::thread::scope(|scope| -> Result<()> {
+        let (tx, rx) = sync_channel::<Delivery>(1);
+        let (ds, sizes, skip) = (&ds, &sizes, &skip);
+        scope.spawn(move || reader(ds, sizes, skip, stream, tx, progress));
+        for (frame, read_s, images) in rx {
+            let t0 = Instant::now();
+            let mut t = BTreeMap::new();
+            t.insert("read".to_string(), read_s);
+            let done = images.and_then(|images| {
+                let result = runner.process(&frame, &images, progress, &mut t)?;
+                // The frame's folder is staged and renamed, then its row is appended.
+                let staged = StagedDir::new(&out_dir.join(&frame), true)?;
+                let figures = runner.write(staged.path(), result, progress, &mut t)?;
+                staged.commit()?;
+                Ok(figures)
+            });
+            match done {
+                Ok(figures) => {
+                    t.insert("total".to_string(), t0.elapsed().as_secs_f64() + read_s);
+                    runner.add_timings(&t);
+                    append_row(&rows_path, &FrameRow { figures, timing_s: t, completed_unix_ms: unix_ms() })?;
+                    runner.write_summary(out_dir)?;
+                    processed += 1;
+                }
+                Err(e) => {
+                    let w = format!("frame `{frame}` failed and is left out: {e}");
+                    progress.warn(&w);
+                    runner.push_warning(w);
+                    failed.push((frame, e.to_string()));
+                    runner.write_summary(out_dir)?;
+                }
+            }
+        }
+        Ok(())
+    })?;
+    let frames_wall_s = t_frames.elapsed().as_secs_f64();
+    let summary = runner.write_summary(out_dir)?;
+    Ok(StreamReport { summary, processed, resumed, failed, frames_wall_s })
+}
