@@ -30,6 +30,10 @@ pub struct Args {
     /// Bin the displacement by this factor before the Poisson solve (default 1).
     #[arg(long)]
     binning: Option<usize>,
+    /// Where w_ray is refined at pixel scale: full (every pixel, the default), band (only the
+    /// columns the reconstruction reads, plus a margin), none (the windowed estimate only).
+    #[arg(long, value_name = "band|full|none")]
+    refine: Option<String>,
     /// Skip the PNG pictures, iso-surface and index.html.
     #[arg(long)]
     no_pictures: bool,
@@ -114,6 +118,9 @@ fn options(ds: &gsis::io::dataset::Dataset, dataset: &Path, a: &Args) -> anyhow:
     }
     if let Some(t) = a.threshold {
         opts.threshold = t;
+    }
+    if let Some(r) = &a.refine {
+        opts.refine = r.clone();
     }
     if let Some(b) = a.binning {
         opts.binning = b;

@@ -5,6 +5,7 @@
 //! the alignment is fitted once per camera, and the slice geometry (projector) is set up
 //! once for the run.
 
+pub mod band;
 pub mod options;
 mod outputs;
 pub mod progress;
@@ -42,6 +43,8 @@ struct Setup {
     c_kg_m2: Vec<f64>,
     flow_method: flow::Method,
     tomo_method: tomo::Method,
+    /// Per camera, the raw columns to refine (`None`: all), see [`band`].
+    refine_bands: Vec<Option<(usize, usize)>>,
 }
 
 fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -93,7 +96,17 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
     let n0 = physics::ambient_refractive_index(&rig.ambient, rig.rig.wavelength_nm);
     let gladstone_dale = physics::plume_gladstone_dale(&rig.plume, &rig.ambient, rig.rig.wavelength_nm);
     let c_kg_m2 = rig.cameras.iter().map(|c| c.poisson_c_kg_m2(n0, gladstone_dale)).collect();
+    let refine_bands = rig
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(k, cam)| match opts.refine.as_str() {
+            "band" => band::refine_columns(cam, &grid, sizes[k], alignments[k].as_ref()),
+            _ => None,
+        })
+        .collect();
     Ok(Setup {
+        refine_bands,
         sizes,
         references,
         alignments,
@@ -197,8 +210,27 @@ fn process_camera(
     // independent lab-pipe example: bench/flow/RHO_RESULTS.md).
     let w_ray = timed(timings, "flow", || {
         let init = flow::ray_from_measured(&wref);
-        flow::refine_ray(st.references[k].view(), img.view(), init.view(), &flow::RefineParams::default())
-            .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string()))
+        let refine = |r: ndarray::ArrayView2<f32>,
+                      f: ndarray::ArrayView2<f32>,
+                      i: ndarray::ArrayView3<f32>| {
+            flow::refine_ray(r, f, i, &flow::RefineParams::default())
+                .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string()))
+        };
+        match (opts.refine.as_str(), st.refine_bands[k]) {
+            ("none", _) => Ok(init),
+            (_, Some((a, b))) => {
+                let cols = ndarray::s![.., a..b];
+                let part = refine(
+                    st.references[k].slice(cols),
+                    img.slice(cols),
+                    init.slice(ndarray::s![.., a..b, ..]),
+                )?;
+                let mut full = init;
+                band::paste(&mut full, part.view(), a);
+                Ok(full)
+            }
+            _ => refine(st.references[k].view(), img.view(), init.view()),
+        }
     })?;
     let (w_meas, w_ray) = timed(timings, "align", || {
         Ok(match &st.alignments[k] {

@@ -20,11 +20,22 @@ pub struct RunOptions {
     pub binning: usize,
     /// Write the PNG pictures, the iso-surface (`.vtp`, `.stl`) and index.html (default true).
     pub pictures: bool,
+    /// Where `w_ray` is refined at pixel scale: `full` (every pixel, the default), `band` (the
+    /// columns the reconstruction reads, plus a margin; see `pipeline::band`) or `none` (the
+    /// windowed estimate carried to the ray grid).
+    pub refine: String,
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { flow_method: None, tomo_method: None, threshold: 0.5, binning: 1, pictures: true }
+        RunOptions {
+            flow_method: None,
+            tomo_method: None,
+            threshold: 0.5,
+            binning: 1,
+            pictures: true,
+            refine: "full".into(),
+        }
     }
 }
 
@@ -33,7 +44,7 @@ impl RunOptions {
     /// naming them, since a mistyped stage choice would silently change the result.
     pub fn from_processing(table: Option<&toml::Table>, rig_path: &std::path::Path) -> Result<Self> {
         let Some(t) = table else { return Ok(RunOptions::default()) };
-        let known = ["flow_method", "tomo_method", "threshold", "binning", "pictures"];
+        let known = ["flow_method", "tomo_method", "threshold", "binning", "pictures", "refine"];
         if let Some(k) = t.keys().find(|k| !known.contains(&k.as_str())) {
             return Err(Error::config(
                 rig_path,
@@ -55,6 +66,9 @@ impl RunOptions {
                 "threshold".into(),
                 format!("{} must lie strictly between 0 and 1", self.threshold),
             ));
+        }
+        if !["band", "full", "none"].contains(&self.refine.as_str()) {
+            return Err(("refine".into(), format!("`{}` is not one of band, full, none", self.refine)));
         }
         if self.binning == 0 || self.binning > 16 {
             return Err(("binning".into(), format!("{} must be 1..16", self.binning)));
