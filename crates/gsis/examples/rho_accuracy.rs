@@ -1,13 +1,15 @@
 //! Accuracy of ρ* (line-integrated density) from real images against a dataset's truth:
 //! `cargo run --release --example rho_accuracy -- [DATASET] [VARIANT]` (default: the
 //! independent lab-pipe example; VARIANT one of `fb` (forward+backward mean, the old
-//! pipeline), `fwd`, `bwd`, `truth`, `refine` (fb then pixel-scale refinement), `refine-fwd`).
+//! pipeline), `fwd`, `bwd`, `truth`, `refine` (fb then pixel-scale refinement), `refine-fwd`, `refine-prepared` (as `refine-fwd`
+//! through a `RefineReference` prepared once; `REPEAT=n` times the refinement n times)).
 //! Prints per camera the mean ρ* error over columns 300..340 of the peak row, the error at the
 //! peak and the peak-normalised RMS over the image. Truth: `truth/frame_0001/camK/` (or cam0's).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use gsis::flow::refine::RefineReference;
 use gsis::flow::{displacement, ray_from_measured, refine_ray, Method, RefineParams};
 use gsis::io::dataset::open_dataset;
 use gsis::io::npy::read_npy;
@@ -19,6 +21,19 @@ fn truth(root: &Path, k: usize, name: &str) -> Option<ndarray::ArrayD<f32>> {
     let p = dir.join(format!("cam{k}")).join(name);
     let p = if p.exists() { p } else { dir.join("cam0").join(name) };
     read_npy(&p).ok()
+}
+
+/// CPU time of this process so far (ms, all threads, from /proc; NaN where unavailable): on
+/// the shared machine wall time measures the load, CPU time the work.
+fn cpu_ms() -> f64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return f64::NAN };
+    let mut ns = 0u64;
+    for t in tasks.flatten() {
+        if let Ok(s) = std::fs::read_to_string(t.path().join("schedstat")) {
+            ns += s.split_whitespace().next().and_then(|x| x.parse::<u64>().ok()).unwrap_or(0);
+        }
+    }
+    ns as f64 / 1e6
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -49,13 +64,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let frame = ds.frames.first().ok_or("no frame")?.clone();
     let method = Method::default();
     println!("dataset {}  variant {variant}", root.display());
-    println!("{:<5} {:>10} {:>10} {:>10} {:>8}", "cam", "mean_%", "peak_%", "pnrms_%", "s");
+    // REPEAT=n times the refinement n times (median reported) with the reference prepared once;
+    // CPU time of the process (all threads) unless WALL is set. CAM=k scores one camera only.
+    let repeat: usize = std::env::var("REPEAT").ok().and_then(|s| s.parse().ok()).unwrap_or(1).max(1);
+    println!(
+        "{:<5} {:>10} {:>10} {:>10} {:>8} {:>10} {:>10}",
+        "cam", "mean_%", "peak_%", "pnrms_%", "s", "prep_ms", "refine_ms"
+    );
+    let mut refine_ms_all = Vec::new();
     let mut sum = [0.0f64; 3];
+    let only: Option<usize> = std::env::var("CAM").ok().and_then(|s| s.parse().ok());
     for k in 0..rig.cameras.len() {
+        if only.is_some_and(|c| c != k) {
+            continue;
+        }
         let reference = ds.reference(k)?;
         let img = ds.frame(k, &frame, reference.dim())?;
         let c = camera_c_kg_m2(rig, &rig.cameras[k]);
         let t0 = Instant::now();
+        let (mut prep_ms, mut refine_ms) = (f64::NAN, f64::NAN);
         let fwd = || -> Result<Array3<f32>, gsis::Error> {
             Ok(ray_from_measured(&displacement(reference.view(), img.view(), &method)?))
         };
@@ -82,6 +109,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 refine_ray(reference.view(), img.view(), t.view(), &rp)?
             }
             "refine-fwd" => refine_ray(reference.view(), img.view(), fwd()?.view(), &rp)?,
+            "refine-prepared" => {
+                let init = fwd()?;
+                let t = Instant::now();
+                let prepared = RefineReference::new(reference.view(), &rp)?;
+                prep_ms = 1e3 * t.elapsed().as_secs_f64();
+                let mut times = Vec::new();
+                let mut out = None;
+                for _ in 0..repeat {
+                    let (t, c) = (Instant::now(), cpu_ms());
+                    // Run on a pool worker (the caller sleeps): CPU time is then the work itself,
+                    // not a worker spinning while this thread runs serial code.
+                    out = Some(rayon::scope(|_| prepared.refine_ray(img.view(), init.view()))?);
+                    let wall = 1e3 * t.elapsed().as_secs_f64();
+                    let cpu = cpu_ms() - c;
+                    times.push(if std::env::var("WALL").is_ok() || cpu.is_nan() { wall } else { cpu });
+                }
+                times.sort_by(f64::total_cmp);
+                refine_ms = times[times.len() / 2];
+                refine_ms_all.push(refine_ms);
+                out.expect("at least one run")
+            }
             other => return Err(format!("unknown variant {other}").into()),
         };
         let secs = t0.elapsed().as_secs_f64();
@@ -123,7 +171,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             println!();
         }
-        println!("cam{k:<2} {e_mean:>+10.2} {e_peak:>+10.2} {pn:>10.2} {secs:>8.2}");
+        println!("cam{k:<2} {e_mean:>+10.2} {e_peak:>+10.2} {pn:>10.2} {secs:>8.2} {prep_ms:>10.1} {refine_ms:>10.1}");
     }
     let n = rig.cameras.len() as f64;
     println!(
@@ -132,5 +180,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sum[1] / n,
         sum[2] / n
     );
+    if !refine_ms_all.is_empty() {
+        refine_ms_all.sort_by(f64::total_cmp);
+        println!(
+            "median refine over cameras {:.1} ms (REPEAT={repeat})",
+            refine_ms_all[refine_ms_all.len() / 2]
+        );
+    }
     Ok(())
 }

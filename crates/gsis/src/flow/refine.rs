@@ -10,12 +10,26 @@
 //! Poisson solver of [`crate::poisson::fast`]. The curl-free parametrisation is the physics
 //! (`∇ρ* = −c·w_ray`) and removes the aperture problem of a per-pixel two-component fit.
 
-use ndarray::{Array2, Array3};
+//!
+//! The reference is the same for every frame of a camera: [`RefineReference`] holds its
+//! normalisation, its spline coefficients and the planned transforms, prepared once and shared
+//! by all frames (and threads).
+
+mod ops;
+mod spline;
+
+use std::sync::Mutex;
+
+use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
 use rayon::prelude::*;
 
-use super::filters::{gaussian_half, smooth, Plane};
-use crate::error::Result;
-use crate::poisson::fast::{apply_laplacian, AxisBc, FastPoisson};
+use super::filters::{gaussian_half, smooth, HalfKernel, Plane};
+use crate::error::{Error, Result};
+use crate::poisson::fast::{AxisBc, FastPoisson};
+use crate::poisson::neumann32::NeumannSpectral32;
+use crate::poisson::rhs::{divergence_flat, EdgeData};
+use ops::{dot, grad_at, laplacian, ApplyScratch, Normal};
+use spline::Spline;
 
 /// Parameters of [`refine_potential`].
 #[derive(Debug, Clone, PartialEq)]
@@ -57,329 +71,507 @@ impl Default for RefineParams {
     }
 }
 
-/// B-spline coefficients of an image (degree 3 or 5), for value and gradient look-ups.
-struct Spline {
+impl RefineParams {
+    fn validate(&self) -> Result<()> {
+        if self.spline_degree != 3 && self.spline_degree != 5 {
+            return Err(Error::param("spline_degree", format!("{} is not 3 or 5", self.spline_degree)));
+        }
+        if !(self.cg_tolerance > 0.0 && self.cg_tolerance < 1.0) {
+            return Err(Error::param("cg_tolerance", format!("{} is not in (0, 1)", self.cg_tolerance)));
+        }
+        if !(self.smoothness.is_finite() && self.smoothness > 0.0) {
+            return Err(Error::param("smoothness", format!("{} is not positive", self.smoothness)));
+        }
+        if !(self.edge_scale.is_finite() && self.edge_scale >= 0.0) {
+            return Err(Error::param("edge_scale", format!("{} is not ≥ 0", self.edge_scale)));
+        }
+        if !(self.presmooth_px.is_finite() && self.presmooth_px >= 0.0) {
+            return Err(Error::param("presmooth_px", format!("{} is not ≥ 0", self.presmooth_px)));
+        }
+        Ok(())
+    }
+}
+
+/// Per-call buffers (one set per concurrent call, kept for the next frame).
+struct Workspace {
+    /// The exact solver (initial potential).
+    poisson: FastPoisson,
+    /// The f32 transforms of the preconditioner.
+    spectral: NeumannSpectral32,
+    /// f64 scratch of the prior's gradient `L W L φ`.
+    lap: Vec<f64>,
+    lap2: Vec<f64>,
+    /// Texture tensor `(g_u², g_u g_v, g_v²)` per pixel at the warped points (three planes).
+    gg: Vec<f32>,
+    /// Prior weight per pixel.
+    weight: Vec<f32>,
+    /// Spectral preconditioner, layout `(W, H)`.
+    symbol: Vec<f32>,
+    apply: ApplyScratch,
+    /// Right-hand side, CG iterate, residual, preconditioned residual, direction, `A q`.
+    b: Vec<f32>,
+    x: Vec<f32>,
+    r: Vec<f32>,
+    z: Vec<f32>,
+    q: Vec<f32>,
+    aq: Vec<f32>,
+}
+
+impl Workspace {
+    fn new(h: usize, w: usize) -> Result<Self> {
+        let n = h * w;
+        let z = || vec![0.0f32; n];
+        Ok(Workspace {
+            poisson: FastPoisson::new(h, w, AxisBc::Neumann, AxisBc::Neumann)?,
+            spectral: NeumannSpectral32::new(h, w)?,
+            lap: vec![0.0; n],
+            lap2: vec![0.0; n],
+            gg: vec![0.0; 3 * n],
+            weight: vec![0.0; n],
+            symbol: z(),
+            apply: ApplyScratch::new(n),
+            b: z(),
+            x: z(),
+            r: z(),
+            z: z(),
+            q: z(),
+            aq: z(),
+        })
+    }
+}
+
+/// The reference image of one camera prepared for [`RefineReference::refine_ray`]: its
+/// normalisation (zero mean, unit variance; the flow image gets the same offset and scale, so
+/// a contrast change is not read as a displacement), optional presmoothing, B-spline
+/// coefficients and planned transforms. Build it once per camera and reuse it for every
+/// frame; it is `Sync`, concurrent calls get their own scratch.
+pub struct RefineReference {
+    params: RefineParams,
     w: usize,
     h: usize,
-    degree: usize,
-    c: Vec<f64>,
+    mean: f32,
+    inv_sd: f32,
+    kernel: Option<HalfKernel>,
+    spline: Spline,
+    pool: Mutex<Vec<Workspace>>,
 }
 
-/// Poles of the B-spline interpolation prefilter of `degree` (Unser 1999).
-fn poles(degree: usize) -> &'static [f64] {
-    const CUBIC: [f64; 1] = [-0.267_949_192_431_122_7];
-    const QUINTIC: [f64; 2] = [-0.430_575_347_099_973_7, -0.043_096_288_203_264_65];
-    if degree == 5 {
-        &QUINTIC
-    } else {
-        &CUBIC
+/// Mean and standard deviation of an image; errors for non-finite or flat images.
+fn stats(img: ArrayView2<f32>, name: &str) -> Result<(f64, f64)> {
+    let n = img.len() as f64;
+    let mut sum = 0.0f64;
+    for &x in img.iter() {
+        if !x.is_finite() {
+            return Err(Error::param(name, "holds a non-finite pixel value"));
+        }
+        sum += x as f64;
+    }
+    let mean = sum / n;
+    let sd = (img.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+    // A flat picture has no texture to follow.
+    if !(sd >= 1e-3) {
+        return Err(Error::param(name, "image is flat (no texture to measure a displacement on)"));
+    }
+    Ok((mean, sd))
+}
+
+impl RefineReference {
+    /// Prepares `reference` `(H, W)` (at least 16×16, finite, not flat) with `params`.
+    pub fn new(reference: ArrayView2<f32>, params: &RefineParams) -> Result<Self> {
+        let (h, w) = reference.dim();
+        if h < 16 || w < 16 {
+            return Err(Error::Shape {
+                what: "reference image (at least 16×16 pixels)".into(),
+                expected: vec![16, 16],
+                found: vec![h, w],
+            });
+        }
+        let (mean, sd) = stats(reference, "reference image")?;
+        let (m, inv) = (mean as f32, (1.0 / sd) as f32);
+        let plane = Plane { w, h, data: reference.iter().map(|&x| (x - m) * inv).collect() };
+        Self::from_plane(plane, m, inv, params)
+    }
+
+    /// From an already normalised plane and the normalisation to apply to flow images.
+    fn from_plane(plane: Plane, mean: f32, inv_sd: f32, params: &RefineParams) -> Result<Self> {
+        params.validate()?;
+        let (w, h) = (plane.w, plane.h);
+        let kernel = (params.presmooth_px > 0.0)
+            .then(|| gaussian_half(params.presmooth_px, (3.0 * params.presmooth_px).ceil() as usize));
+        let plane = blur(plane, kernel.as_deref());
+        let spline = Spline::new(&plane.data, w, h, params.spline_degree);
+        let pool = Mutex::new(vec![Workspace::new(h, w)?]);
+        Ok(RefineReference { params: params.clone(), w, h, mean, inv_sd, kernel, spline, pool })
+    }
+
+    /// `(height, width)` of the reference.
+    pub fn shape(&self) -> (usize, usize) {
+        (self.h, self.w)
+    }
+
+    /// The parameters it was prepared with.
+    pub fn params(&self) -> &RefineParams {
+        &self.params
+    }
+
+    /// `w_ray` `(H, W, 2)` refined on `I_flow(p) = I_ref(p − w_ray(p))` from the first estimate
+    /// `w_ray_init` `(H, W, 2)` (e.g. [`super::ray_from_measured`] of a windowed flow). The
+    /// result is curl-free (`w_ray = −∇φ`, central differences). Errors: sizes that differ
+    /// from the reference (`Shape`), a flat or non-finite flow image (`Param`).
+    pub fn refine_ray(&self, flow: ArrayView2<f32>, w_ray_init: ArrayView3<f32>) -> Result<Array3<f32>> {
+        let (h, w) = (self.h, self.w);
+        if flow.dim() != (h, w) {
+            return Err(Error::Shape {
+                what: "flow image (must match the reference image)".into(),
+                expected: vec![h, w],
+                found: flow.shape().to_vec(),
+            });
+        }
+        if w_ray_init.dim() != (h, w, 2) {
+            return Err(Error::Shape {
+                what: "initial w_ray".into(),
+                expected: vec![h, w, 2],
+                found: w_ray_init.shape().to_vec(),
+            });
+        }
+        stats(flow, "flow image")?;
+        let (m, inv) = (self.mean, self.inv_sd);
+        let plane = Plane { w, h, data: flow.iter().map(|&x| (x - m) * inv).collect() };
+        let mut ws = self.workspace()?;
+        let phi = initial_potential(w_ray_init, &mut ws.poisson)?;
+        let phi = self.refine_in(&plane, phi, &mut ws);
+        self.pool.lock().map(|mut p| p.push(ws)).ok();
+        Ok(ray_from_potential(&phi?))
+    }
+
+    fn workspace(&self) -> Result<Workspace> {
+        let taken = self.pool.lock().ok().and_then(|mut p| p.pop());
+        match taken {
+            Some(ws) => Ok(ws),
+            None => Workspace::new(self.h, self.w),
+        }
+    }
+
+    /// Gauss–Newton on the potential from `phi` for the normalised flow plane.
+    fn refine_in(&self, flow: &Plane, phi: Array2<f64>, ws: &mut Workspace) -> Result<Array2<f64>> {
+        let flow = blur(flow.clone(), self.kernel.as_deref());
+        let mut phi = phi;
+        match self.spline.degree() {
+            5 => gauss_newton::<6>(&self.spline, &flow, &mut phi, &self.params, ws),
+            _ => gauss_newton::<4>(&self.spline, &flow, &mut phi, &self.params, ws),
+        }
+        let mean = phi.mean().unwrap_or(0.0);
+        phi.mapv_inplace(|x| x - mean);
+        Ok(phi)
     }
 }
 
-/// In-place interpolation prefilter of one line with stride `stride` (mirror boundaries).
-fn prefilter_line(x: &mut [f64], n: usize, stride: usize, degree: usize) {
-    if n < 2 {
-        return;
+/// The plane smoothed by the half kernel `k` (unchanged without one).
+fn blur(x: Plane, k: Option<&[f32]>) -> Plane {
+    let Some(k) = k else { return x };
+    let (mut out, mut tmp) = (Plane::zeros(x.w, x.h), Plane::zeros(x.w, x.h));
+    smooth(&x, &mut out, k, k, &mut tmp);
+    out
+}
+
+/// The potential `φ` (px², `∇φ = −w_ray`) of a first estimate: the least-squares integration
+/// of [`crate::poisson`] with measured flux on every edge (zero mean); non-finite estimates
+/// go through the masked solver.
+fn initial_potential(w_ray: ArrayView3<f32>, poisson: &mut FastPoisson) -> Result<Array2<f64>> {
+    let (h, w, _) = w_ray.dim();
+    let wr = w_ray.as_standard_layout();
+    let flat = wr.as_slice().expect("standard layout");
+    if flat.iter().all(|x| x.is_finite()) {
+        let mut f = divergence_flat(flat, h, w, -1.0, EdgeData::MeasuredFlux, EdgeData::MeasuredFlux);
+        poisson.solve(&mut f)?;
+        return Ok(f);
     }
-    let at = |i: usize| i * stride;
-    let mut gain = 1.0;
-    for &z in poles(degree) {
-        gain *= (1.0 - z) * (1.0 - 1.0 / z);
-    }
-    for i in 0..n {
-        x[at(i)] *= gain;
-    }
-    for &z in poles(degree) {
-        let horizon = ((1e-12f64).ln() / z.abs().ln()).ceil() as usize;
-        let mut s = 0.0;
-        let mut zk = 1.0;
-        for k in 0..horizon.min(4 * n) {
-            s += zk * x[at(mirror(k as isize, n))];
-            zk *= z;
+    Ok(crate::poisson::line_integral(w_ray, 1.0, &Default::default())?.mapv(f64::from))
+}
+
+/// The Gauss–Newton steps in place on `phi` with `N` spline taps per axis.
+fn gauss_newton<const N: usize>(
+    spline: &Spline,
+    flow: &Plane,
+    phi: &mut Array2<f64>,
+    p: &RefineParams,
+    ws: &mut Workspace,
+) {
+    let (h, w) = (flow.h, flow.w);
+    let n = h * w;
+    let phi = phi.as_slice_mut().expect("standard layout");
+    let sched: Vec<usize> = std::env::var("CGSCHED")
+        .map(|s| s.split(',').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or_default();
+    for step in 0..p.steps {
+        let t0 = std::time::Instant::now();
+        // Residual and texture gradient at the warped points: `Dᵀ(g r)` goes into b, through
+        // the scratch the operator uses for `G D x`.
+        let fl = &flow.data;
+        let phi_ro: &[f64] = phi;
+        let (g00, rest) = ws.gg.split_at_mut(n);
+        let (g01, g11) = rest.split_at_mut(n);
+        let (gsum_u, gsum_v) = g00
+            .par_chunks_mut(w)
+            .zip(g01.par_chunks_mut(w))
+            .zip(g11.par_chunks_mut(w))
+            .zip(ws.apply.au.par_chunks_mut(w).zip(ws.apply.av.par_chunks_mut(w)))
+            .enumerate()
+            .with_min_len(8)
+            .map(|(v, (((g00, g01), g11), (ru, rv)))| {
+                let row = SampleRow { spline, phi: phi_ro, w, h, v, flow: &fl[v * w..(v + 1) * w] };
+                sample_row::<N>(&row, [g00, g01, g11], ru, rv)
+            })
+            .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        if std::env::var("GSIS_REFINE_TRACE").is_ok() {
+            eprintln!("sampling {:.2} ms", 1e3 * t0.elapsed().as_secs_f64());
         }
-        x[at(0)] = s;
-        for k in 1..n {
-            x[at(k)] += z * x[at(k - 1)];
+        let (sig_u, sig_v) = (gsum_u / n as f64, gsum_v / n as f64);
+        let sigma2 = 0.5 * (sig_u + sig_v);
+        let lambda = p.smoothness * sigma2;
+        ops::grad_t(&ws.apply.au, &ws.apply.av, &mut ws.b, w, h);
+        // Prior weight from Δφ, and the prior's gradient λ L W L φ.
+        let lap = &mut ws.lap;
+        laplacian(phi, lap, w, h);
+        let es = p.edge_scale;
+        let mut wsum = 0.0f64;
+        for (wt, l) in ws.weight.iter_mut().zip(lap.iter_mut()) {
+            let c = if es > 0.0 { 1.0 / (1.0 + (*l / es).powi(2)).sqrt() } else { 1.0 };
+            *wt = c as f32;
+            *l *= c as f32 as f64;
+            wsum += c as f32 as f64;
         }
-        x[at(n - 1)] = z / (z * z - 1.0) * (x[at(n - 1)] + z * x[at(n - 2)]);
-        for k in (0..n - 1).rev() {
-            x[at(k)] = z * (x[at(k + 1)] - x[at(k)]);
+        laplacian(&ws.lap, &mut ws.lap2, w, h);
+        for (b, &l) in ws.b.iter_mut().zip(&ws.lap2) {
+            *b -= (lambda * l) as f32;
         }
+        let b_norm = dot(&ws.b, &ws.b).sqrt();
+        if b_norm == 0.0 {
+            break;
+        }
+        let w_mean = wsum / n as f64;
+        build_symbol(&mut ws.symbol, ws.spectral.eigenvalues(), sig_u, sig_v, lambda * w_mean, sigma2);
+        let mut pp = p.clone();
+        if let Some(&k) = sched.get(step) {
+            pp.cg_iterations = k;
+        }
+        conjugate_gradients(w, h, lambda, ws, b_norm, &pp);
+        phi.iter_mut().zip(&ws.x).for_each(|(a, &d)| *a += d as f64);
     }
 }
 
-impl Spline {
-    fn new(p: &Plane, degree: usize) -> Self {
-        let (w, h) = (p.w, p.h);
-        let mut c: Vec<f64> = p.data.iter().map(|&x| f64::from(x)).collect();
-        c.par_chunks_mut(w).for_each(|row| prefilter_line(row, w, 1, degree));
-        // Columns: transpose, filter rows, transpose back.
-        let mut t = vec![0.0; w * h];
-        for v in 0..h {
-            for u in 0..w {
-                t[u * h + v] = c[v * w + u];
-            }
-        }
-        t.par_chunks_mut(h).for_each(|col| prefilter_line(col, h, 1, degree));
-        for v in 0..h {
-            for u in 0..w {
-                c[v * w + u] = t[u * h + v];
-            }
-        }
-        Spline { w, h, degree, c }
-    }
-
-    /// Value and gradient (d/du, d/dv) at `(x, y)`, mirror-extended coefficients.
-    #[inline]
-    fn eval(&self, x: f64, y: f64) -> (f64, f64, f64) {
-        let x = x.clamp(0.0, (self.w - 1) as f64);
-        let y = y.clamp(0.0, (self.h - 1) as f64);
-        let (bx, by) = (x.floor(), y.floor());
-        let n = self.degree + 1;
-        let (wx, dx) = weights(x - bx, self.degree);
-        let (wy, dy) = weights(y - by, self.degree);
-        let first = -((self.degree as isize - 1) / 2);
-        let (bx, by) = (bx as isize + first, by as isize + first);
-        let (mut val, mut gu, mut gv) = (0.0, 0.0, 0.0);
-        for j in 0..n {
-            let v = mirror(by + j as isize, self.h);
-            let row = &self.c[v * self.w..(v + 1) * self.w];
-            let (mut a, mut b) = (0.0, 0.0);
-            for i in 0..n {
-                let c = row[mirror(bx + i as isize, self.w)];
-                a += wx[i] * c;
-                b += dx[i] * c;
-            }
-            val += wy[j] * a;
-            gu += wy[j] * b;
-            gv += dy[j] * a;
-        }
-        (val, gu, gv)
-    }
+/// One row of the sampling pass: the reference at the warped points of row `v`.
+struct SampleRow<'a> {
+    spline: &'a Spline,
+    phi: &'a [f64],
+    w: usize,
+    h: usize,
+    v: usize,
+    flow: &'a [f32],
 }
 
-#[inline]
-fn mirror(k: isize, n: usize) -> usize {
-    let n = n as isize;
-    let p = 2 * n - 2;
-    let k = k.rem_euclid(p.max(1));
-    (if k < n { k } else { p - k }) as usize
-}
-
-/// Weights of the taps `first..first+degree+1` (first = −1 cubic, −2 quintic) about `t ∈ [0, 1)`
-/// and their derivatives, from the centred B-spline `β(x) = Σ_k (−1)^k C(d+1,k) (x+(d+1)/2−k)₊^d / d!`.
-#[inline]
-fn weights(t: f64, degree: usize) -> ([f64; 6], [f64; 6]) {
-    let d = degree as i32;
-    let m = degree + 1;
-    let (mut w, mut dw) = ([0.0; 6], [0.0; 6]);
-    let binom: [f64; 7] = if degree == 5 {
-        [1.0, 6.0, 15.0, 20.0, 15.0, 6.0, 1.0]
-    } else {
-        [1.0, 4.0, 6.0, 4.0, 1.0, 0.0, 0.0]
-    };
-    let fact: f64 = (1..=degree).map(|i| i as f64).product();
-    let first = -((degree as isize - 1) / 2);
-    for i in 0..m {
-        // Tap at offset `first + i` from floor: β(t − offset).
-        let x = t - (first + i as isize) as f64 + 0.5 * m as f64;
-        let (mut b, mut db) = (0.0, 0.0);
-        for (k, &c) in binom.iter().enumerate().take(m + 1) {
-            let y = x - k as f64;
-            if y > 0.0 {
-                let sign = if k % 2 == 0 { c } else { -c };
-                b += sign * y.powi(d);
-                db += sign * y.powi(d - 1);
-            }
+/// Residual times texture gradient (`ru`, `rv`) and texture tensor (`gg`) along one row;
+/// returns the sums of `g_u²` and `g_v²`. Runs with FMA where the CPU has it.
+fn sample_row<const N: usize>(
+    row: &SampleRow,
+    gg: [&mut [f32]; 3],
+    ru: &mut [f32],
+    rv: &mut [f32],
+) -> (f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn wide<const N: usize>(
+            row: &SampleRow,
+            gg: [&mut [f32]; 3],
+            ru: &mut [f32],
+            rv: &mut [f32],
+        ) -> (f64, f64) {
+            sample_row_body::<N, true>(row, gg, ru, rv)
         }
-        w[i] = b / fact;
-        dw[i] = db * degree as f64 / fact;
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU was just checked to have AVX2 and FMA.
+            return unsafe { wide::<N>(row, gg, ru, rv) };
+        }
     }
-    (w, dw)
+    sample_row_body::<N, false>(row, gg, ru, rv)
 }
 
-/// Central-difference gradient of `phi` (one-sided on the first and last row/column):
-/// `(d/du, d/dv)` interleaved `(H, W, 2)`.
-fn grad(phi: &Array2<f64>) -> Array3<f64> {
-    let (h, w) = phi.dim();
-    let mut g = Array3::zeros((h, w, 2));
-    for v in 0..h {
-        for u in 0..w {
-            let du = if u == 0 {
-                phi[[v, 1]] - phi[[v, 0]]
-            } else if u == w - 1 {
-                phi[[v, w - 1]] - phi[[v, w - 2]]
+#[inline(always)]
+fn sample_row_body<const N: usize, const FMA: bool>(
+    row: &SampleRow,
+    gg: [&mut [f32]; 3],
+    ru: &mut [f32],
+    rv: &mut [f32],
+) -> (f64, f64) {
+    let (w, h, v) = (row.w, row.h, row.v);
+    let [g00, g01, g11] = gg;
+    let (mut su, mut sv) = (0.0f64, 0.0f64);
+    for u in 0..w {
+        let (du, dv) = grad_at(row.phi, w, h, v, u);
+        let (x, y) = (u as f64 + du, v as f64 + dv);
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: FMA is set only by the caller that checked AVX2 and FMA.
+        let (j, gu, gv) = if FMA {
+            unsafe { row.spline.sample_avx::<N>(x, y) }
+        } else {
+            row.spline.sample_lanes::<N, false>(x, y)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let (j, gu, gv) = row.spline.sample_lanes::<N, false>(x, y);
+        let r = row.flow[u] - j;
+        ru[u] = gu * r;
+        rv[u] = gv * r;
+        g00[u] = gu * gu;
+        g01[u] = gu * gv;
+        g11[u] = gv * gv;
+        su += (gu * gu) as f64;
+        sv += (gv * gv) as f64;
+    }
+    (su, sv)
+}
+
+/// Which preconditioner (experiment switch).
+fn spectral_preconditioner() -> bool {
+    std::env::var("GSIS_REFINE_PRE").map(|v| v != "poisson").unwrap_or(true)
+}
+
+/// The spectral preconditioner: the inverse of the operator with the texture tensor and the
+/// prior weight replaced by their means, `σ_u²·sin²θ_u + σ_v²·sin²θ_v + λ w̄ (e_u + e_v)²`,
+/// diagonal in the DCT basis (`e = −4 sin²(θ/2)` the Laplacian's eigenvalue, `sin²θ = −e(1 + e/4)`
+/// that of the central difference's `DᵀD`). Or the plain `−L⁻¹/σ²`.
+fn build_symbol(
+    symbol: &mut [f32],
+    (eu, ev): (&[f64], &[f64]),
+    sig_u: f64,
+    sig_v: f64,
+    lw: f64,
+    sigma2: f64,
+) {
+    let h = ev.len();
+    let spectral = spectral_preconditioner();
+    symbol.par_chunks_mut(h).enumerate().for_each(|(ku, line)| {
+        let e_u = eu[ku];
+        let s_u = -e_u * (1.0 + 0.25 * e_u);
+        for (kv, o) in line.iter_mut().enumerate() {
+            let e_v = ev[kv];
+            let d = if spectral {
+                let s_v = -e_v * (1.0 + 0.25 * e_v);
+                sig_u * s_u + sig_v * s_v + lw * (e_u + e_v).powi(2)
             } else {
-                0.5 * (phi[[v, u + 1]] - phi[[v, u - 1]])
+                -sigma2 * (e_u + e_v)
             };
-            let dv = if v == 0 {
-                phi[[1, u]] - phi[[0, u]]
-            } else if v == h - 1 {
-                phi[[h - 1, u]] - phi[[h - 2, u]]
-            } else {
-                0.5 * (phi[[v + 1, u]] - phi[[v - 1, u]])
-            };
-            g[[v, u, 0]] = du;
-            g[[v, u, 1]] = dv;
+            *o = if ku == 0 && kv == 0 || d <= 0.0 { 0.0 } else { (1.0 / d) as f32 };
         }
-    }
-    g
+    });
 }
 
-/// The adjoint of [`grad`]: `Dᵀ a` for a field `a` `(H, W, 2)`.
-fn grad_t(a: &Array3<f64>) -> Array2<f64> {
-    let (h, w, _) = a.dim();
-    let mut y = Array2::zeros((h, w));
-    for v in 0..h {
-        for u in 0..w {
-            let au = a[[v, u, 0]];
-            if u == 0 {
-                y[[v, 0]] -= au;
-                y[[v, 1]] += au;
-            } else if u == w - 1 {
-                y[[v, w - 1]] += au;
-                y[[v, w - 2]] -= au;
-            } else {
-                y[[v, u + 1]] += 0.5 * au;
-                y[[v, u - 1]] -= 0.5 * au;
-            }
-            let av = a[[v, u, 1]];
-            if v == 0 {
-                y[[0, u]] -= av;
-                y[[1, u]] += av;
-            } else if v == h - 1 {
-                y[[h - 1, u]] += av;
-                y[[h - 2, u]] -= av;
-            } else {
-                y[[v + 1, u]] += 0.5 * av;
-                y[[v - 1, u]] -= 0.5 * av;
-            }
+/// Preconditioned conjugate gradients on `A x = b` from `x = 0` (all in `ws`).
+fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_norm: f64, p: &RefineParams) {
+    let Workspace { spectral, gg, weight, symbol, apply, b, x, r, z, q, aq, .. } = ws;
+    let op = Normal { w, h, gg, weight, lambda };
+    x.fill(0.0);
+    r.copy_from_slice(b);
+    z.copy_from_slice(r);
+    spectral.apply_symbol(z, symbol);
+    q.copy_from_slice(z);
+    let mut rz = dot(r, z);
+    let stop = p.cg_tolerance * b_norm;
+    let trace = std::env::var("GSIS_REFINE_TRACE").is_ok();
+    let mut last = 0.0;
+    let mut used = 0;
+    let (mut t_apply, mut t_pre, mut t_vec) = (0.0, 0.0, 0.0);
+    for it in 0..p.cg_iterations {
+        used = it + 1;
+        let t0 = std::time::Instant::now();
+        let qaq = op.apply(q, aq, apply);
+        t_apply += t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        if !(qaq > 0.0) {
+            break;
         }
+        let alpha = (rz / qaq) as f32;
+        let rr: f64 = x
+            .par_chunks_mut(4096)
+            .zip(r.par_chunks_mut(4096))
+            .zip(q.par_chunks(4096).zip(aq.par_chunks(4096)))
+            .map(|((x, r), (q, aq))| {
+                for i in 0..x.len() {
+                    x[i] += alpha * q[i];
+                    r[i] -= alpha * aq[i];
+                }
+                ops::dot_serial(r, r)
+            })
+            .sum();
+        last = rr.sqrt() / b_norm;
+        if rr.sqrt() < stop {
+            break;
+        }
+        t_vec += t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        z.copy_from_slice(r);
+        spectral.apply_symbol(z, symbol);
+        t_pre += t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let rz_new = dot(r, z);
+        let beta = (rz_new / rz) as f32;
+        rz = rz_new;
+        q.par_chunks_mut(4096).zip(z.par_chunks(4096)).for_each(|(q, z)| {
+            for (qi, &zi) in q.iter_mut().zip(z) {
+                *qi = zi + beta * *qi;
+            }
+        });
+        t_vec += t0.elapsed().as_secs_f64();
     }
-    y
-}
-
-fn dot(a: &Array2<f64>, b: &Array2<f64>) -> f64 {
-    a.as_slice().unwrap().par_iter().zip(b.as_slice().unwrap()).map(|(x, y)| x * y).sum()
+    if trace {
+        eprintln!(
+            "cg {used} its, rel residual {last:.2e}; ms per it: apply {:.2} precond {:.2} vec {:.2}",
+            1e3 * t_apply / used as f64,
+            1e3 * t_pre / used as f64,
+            1e3 * t_vec / used as f64
+        );
+    }
 }
 
 /// Refines the potential `phi` (px², `w_ray = −∇φ`) so that `flow(p) = reference(p + ∇φ(p))`;
 /// both planes normalised alike (as [`super::displacement`] prepares them). Returns the refined
-/// potential (zero mean).
+/// potential (zero mean). For many frames against one reference, prepare a
+/// [`RefineReference`] once instead.
 pub fn refine_potential(
     reference: &Plane,
     flow: &Plane,
     phi: Array2<f64>,
     p: &RefineParams,
 ) -> Result<Array2<f64>> {
-    let (h, w) = (reference.h, reference.w);
-    let blur = |x: &Plane| {
-        if p.presmooth_px <= 0.0 {
-            return x.clone();
-        }
-        let k = gaussian_half(p.presmooth_px, (3.0 * p.presmooth_px).ceil() as usize);
-        let (mut out, mut tmp) = (Plane::zeros(w, h), Plane::zeros(w, h));
-        smooth(x, &mut out, &k, &k, &mut tmp);
-        out
-    };
-    let (reference, flow) = (&blur(reference), &blur(flow));
-    let spline = Spline::new(reference, p.spline_degree);
-    let mut phi = phi;
-    let mut pre = FastPoisson::new(h, w, AxisBc::Neumann, AxisBc::Neumann)?;
-    let nn = AxisBc::Neumann;
-    for _ in 0..p.steps {
-        let d = grad(&phi);
-        // Residual and texture gradient at the warped points.
-        let mut gr = Array3::<f64>::zeros((h, w, 2));
-        let mut gg = Array3::<f64>::zeros((h, w, 3));
-        let fl = &flow.data;
-        gr.as_slice_mut()
-            .unwrap()
-            .par_chunks_mut(2 * w)
-            .zip(gg.as_slice_mut().unwrap().par_chunks_mut(3 * w))
-            .enumerate()
-            .for_each(|(v, (grow, ggrow))| {
-                for u in 0..w {
-                    let (x, y) = (u as f64 + d[[v, u, 0]], v as f64 + d[[v, u, 1]]);
-                    let (j, gu, gv) = spline.eval(x, y);
-                    let r = fl[v * w + u] as f64 - j;
-                    grow[2 * u] = gu * r;
-                    grow[2 * u + 1] = gv * r;
-                    ggrow[3 * u] = gu * gu;
-                    ggrow[3 * u + 1] = gu * gv;
-                    ggrow[3 * u + 2] = gv * gv;
-                }
-            });
-        let sigma2 = gg.iter().sum::<f64>() / (2.0 * (h * w) as f64);
-        let lambda = p.smoothness * sigma2;
-        let lap_phi = apply_laplacian(&phi, nn, nn);
-        let weight = lap_phi.mapv(|l| {
-            if p.edge_scale > 0.0 {
-                1.0 / (1.0 + (l / p.edge_scale).powi(2)).sqrt()
-            } else {
-                1.0
-            }
+    if flow.w != reference.w || flow.h != reference.h || phi.dim() != (reference.h, reference.w) {
+        return Err(Error::Shape {
+            what: "flow plane and potential (must match the reference)".into(),
+            expected: vec![reference.h, reference.w],
+            found: vec![flow.h, flow.w],
         });
-        let lap2 = |x: &Array2<f64>| {
-            let mut l = apply_laplacian(x, nn, nn);
-            l *= &weight;
-            apply_laplacian(&l, nn, nn)
-        };
-        let apply = |x: &Array2<f64>| -> Array2<f64> {
-            let dx = grad(x);
-            let mut a = Array3::<f64>::zeros((h, w, 2));
-            for v in 0..h {
-                for u in 0..w {
-                    let (xu, xv) = (dx[[v, u, 0]], dx[[v, u, 1]]);
-                    a[[v, u, 0]] = gg[[v, u, 0]] * xu + gg[[v, u, 1]] * xv;
-                    a[[v, u, 1]] = gg[[v, u, 1]] * xu + gg[[v, u, 2]] * xv;
-                }
-            }
-            let mut y = grad_t(&a);
-            y.scaled_add(lambda, &lap2(x));
-            y
-        };
-        let mut b = grad_t(&gr);
-        b.scaled_add(-lambda, &lap2(&phi));
-        let b_norm = dot(&b, &b).sqrt();
-        if b_norm == 0.0 {
-            break;
-        }
-        let precond = |r: &Array2<f64>, pre: &mut FastPoisson| -> Result<Array2<f64>> {
-            let mut z = r.clone();
-            pre.solve(&mut z)?;
-            z.mapv_inplace(|x| -x / sigma2);
-            Ok(z)
-        };
-        let mut x = Array2::<f64>::zeros((h, w));
-        let mut r = b;
-        let mut z = precond(&r, &mut pre)?;
-        let mut q = z.clone();
-        let mut rz = dot(&r, &z);
-        for _ in 0..p.cg_iterations {
-            let aq = apply(&q);
-            let alpha = rz / dot(&q, &aq);
-            x.scaled_add(alpha, &q);
-            r.scaled_add(-alpha, &aq);
-            if dot(&r, &r).sqrt() < p.cg_tolerance * b_norm {
-                break;
-            }
-            z = precond(&r, &mut pre)?;
-            let rz_new = dot(&r, &z);
-            let beta = rz_new / rz;
-            rz = rz_new;
-            q.zip_mut_with(&z, |qq, &zz| *qq = zz + beta * *qq);
-        }
-        phi += &x;
     }
-    let mean = phi.mean().unwrap_or(0.0);
-    phi.mapv_inplace(|x| x - mean);
-    Ok(phi)
+    if reference.w < 4 || reference.h < 4 {
+        return Err(Error::param("reference plane", "under 4×4 pixels"));
+    }
+    let r = RefineReference::from_plane(reference.clone(), 0.0, 1.0, p)?;
+    let mut ws = r.workspace()?;
+    r.refine_in(flow, phi, &mut ws)
 }
 
 /// `w_ray = −∇φ` as the `(H, W, 2)` f32 array of the contract.
 pub fn ray_from_potential(phi: &Array2<f64>) -> Array3<f32> {
-    grad(phi).mapv(|x| -x as f32)
+    let (h, w) = phi.dim();
+    let phi = phi.as_standard_layout();
+    let x = phi.as_slice().expect("standard layout");
+    let mut out = Array3::<f32>::zeros((h, w, 2));
+    out.as_slice_mut().expect("fresh array").par_chunks_mut(2 * w).enumerate().for_each(|(v, row)| {
+        for u in 0..w {
+            let (du, dv) = grad_at(x, w, h, v, u);
+            row[2 * u] = -du as f32;
+            row[2 * u + 1] = -dv as f32;
+        }
+    });
+    out
 }
 
 #[cfg(test)]
@@ -387,17 +579,6 @@ mod tests {
     use super::*;
     use crate::flow::cases::{render_pair, Field};
     use crate::simulate::background::DotPattern;
-
-    /// CG needs the exact adjoint: ⟨D x, a⟩ = ⟨x, Dᵀ a⟩ for arbitrary fields.
-    #[test]
-    fn gradient_adjoint_is_exact() {
-        let (h, w) = (7, 9);
-        let x = Array2::from_shape_fn((h, w), |(v, u)| ((v * 13 + u * 7) % 11) as f64 - 5.0);
-        let a = Array3::from_shape_fn((h, w, 2), |(v, u, c)| ((v * 5 + u * 3 + c * 17) % 7) as f64 - 3.0);
-        let lhs: f64 = (&grad(&x) * &a).sum();
-        let rhs: f64 = (&x * &grad_t(&a)).sum();
-        assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
-    }
 
     /// From no prior estimate at all, a sub-pixel translation (w_ray = w) is found to a few
     /// thousandths of a pixel: the fit follows the image equation, not its initial value.

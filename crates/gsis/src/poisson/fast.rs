@@ -189,27 +189,70 @@ impl FastPoisson {
                 found: f.shape().to_vec(),
             });
         }
-        let (h, w) = (self.height, self.width);
         let data =
             f.as_slice_mut().ok_or_else(|| Error::param("poisson right-hand side", "not contiguous"))?;
+        self.solve_slice(data);
+        Ok(())
+    }
+
+    /// [`Self::solve`] on a row-major `(H, W)` slice (length checked by the caller: panics on a
+    /// wrong length, which is a programming error).
+    pub fn solve_slice(&mut self, data: &mut [f64]) {
         let (u, v) = (&self.u, &self.v);
-        rows_apply(data, u, AxisPlan::forward);
-        transpose(data, &mut self.transposed, h, w);
-        let t = &mut self.transposed;
-        // Along v, line ku of `t` is u-mode ku: transform, divide by the eigenvalue sum and
-        // transform back while the pair of lines is in cache. Non-modes (Dirichlet end nodes)
-        // and the null mode get an infinite sum and become 0.
         let norm = u.norm * v.norm;
+        // Non-modes (Dirichlet end nodes) and the null mode get an infinite or zero sum and
+        // become 0.
         let ev: Vec<f64> =
-            (0..h).map(|kv| if v.is_mode(kv) { v.eig[kv] } else { f64::NEG_INFINITY }).collect();
+            (0..v.n).map(|kv| if v.is_mode(kv) { v.eig[kv] } else { f64::NEG_INFINITY }).collect();
         let eu: Vec<f64> =
-            (0..w).map(|ku| if u.is_mode(ku) { u.eig[ku] } else { f64::NEG_INFINITY }).collect();
-        let divide = |line: &mut [f64], e_u: f64| {
+            (0..u.n).map(|ku| if u.is_mode(ku) { u.eig[ku] } else { f64::NEG_INFINITY }).collect();
+        self.spectral(data, |ku, line| {
+            let e_u = eu[ku];
             for (x, &e) in line.iter_mut().zip(&ev) {
                 let denom = e_u + e;
                 *x = if denom != 0.0 { *x * norm / denom } else { 0.0 };
             }
-        };
+        });
+    }
+
+    /// Eigenvalues of `L` per spectral index along u (length W) and v (length H): a function of
+    /// the operator is applied by [`Self::apply_symbol`] with a symbol built from them.
+    /// For a Dirichlet axis the entries 0 and `n−1` are not modes.
+    pub fn eigenvalues(&self) -> (&[f64], &[f64]) {
+        (&self.u.eig, &self.v.eig)
+    }
+
+    /// Applies the operator that the transforms diagonalise with eigenvalue `symbol[ku·H + kv]`
+    /// for mode `(ku, kv)` (layout `(W, H)`): `data ← C⁻¹ diag(symbol) C data`. With
+    /// `symbol = 1/(e_u + e_v)` (0 for the null mode) this is [`Self::solve_slice`]; other
+    /// functions of the Laplacian (a preconditioner of `L²`, a smoothing) cost the same.
+    pub fn apply_symbol(&mut self, data: &mut [f64], symbol: &[f64]) {
+        let (h, w) = (self.height, self.width);
+        assert_eq!(symbol.len(), h * w, "symbol of a {w}×{h} grid");
+        let norm = self.u.norm * self.v.norm;
+        let (du, dv) = (self.cols == AxisBc::Dirichlet, self.rows == AxisBc::Dirichlet);
+        self.spectral(data, |ku, line| {
+            if du && (ku == 0 || ku + 1 == w) {
+                line.fill(0.0);
+                return;
+            }
+            for (kv, (x, &s)) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]).enumerate() {
+                *x = if dv && (kv == 0 || kv + 1 == h) { 0.0 } else { *x * norm * s };
+            }
+        });
+    }
+
+    /// Forward transforms on both axes, `scale(ku, line over kv)` on the spectrum, inverse
+    /// transforms.
+    fn spectral(&mut self, data: &mut [f64], scale: impl Fn(usize, &mut [f64]) + Sync) {
+        let (h, w) = (self.height, self.width);
+        assert_eq!(data.len(), h * w, "poisson grid {w}×{h}");
+        let (u, v) = (&self.u, &self.v);
+        rows_apply(data, u, AxisPlan::forward);
+        transpose(data, &mut self.transposed, h, w);
+        let t = &mut self.transposed;
+        // Along v, line ku of `t` is u-mode ku: transform, scale and transform back while the
+        // pair of lines is in cache.
         t.par_chunks_mut(2 * h).enumerate().with_min_len(4).for_each_init(
             || v.scratch(),
             |s, (i, pair)| {
@@ -217,14 +260,14 @@ impl FastPoisson {
                 if pair.len() == 2 * h {
                     let (a, b) = pair.split_at_mut(h);
                     v.forward(a, b, s);
-                    divide(a, eu[ku]);
-                    divide(b, eu[ku + 1]);
+                    scale(ku, a);
+                    scale(ku + 1, b);
                     v.inverse(a, b, s);
                 } else {
                     let mut spare = std::mem::take(&mut s.spare);
                     spare.fill(0.0);
                     v.forward(pair, &mut spare, s);
-                    divide(pair, eu[ku]);
+                    scale(ku, pair);
                     v.inverse(pair, &mut spare, s);
                     s.spare = spare;
                 }
@@ -232,7 +275,6 @@ impl FastPoisson {
         );
         transpose(t, data, w, h);
         rows_apply(data, u, AxisPlan::inverse);
-        Ok(())
     }
 }
 
@@ -257,7 +299,7 @@ fn rows_apply(data: &mut [f64], axis: &AxisPlan, op: fn(&AxisPlan, &mut [f64], &
 }
 
 /// Blocked transpose of a row-major `(rows, cols)` array into `(cols, rows)`.
-fn transpose(src: &[f64], dst: &mut [f64], rows: usize, cols: usize) {
+pub(super) fn transpose<T: Copy + Send + Sync>(src: &[T], dst: &mut [T], rows: usize, cols: usize) {
     const B: usize = 32;
     dst.par_chunks_mut(rows * B).enumerate().for_each(|(cb, out)| {
         let c0 = cb * B;

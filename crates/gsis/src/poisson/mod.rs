@@ -21,6 +21,7 @@
 mod dct_pair;
 pub mod fast;
 pub mod masked;
+pub mod neumann32;
 mod resample;
 pub mod rhs;
 

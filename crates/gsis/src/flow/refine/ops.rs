@@ -1,0 +1,336 @@
+//! The linear operators of the refinement's normal equations on flat row-major `(h, w)` fields
+//! (f64 for the potential, f32 for the conjugate-gradient vectors): the central-difference gradient `D` (one-sided on the first and last row/column),
+//! its exact adjoint `Dᵀ`, the 5-point Neumann Laplacian `L`, and the fused Gauss–Newton
+//! operator `A = Dᵀ G D + λ L W L` (`G` the per-pixel 2×2 texture tensor, `W` the prior weight).
+
+use rayon::prelude::*;
+use rustfft::num_traits::Float;
+
+/// The element types: f32 (CG vectors) and f64 (the potential).
+pub(crate) trait Real: Float + Send + Sync + std::iter::Sum + 'static {
+    /// ½.
+    const HALF: Self;
+    /// 4.
+    const FOUR: Self;
+}
+impl Real for f32 {
+    const HALF: Self = 0.5;
+    const FOUR: Self = 4.0;
+}
+impl Real for f64 {
+    const HALF: Self = 0.5;
+    const FOUR: Self = 4.0;
+}
+
+/// Rows per parallel task: small images stay on one thread.
+const MIN_ROWS: usize = 16;
+
+/// `D` along one line at index `i` of `n`: `(x[i+1] − x[i−1])/2` inside, one-sided at the ends.
+#[inline(always)]
+fn diff<T: Real>(x: &[T], i: usize, n: usize) -> T {
+    if i == 0 {
+        x[1] - x[0]
+    } else if i == n - 1 {
+        x[n - 1] - x[n - 2]
+    } else {
+        T::HALF * (x[i + 1] - x[i - 1])
+    }
+}
+
+/// Gradient `(d/du, d/dv)` of `x` at `(v, u)`.
+#[inline(always)]
+pub(crate) fn grad_at<T: Real>(x: &[T], w: usize, h: usize, v: usize, u: usize) -> (T, T) {
+    let row = &x[v * w..(v + 1) * w];
+    let du = diff(row, u, w);
+    let dv = if v == 0 {
+        x[w + u] - x[u]
+    } else if v == h - 1 {
+        x[v * w + u] - x[(v - 1) * w + u]
+    } else {
+        T::HALF * (x[(v + 1) * w + u] - x[(v - 1) * w + u])
+    };
+    (du, dv)
+}
+
+/// Coefficients of `Dᵀ` along a line of `n ≥ 4`: `(Dᵀ a)[i] = c₋·a[i−1] + c₀·a[i] + c₊·a[i+1]`.
+/// Row `s` of `D` is `(−½, 0, ½)` inside, `(−1, 1)` at `s = 0` and `(−1, 1)` at `s = n−1`.
+#[inline(always)]
+fn dt_coeffs<T: Real>(i: usize, n: usize) -> (T, T, T) {
+    let c = |x: f64| T::from(x).expect("small constant");
+    // From a[i−1] (row i−1 reaches forward to i), a[i] (the one-sided rows), a[i+1].
+    let cm = if i == 0 {
+        0.0
+    } else if i == 1 {
+        1.0
+    } else {
+        0.5
+    };
+    let c0 = if i == 0 {
+        -1.0
+    } else if i == n - 1 {
+        1.0
+    } else {
+        0.0
+    };
+    let cp = if i == n - 1 {
+        0.0
+    } else if i == n - 2 {
+        -1.0
+    } else {
+        -0.5
+    };
+    (c(cm), c(c0), c(cp))
+}
+
+/// `o += Dᵀ a_u` on one row: `a` holds the row's `a_u` values.
+#[inline(always)]
+fn add_dt_u<T: Real>(a: &[T], o: &mut [T]) {
+    let n = a.len();
+    for i in [0, 1, n - 2, n - 1] {
+        let (cm, c0, cp) = dt_coeffs::<T>(i, n);
+        let am = if i > 0 { a[i - 1] } else { T::zero() };
+        let ap = if i + 1 < n { a[i + 1] } else { T::zero() };
+        o[i] = o[i] + cm * am + c0 * a[i] + cp * ap;
+    }
+    for i in 2..n - 2 {
+        o[i] = o[i] + T::HALF * (a[i - 1] - a[i + 1]);
+    }
+}
+
+/// `out = Dᵀ a` for `a_u`, `a_v` fields (each `(h, w)`).
+pub(crate) fn grad_t<T: Real>(au: &[T], av: &[T], out: &mut [T], w: usize, h: usize) {
+    out.par_chunks_mut(w).enumerate().with_min_len(MIN_ROWS).for_each(|(v, o)| {
+        o.fill(T::zero());
+        add_dt_u(&au[v * w..(v + 1) * w], o);
+        add_dt_v(av, o, v, w, h);
+    });
+}
+
+/// `o += Dᵀ a_v` on row `v`.
+#[inline(always)]
+fn add_dt_v<T: Real>(av: &[T], o: &mut [T], v: usize, w: usize, h: usize) {
+    let (cm, c0, cp) = dt_coeffs::<T>(v, h);
+    let row = |r: usize| &av[r * w..(r + 1) * w];
+    if v > 0 && cm != T::zero() {
+        for (x, &a) in o.iter_mut().zip(row(v - 1)) {
+            *x = *x + cm * a;
+        }
+    }
+    if c0 != T::zero() {
+        for (x, &a) in o.iter_mut().zip(row(v)) {
+            *x = *x + c0 * a;
+        }
+    }
+    if v + 1 < h && cp != T::zero() {
+        for (x, &a) in o.iter_mut().zip(row(v + 1)) {
+            *x = *x + cp * a;
+        }
+    }
+}
+
+/// Row `v` of the Neumann 5-point Laplacian of `x` (mirror ghosts: the boundary value repeated).
+#[inline(always)]
+fn lap_row<T: Real>(x: &[T], o: &mut [T], v: usize, w: usize, h: usize) {
+    let row = |r: usize| &x[r * w..(r + 1) * w];
+    let (up, cur, down) = (row(v.saturating_sub(1)), row(v), row((v + 1).min(h - 1)));
+    let edge = |u: usize, l: T, r: T| l + r + up[u] + down[u] - T::FOUR * cur[u];
+    o[0] = edge(0, cur[0], cur[1]);
+    o[w - 1] = edge(w - 1, cur[w - 2], cur[w - 1]);
+    for u in 1..w - 1 {
+        o[u] = cur[u - 1] + cur[u + 1] + up[u] + down[u] - T::FOUR * cur[u];
+    }
+}
+
+/// `out = L x` (Neumann 5-point Laplacian).
+pub(crate) fn laplacian<T: Real>(x: &[T], out: &mut [T], w: usize, h: usize) {
+    out.par_chunks_mut(w).enumerate().with_min_len(MIN_ROWS).for_each(|(v, o)| lap_row(x, o, v, w, h));
+}
+
+/// The Gauss–Newton operator with its per-step data.
+pub(crate) struct Normal<'a> {
+    pub w: usize,
+    pub h: usize,
+    /// Texture tensor per pixel `(g_u², g_u g_v, g_v²)`, three planes of `h·w` one after the other.
+    pub gg: &'a [f32],
+    /// Prior weight per pixel (Charbonnier of `Δφ`).
+    pub weight: &'a [f32],
+    /// λ, the prior's strength.
+    pub lambda: f64,
+}
+
+/// Scratch of [`Normal::apply`]: `G D x` (u and v) and `W L x`.
+pub(crate) struct ApplyScratch {
+    pub au: Vec<f32>,
+    pub av: Vec<f32>,
+    pub t: Vec<f32>,
+}
+
+impl ApplyScratch {
+    pub(crate) fn new(n: usize) -> Self {
+        ApplyScratch { au: vec![0.0; n], av: vec![0.0; n], t: vec![0.0; n] }
+    }
+}
+
+impl Normal<'_> {
+    /// `y = A x` and returns `⟨x, A x⟩`. Two sweeps: `G D x` and `W L x` from `x`, then
+    /// `Dᵀ(G D x) + λ L (W L x)`.
+    pub(crate) fn apply(&self, x: &[f32], y: &mut [f32], s: &mut ApplyScratch) -> f64 {
+        let (w, h) = (self.w, self.h);
+        let (gg, weight) = (self.gg, self.weight);
+        s.au.par_chunks_mut(w)
+            .zip(s.av.par_chunks_mut(w))
+            .zip(s.t.par_chunks_mut(w))
+            .enumerate()
+            .with_min_len(MIN_ROWS)
+            .for_each(|(v, ((au, av), t))| {
+                let n = w * h;
+                let at = |k: usize| &gg[k * n + v * w..k * n + (v + 1) * w];
+                let (g00, g01, g11) = (at(0), at(1), at(2));
+                let row = |r: usize| &x[r * w..(r + 1) * w];
+                // d/dv of the row: central inside, one-sided on the first and last row.
+                let (up, cur, down, sv) = if v == 0 {
+                    (row(0), row(0), row(1), 1.0)
+                } else if v == h - 1 {
+                    (row(h - 2), row(h - 1), row(h - 1), 1.0)
+                } else {
+                    (row(v - 1), row(v), row(v + 1), 0.5)
+                };
+                let mut put = |u: usize, du: f32| {
+                    let dv = sv * (down[u] - up[u]);
+                    au[u] = g00[u] * du + g01[u] * dv;
+                    av[u] = g01[u] * du + g11[u] * dv;
+                };
+                put(0, cur[1] - cur[0]);
+                put(w - 1, cur[w - 1] - cur[w - 2]);
+                for u in 1..w - 1 {
+                    let du = 0.5 * (cur[u + 1] - cur[u - 1]);
+                    let dv = sv * (down[u] - up[u]);
+                    au[u] = g00[u] * du + g01[u] * dv;
+                    av[u] = g01[u] * du + g11[u] * dv;
+                }
+                lap_row(x, t, v, w, h);
+                for (ti, &wi) in t.iter_mut().zip(&weight[v * w..(v + 1) * w]) {
+                    *ti *= wi;
+                }
+            });
+        let lambda = self.lambda as f32;
+        let (au, av, t) = (&s.au, &s.av, &s.t);
+        y.par_chunks_mut(w)
+            .enumerate()
+            .with_min_len(MIN_ROWS)
+            .map(|(v, o)| {
+                // λ L t first (into o), then Dᵀ a added.
+                lap_row(t, o, v, w, h);
+                o.iter_mut().for_each(|x| *x *= lambda);
+                add_dt_u(&au[v * w..(v + 1) * w], o);
+                add_dt_v(av, o, v, w, h);
+                dot_serial(o, &x[v * w..(v + 1) * w])
+            })
+            .sum()
+    }
+}
+
+/// `⟨a, b⟩` of f32 vectors, accumulated in f64.
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
+    a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| dot_serial(x, y)).sum()
+}
+
+/// `⟨a, b⟩` on one thread: eight f32 lanes per block of 256 (vectorisable; the lanes' sums
+/// are exact enough for 256 terms), blocks summed in f64.
+#[inline]
+pub(crate) fn dot_serial(a: &[f32], b: &[f32]) -> f64 {
+    let mut total = 0.0f64;
+    for (x, y) in a.chunks(256).zip(b.chunks(256)) {
+        let mut lanes = [0.0f32; 8];
+        let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+        let (xr, yr) = (xc.remainder(), yc.remainder());
+        for (p, q) in xc.zip(yc) {
+            for i in 0..8 {
+                lanes[i] += p[i] * q[i];
+            }
+        }
+        let tail: f32 = xr.iter().zip(yr).map(|(p, q)| p * q).sum();
+        total += lanes.iter().map(|&l| l as f64).sum::<f64>() + tail as f64;
+    }
+    total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field32(n: usize, seed: usize) -> Vec<f32> {
+        field(n, seed).into_iter().map(|x| x as f32).collect()
+    }
+
+    fn field(n: usize, seed: usize) -> Vec<f64> {
+        (0..n).map(|i| (((i * 7919 + seed * 104729) % 1009) as f64 - 504.0) / 97.0).collect()
+    }
+
+    /// CG needs the exact adjoint: ⟨D x, a⟩ = ⟨x, Dᵀ a⟩ for arbitrary fields.
+    #[test]
+    fn gradient_adjoint_is_exact() {
+        let (w, h) = (9, 7);
+        let x = field(w * h, 1);
+        let (au, av) = (field(w * h, 2), field(w * h, 3));
+        let mut lhs = 0.0;
+        for v in 0..h {
+            for u in 0..w {
+                let (du, dv) = grad_at(&x, w, h, v, u);
+                lhs += du * au[v * w + u] + dv * av[v * w + u];
+            }
+        }
+        let mut y = vec![0.0; w * h];
+        grad_t(&au, &av, &mut y, w, h);
+        let rhs: f64 = x.iter().zip(&y).map(|(a, b)| a * b).sum();
+        assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
+    }
+
+    /// The fused operator equals its definition `Dᵀ G D x + λ L W L x` assembled from the
+    /// separate pieces, is symmetric (⟨y, A x⟩ = ⟨x, A y⟩), and returns ⟨x, A x⟩.
+    #[test]
+    fn fused_operator_matches_its_definition() {
+        let (w, h) = (11, 8);
+        let n = w * h;
+        let pairs: Vec<(f32, f32)> =
+            (0..n).map(|i| (((i * 13) % 7) as f32 - 3.0, ((i * 5) % 11) as f32 - 5.0)).collect();
+        let gg: Vec<f32> = [0usize, 1, 2]
+            .iter()
+            .flat_map(|&k| pairs.iter().map(move |&(a, b)| [a * a, a * b, b * b][k]))
+            .collect();
+        let weight: Vec<f32> = (0..n).map(|i| 0.2 + ((i * 3) % 5) as f32 * 0.2).collect();
+        let op = Normal { w, h, gg: &gg, weight: &weight, lambda: 0.7 };
+        let (x, z) = (field32(n, 4), field32(n, 5));
+        let mut s = ApplyScratch::new(n);
+        let mut ax = vec![0.0; n];
+        let xax = op.apply(&x, &mut ax, &mut s);
+        // Reference assembly.
+        let (mut au, mut av) = (vec![0.0; n], vec![0.0; n]);
+        for v in 0..h {
+            for u in 0..w {
+                let i = v * w + u;
+                let (du, dv) = grad_at(&x, w, h, v, u);
+                let (a, b, c) = (gg[i], gg[n + i], gg[2 * n + i]);
+                au[i] = a * du + b * dv;
+                av[i] = b * du + c * dv;
+            }
+        }
+        let mut want = vec![0.0; n];
+        grad_t(&au, &av, &mut want, w, h);
+        let mut l = vec![0.0; n];
+        laplacian(&x, &mut l, w, h);
+        l.iter_mut().zip(&weight).for_each(|(a, &b)| *a *= b);
+        let mut ll = vec![0.0; n];
+        laplacian(&l, &mut ll, w, h);
+        for i in 0..n {
+            let expect = want[i] + 0.7 * ll[i];
+            assert!((ax[i] - expect).abs() < 1e-5 * expect.abs().max(1.0), "{i}: {} vs {expect}", ax[i]);
+        }
+        let d: f64 = x.iter().zip(&ax).map(|(&a, &b)| a as f64 * b as f64).sum();
+        assert!((d - xax).abs() < 1e-5 * d.abs().max(1.0));
+        let mut az = vec![0.0; n];
+        op.apply(&z, &mut az, &mut s);
+        let (p, q) = (dot(&z, &ax), dot(&x, &az));
+        assert!((p - q).abs() < 1e-5 * p.abs().max(1.0), "{p} vs {q}");
+    }
+}
