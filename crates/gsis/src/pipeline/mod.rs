@@ -45,6 +45,9 @@ struct Setup {
     tomo_method: tomo::Method,
     /// Per camera, the raw columns to refine (`None`: all), see [`band`].
     refine_bands: Vec<Option<(usize, usize)>>,
+    /// Per camera, the reference prepared for the refinement of `w_ray` (over its band), once
+    /// for every frame; `None` when the run does not refine.
+    refine_refs: Vec<Option<flow::refine::RefineReference>>,
 }
 
 fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -104,9 +107,25 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
             "band" => band::refine_columns(cam, &grid, sizes[k], alignments[k].as_ref()),
             _ => None,
         })
-        .collect();
+        .collect::<Vec<_>>();
+    let refine_refs = (0..rig.cameras.len())
+        .into_par_iter()
+        .map(|k| {
+            if opts.refine == "none" {
+                return Ok(None);
+            }
+            let reference = match refine_bands[k] {
+                Some((a, b)) => references[k].slice(ndarray::s![.., a..b]),
+                None => references[k].view(),
+            };
+            flow::refine::RefineReference::new(reference, &flow::RefineParams::default())
+                .map(Some)
+                .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
+        })
+        .collect::<Result<Vec<_>>>()?;
     Ok(Setup {
         refine_bands,
+        refine_refs,
         sizes,
         references,
         alignments,
@@ -210,26 +229,19 @@ fn process_camera(
     // independent lab-pipe example: bench/flow/RHO_RESULTS.md).
     let w_ray = timed(timings, "flow", || {
         let init = flow::ray_from_measured(&wref);
-        let refine = |r: ndarray::ArrayView2<f32>,
-                      f: ndarray::ArrayView2<f32>,
-                      i: ndarray::ArrayView3<f32>| {
-            flow::refine_ray(r, f, i, &flow::RefineParams::default())
-                .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string()))
-        };
-        match (opts.refine.as_str(), st.refine_bands[k]) {
-            ("none", _) => Ok(init),
-            (_, Some((a, b))) => {
-                let cols = ndarray::s![.., a..b];
-                let part = refine(
-                    st.references[k].slice(cols),
-                    img.slice(cols),
-                    init.slice(ndarray::s![.., a..b, ..]),
-                )?;
+        let Some(prepared) = &st.refine_refs[k] else { return Ok(init) };
+        let failed =
+            |e: Error| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string());
+        match st.refine_bands[k] {
+            Some((a, b)) => {
+                let part = prepared
+                    .refine_ray(img.slice(ndarray::s![.., a..b]), init.slice(ndarray::s![.., a..b, ..]))
+                    .map_err(failed)?;
                 let mut full = init;
                 band::paste(&mut full, part.view(), a);
                 Ok(full)
             }
-            _ => refine(st.references[k].view(), img.view(), init.view()),
+            None => prepared.refine_ray(img.view(), init.view()).map_err(failed),
         }
     })?;
     let (w_meas, w_ray) = timed(timings, "align", || {
