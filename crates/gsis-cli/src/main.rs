@@ -30,9 +30,9 @@ enum Command {
     Tomo(cmd::tomo::Args),
     /// Densities, refractive index and Gladstone–Dale constants of ambient air and CO₂.
     Gas(cmd::gas::Args),
-    /// Trigger every camera node of a rig at once and store the frame in the dataset.
+    /// Trigger every camera node of a rig together and collect the frames into a dataset.
     Capture(cmd::capture::Args),
-    /// Serve one camera's frames to `gsis capture` (runs on the camera's computer).
+    /// A camera node of the rig (runs on each camera computer) serving `gsis capture`.
     Node(cmd::node::Args),
 }
 

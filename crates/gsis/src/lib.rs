@@ -22,7 +22,6 @@
 // `!(x > 0.0)` is deliberate throughout: it rejects NaN, which `x <= 0.0` lets through.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-pub mod acquire;
 pub mod align;
 pub mod error;
 pub mod flow;

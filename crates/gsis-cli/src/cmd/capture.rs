@@ -1,49 +1,102 @@
-//! `gsis capture DATASET --frame NAME`: triggers every camera node of the rig at once and
-//! stores the frame in each camera's folder, or nothing if one camera fails.
+//! `gsis capture --rig rig.toml --out DATASET`: triggers every camera node of the rig at one
+//! instant (bursts at a rate), pulls every file with verification and resume, and writes the
+//! dataset layout of DATASET.md section 3, a frame only when every camera's copy is there.
 
 use std::path::PathBuf;
 
-use gsis::acquire::{capture_frame, CaptureOptions};
-use gsis::io::rig::load_rig;
+use gsis_acquire::wire::{Format, Settings};
+use gsis_acquire::{CaptureOptions, Key};
+
+use super::progress::Reporter;
 
 /// Arguments of `gsis capture`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// The dataset folder; its rig.toml gives each camera's node (`address = "host:port"`).
-    dataset: PathBuf,
-    /// Name of the frame to capture (file stem, e.g. frame_0001, or reference).
+    /// The rig file; every `[[camera]]` needs `address = "host:port"` of its node.
     #[arg(long)]
-    frame: String,
-    /// Delay between the trigger and the common exposure instant, ms.
-    #[arg(long, default_value_t = 300)]
+    rig: PathBuf,
+    /// The dataset folder (created; rig.toml is copied in; repeated captures add frames).
+    #[arg(long)]
+    out: PathBuf,
+    /// The rig's key file (default: rig.key beside the rig file).
+    #[arg(long)]
+    key: Option<PathBuf>,
+    /// Capture background frames (reference*) instead of flow frames.
+    #[arg(long)]
+    reference: bool,
+    /// Frames in the burst (0: only collect frames the nodes still hold).
+    #[arg(long, default_value_t = 1)]
+    frames: usize,
+    /// Burst rate, Hz.
+    #[arg(long, default_value_t = 1.0)]
+    rate: f64,
+    /// From the schedule's sending to the first exposure, ms.
+    #[arg(long, default_value_t = 500)]
     lead_ms: u64,
-    /// Time allowed for each node to deliver, s.
-    #[arg(long, default_value_t = 20.0)]
-    timeout_s: f64,
-    /// Replace a frame of the same name already stored.
+    /// Exposure time, µs (default: automatic).
     #[arg(long)]
-    overwrite: bool,
+    exposure_us: Option<u32>,
+    /// Analogue gain (default: automatic).
+    #[arg(long)]
+    gain: Option<f64>,
+    /// Sensor binning, 1 or 2.
+    #[arg(long, default_value_t = 1)]
+    binning: u32,
+    /// Image format: png or jpg.
+    #[arg(long, default_value = "png")]
+    format: String,
+    /// How long a node may stay unreachable during the downloads, s.
+    #[arg(long, default_value_t = 60.0)]
+    retry_s: f64,
+    /// Time allowed to connect and per read, s.
+    #[arg(long, default_value_t = 10.0)]
+    timeout_s: f64,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
 }
 
-/// Captures one frame from every node.
+/// Captures and prints the summary's main figures.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(a.timeout_s > 0.0 && a.timeout_s < 3600.0, "--timeout-s {} is out of range", a.timeout_s);
-    let loaded = load_rig(&a.dataset.join("rig.toml"))?;
-    for w in &loaded.warnings {
-        eprintln!("gsis: warning: {w}");
-    }
+    let format = match a.format.as_str() {
+        "png" => Format::Png,
+        "jpg" | "jpeg" => Format::Jpg,
+        f => anyhow::bail!("--format {f}: png or jpg"),
+    };
+    let key_path = a.key.clone().unwrap_or_else(|| a.rig.with_file_name("rig.key"));
+    let key = Key::load(&key_path)?;
     let opts = CaptureOptions {
+        frames: a.frames,
+        rate_hz: a.rate,
+        reference: a.reference,
         lead_ms: a.lead_ms,
-        transfer_timeout_ms: (a.timeout_s * 1000.0) as u64,
-        overwrite: a.overwrite,
+        settings: Settings { exposure_us: a.exposure_us, gain: a.gain, binning: a.binning, format },
+        retry_s: a.retry_s,
+        timeout_s: a.timeout_s,
         ..Default::default()
     };
-    for cam in &loaded.rig.cameras {
-        std::fs::create_dir_all(a.dataset.join(&cam.name))?;
+    let progress = Reporter::new(a.quiet);
+    let r = gsis_acquire::capture_blocking(&a.rig, &key, &a.out, &opts, &progress)?;
+    println!(
+        "stored {} of {} frame(s) from {} cameras in {} ({} files, {:.1} MB, {} resumed, {} retries) in {:.2} s",
+        r.frames_stored,
+        r.frames_requested,
+        r.nodes.len(),
+        a.out.display(),
+        r.transfer.files,
+        r.transfer.bytes as f64 * 1e-6,
+        r.transfer.resumed,
+        r.transfer.retries,
+        r.seconds
+    );
+    if !r.recovered.is_empty() {
+        println!("collected {} frame(s) left by an earlier capture", r.recovered.len());
     }
-    let got = capture_frame(&loaded.rig, &a.dataset, &a.frame, &opts)?;
-    for d in &got {
-        println!("{}: {}×{} px, {} bytes in {:.2} s", d.camera, d.size.0, d.size.1, d.bytes, d.seconds);
-    }
+    println!(
+        "trigger spread across cameras: median {:.3} ms, max {:.3} ms; clock offsets {}",
+        r.trigger_spread_ms.median,
+        r.trigger_spread_ms.max,
+        r.nodes.iter().map(|n| format!("{} {:+.2} ms", n.camera, n.clock_offset_ms)).collect::<Vec<_>>().join(", ")
+    );
     Ok(())
 }

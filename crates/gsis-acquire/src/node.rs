@@ -1,0 +1,360 @@
+//! A camera node: an HTTP/1.1 server (hyper over tokio) that answers only signed requests
+//! ([`crate::auth`]), fires the camera at scheduled instants ([`crate::trigger`]), keeps every
+//! frame with its SHA-256 in its [`Store`] until acknowledged, and reports its clock,
+//! temperature and free disk ([`crate::wire`] lists the API).
+
+use std::convert::Infallible;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use bytes::Bytes;
+use gsis::{Error, Result};
+use http_body_util::{BodyExt, Limited};
+use hyper::body::Incoming;
+use hyper::header::{HeaderValue, CONTENT_LENGTH, CONTENT_RANGE, CONTENT_TYPE, RANGE};
+use hyper::{Method, Request, Response, StatusCode};
+use hyper_util::rt::{TokioIo, TokioTimer};
+use tokio::net::TcpListener;
+
+use crate::auth::{sign_response, Key, Presented, Verifier, NONCE_HEADER, SIGNATURE_HEADER, TIME_HEADER};
+use crate::backend::Backend;
+use crate::body::{parse_range, Reply};
+use crate::clock::now_unix_ns;
+use crate::store::Store;
+use crate::trigger::Trigger;
+use crate::wire::{valid_name, Ack, AckReply, CaptureReply, CaptureRequest, FrameMeta, Status, MAX_REQUEST_BYTES};
+
+/// Where a node's log lines go (the command line prints them to stderr).
+pub type Log = Arc<dyn Fn(&str) + Send + Sync>;
+
+/// Everything a node needs.
+#[derive(Clone)]
+pub struct NodeConfig {
+    /// The camera it serves (`[[camera]] name`).
+    pub camera: String,
+    /// Frame store folder.
+    pub store_dir: PathBuf,
+    /// The rig's key.
+    pub key: Key,
+    /// The camera backend.
+    pub backend: Arc<dyn Backend>,
+    /// What fires the exposure.
+    pub trigger: Trigger,
+    /// Accepted difference between a request's timestamp and the node's clock, ms (default
+    /// 120 000); nonces are remembered this long.
+    pub window_ms: u64,
+    /// Bandwidth limit of file transfers, bytes/s (default none).
+    pub send_rate_bytes_s: Option<u64>,
+    /// Added to the system clock, ns: simulates a node whose clock is off (tests; 0 on a rig).
+    pub clock_skew_ns: i64,
+    /// Thermal sysfs folder (default `/sys/class/thermal`).
+    pub thermal_root: PathBuf,
+    /// Longest wait for a GPIO edge per frame (default 60 s).
+    pub gpio_timeout: Duration,
+    /// Log sink.
+    pub log: Log,
+}
+
+impl NodeConfig {
+    /// A node with the defaults: scheduled trigger, 120 s window, no bandwidth limit, log to stderr.
+    pub fn new(camera: &str, store_dir: PathBuf, key: Key, backend: Arc<dyn Backend>) -> Self {
+        NodeConfig {
+            camera: camera.to_string(),
+            store_dir,
+            key,
+            backend,
+            trigger: Trigger::Schedule,
+            window_ms: 120_000,
+            send_rate_bytes_s: None,
+            clock_skew_ns: 0,
+            thermal_root: PathBuf::from("/sys/class/thermal"),
+            gpio_timeout: Duration::from_secs(60),
+            log: Arc::new(|l: &str| eprintln!("gsis node: {l}")),
+        }
+    }
+}
+
+struct Node {
+    cfg: NodeConfig,
+    store: Store,
+    verifier: Verifier,
+    capture_lock: Arc<tokio::sync::Mutex<()>>,
+}
+
+impl Node {
+    fn now_ns(&self) -> i64 {
+        now_unix_ns() + self.cfg.clock_skew_ns
+    }
+    fn log(&self, line: &str) {
+        (self.cfg.log)(line)
+    }
+}
+
+/// Opens the store and starts serving `listener` on the current tokio runtime. Aborting the
+/// returned task stops the node at once, dropping every open connection (a crash, as far as
+/// the coordinator can tell); the store keeps its frames for a restart.
+pub fn spawn(listener: TcpListener, cfg: NodeConfig) -> Result<tokio::task::JoinHandle<()>> {
+    let store = Store::open(&cfg.store_dir)?;
+    let verifier = Verifier::new(cfg.key.clone(), cfg.window_ms);
+    let node = Arc::new(Node { cfg, store, verifier, capture_lock: Arc::new(tokio::sync::Mutex::new(())) });
+    Ok(tokio::spawn(accept_loop(listener, node)))
+}
+
+/// Serves until the process ends (the command line's `gsis node`).
+pub async fn serve(listener: TcpListener, cfg: NodeConfig) -> Result<()> {
+    spawn(listener, cfg)?.await.map_err(|e| Error::stage("node", e.to_string()))
+}
+
+async fn accept_loop(listener: TcpListener, node: Arc<Node>) {
+    let mut conns = tokio::task::JoinSet::new();
+    loop {
+        let (stream, peer) = match listener.accept().await {
+            Ok(x) => x,
+            Err(e) => {
+                node.log(&format!("accept failed: {e}"));
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let _ = stream.set_nodelay(true);
+        while conns.try_join_next().is_some() {}
+        let node = node.clone();
+        conns.spawn(async move {
+            let svc = hyper::service::service_fn(move |req| {
+                let node = node.clone();
+                async move { Ok::<_, Infallible>(handle(node, peer, req).await) }
+            });
+            let _ = hyper::server::conn::http1::Builder::new()
+                .timer(TokioTimer::new())
+                .header_read_timeout(Duration::from_secs(30))
+                .serve_connection(TokioIo::new(stream), svc)
+                .await;
+        });
+    }
+}
+
+fn plain(status: StatusCode) -> Response<Reply> {
+    let mut r = Response::new(Reply::empty());
+    *r.status_mut() = status;
+    r
+}
+
+/// A JSON reply signed for the request with `nonce`.
+fn json(node: &Node, nonce: &str, status: StatusCode, body: Vec<u8>) -> Response<Reply> {
+    let sig = sign_response(node.verifier.key(), status.as_u16(), nonce, &body);
+    let mut r = Response::new(Reply::new(body, None));
+    *r.status_mut() = status;
+    let h = r.headers_mut();
+    h.insert(CONTENT_TYPE, HeaderValue::from_static("application/json"));
+    if let Ok(v) = HeaderValue::from_str(&sig) {
+        h.insert(SIGNATURE_HEADER, v);
+    }
+    r
+}
+
+fn error_body(message: &str) -> Vec<u8> {
+    serde_json::to_vec(&serde_json::json!({ "error": message })).expect("serialises")
+}
+
+async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Response<Reply> {
+    let received_ns = node.now_ns();
+    let (parts, body) = req.into_parts();
+    let method = parts.method.clone();
+    let path = parts.uri.path_and_query().map(|p| p.as_str().to_string()).unwrap_or_else(|| "/".into());
+    let body: Bytes = match Limited::new(body, MAX_REQUEST_BYTES).collect().await {
+        Ok(c) => c.to_bytes(),
+        Err(_) => {
+            node.log(&format!("refused {method} {path} from {peer}: body unreadable or over {MAX_REQUEST_BYTES} bytes"));
+            return plain(StatusCode::UNAUTHORIZED);
+        }
+    };
+    let header = |name: &str| parts.headers.get(name).and_then(|v| v.to_str().ok());
+    let nonce = match node.verifier.verify(
+        method.as_str(),
+        &path,
+        &body,
+        Presented { time: header(TIME_HEADER), nonce: header(NONCE_HEADER), signature: header(SIGNATURE_HEADER) },
+        (received_ns / 1_000_000).max(0) as u64,
+    ) {
+        Ok(n) => n,
+        Err(why) => {
+            // What was refused and why; never a header's value (the signature is derived from
+            // the key, and a mistyped key may have been pasted into one).
+            node.log(&format!("refused {method} {path} from {peer}: {why}"));
+            return plain(StatusCode::UNAUTHORIZED);
+        }
+    };
+    let reply = |status: StatusCode, body: Vec<u8>| json(&node, &nonce, status, body);
+    let route = path.split('?').next().unwrap_or("");
+    match (&method, route) {
+        (&Method::GET, "/v1/status") => {
+            let status = Status {
+                camera: node.cfg.camera.clone(),
+                backend: node.cfg.backend.name().to_string(),
+                trigger: node.cfg.trigger.label(),
+                received_ns,
+                sent_ns: 0,
+                temperature_c: crate::health::temperature_c(&node.cfg.thermal_root),
+                free_disk_bytes: crate::health::free_disk_bytes(node.store.dir()),
+                stored_frames: node.store.list().map(|l| l.len()).unwrap_or(0),
+                version: crate::VERSION.to_string(),
+            };
+            let status = Status { sent_ns: node.now_ns(), ..status };
+            reply(StatusCode::OK, serde_json::to_vec(&status).expect("serialises"))
+        }
+        (&Method::GET, "/v1/frames") => match node.store.list() {
+            Ok(list) => reply(StatusCode::OK, serde_json::to_vec(&list).expect("serialises")),
+            Err(e) => reply(StatusCode::INTERNAL_SERVER_ERROR, error_body(&e.to_string())),
+        },
+        (&Method::GET, r) if r.starts_with("/v1/frames/") => {
+            let file = &r["/v1/frames/".len()..];
+            send_file(&node, &nonce, file, parts.headers.get(RANGE)).await
+        }
+        (&Method::POST, "/v1/capture") => {
+            let (status, body) = capture(&node, &body).await;
+            reply(status, body)
+        }
+        (&Method::POST, "/v1/ack") => match serde_json::from_slice::<Ack>(&body) {
+            Ok(ack) => {
+                let mut r = AckReply { removed: Vec::new(), unknown: Vec::new() };
+                for f in ack.frames {
+                    if node.store.remove(&f) {
+                        r.removed.push(f);
+                    } else {
+                        r.unknown.push(f);
+                    }
+                }
+                if !r.removed.is_empty() {
+                    node.log(&format!("acknowledged {} frame(s); {} held", r.removed.len(), node.store.list().map(|l| l.len()).unwrap_or(0)));
+                }
+                reply(StatusCode::OK, serde_json::to_vec(&r).expect("serialises"))
+            }
+            Err(e) => reply(StatusCode::BAD_REQUEST, error_body(&format!("ack: {e}"))),
+        },
+        _ => reply(StatusCode::NOT_FOUND, error_body(&format!("no such request: {method} {route}"))),
+    }
+}
+
+async fn send_file(node: &Node, nonce: &str, file: &str, range: Option<&HeaderValue>) -> Response<Reply> {
+    let Some((meta, path)) = node.store.file_path(file) else {
+        return json(node, nonce, StatusCode::NOT_FOUND, error_body(&format!("no frame file `{file}` held")));
+    };
+    let data = match tokio::fs::read(&path).await {
+        Ok(d) => Bytes::from(d),
+        Err(e) => return json(node, nonce, StatusCode::INTERNAL_SERVER_ERROR, error_body(&format!("{file}: {e}"))),
+    };
+    let len = data.len() as u64;
+    if len != meta.bytes {
+        return json(node, nonce, StatusCode::INTERNAL_SERVER_ERROR, error_body(&format!("{file}: size changed on disk")));
+    }
+    let (status, part, content_range) = match range.and_then(|r| r.to_str().ok()) {
+        Some(r) => match parse_range(r, len) {
+            Some((a, b)) => (StatusCode::PARTIAL_CONTENT, data.slice(a as usize..=b as usize), Some(format!("bytes {a}-{b}/{len}"))),
+            None => {
+                let mut resp = plain(StatusCode::RANGE_NOT_SATISFIABLE);
+                if let Ok(v) = HeaderValue::from_str(&format!("bytes */{len}")) {
+                    resp.headers_mut().insert(CONTENT_RANGE, v);
+                }
+                return resp;
+            }
+        },
+        None => (StatusCode::OK, data, None),
+    };
+    let n = part.len();
+    let mut resp = Response::new(Reply::new(part, node.cfg.send_rate_bytes_s));
+    *resp.status_mut() = status;
+    let h = resp.headers_mut();
+    h.insert(CONTENT_TYPE, HeaderValue::from_static("application/octet-stream"));
+    h.insert(CONTENT_LENGTH, HeaderValue::from(n as u64));
+    if let Some(cr) = content_range.and_then(|c| HeaderValue::from_str(&c).ok()) {
+        h.insert(CONTENT_RANGE, cr);
+    }
+    resp
+}
+
+async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
+    let bad = |m: String| (StatusCode::BAD_REQUEST, error_body(&m));
+    let req: CaptureRequest = match serde_json::from_slice(body) {
+        Ok(r) => r,
+        Err(e) => return bad(format!("capture request: {e}")),
+    };
+    if req.frames.is_empty() || req.frames.len() > 100_000 {
+        return bad(format!("{} frames requested; 1..100000 allowed", req.frames.len()));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for f in &req.frames {
+        if !valid_name(f) {
+            return bad(format!("`{f}` is not a valid frame name (letters, digits, _ and -)"));
+        }
+        if !seen.insert(f) {
+            return bad(format!("frame `{f}` requested twice"));
+        }
+        if node.store.get(f).is_some() {
+            return (StatusCode::CONFLICT, error_body(&format!("frame `{f}` is held and not yet acknowledged")));
+        }
+    }
+    if let Err(e) = req.settings.validate() {
+        return bad(e);
+    }
+    let now = node.now_ns();
+    if req.period_ns < 0 || req.first_at_ns > now + 3_600_000_000_000 {
+        return bad("schedule: period must be ≥ 0 and the first instant within an hour".into());
+    }
+    let mut exts = Vec::new();
+    for f in &req.frames {
+        match node.cfg.backend.extension(f, &req.settings) {
+            Ok(e) => exts.push(e),
+            Err(e) => return bad(e.to_string()),
+        }
+    }
+    // One burst at a time; the guard travels with the burst, which finishes (and stores its
+    // frames) even if the coordinator hangs up.
+    let guard = node.capture_lock.clone().lock_owned().await;
+    node.log(&format!(
+        "capture {} frame(s) {}..{} in {:+.3} s, every {:.1} ms",
+        req.frames.len(),
+        req.frames[0],
+        req.frames[req.frames.len() - 1],
+        (req.first_at_ns - now) as f64 * 1e-9,
+        req.period_ns as f64 * 1e-6
+    ));
+    let n = node.clone();
+    let res = tokio::task::spawn_blocking(move || {
+        let _guard = guard;
+        let mut metas = Vec::new();
+        for (i, (frame, ext)) in req.frames.iter().zip(&exts).enumerate() {
+            let at = req.first_at_ns + i as i64 * req.period_ns;
+            let fired = n.cfg.trigger.wait(at, n.cfg.clock_skew_ns, n.cfg.gpio_timeout)?;
+            let staged = n.store.staging_path(frame, ext);
+            let taken = n.cfg.backend.capture(frame, &req.settings, &staged);
+            if let Err(e) = taken {
+                let _ = std::fs::remove_file(&staged);
+                return Err(e);
+            }
+            let meta = FrameMeta {
+                frame: frame.clone(),
+                file: String::new(),
+                bytes: 0,
+                sha256: String::new(),
+                camera: n.cfg.camera.clone(),
+                scheduled_ns: at,
+                fired_ns: fired,
+                trigger: n.cfg.trigger.label(),
+                settings: req.settings,
+            };
+            metas.push(n.store.commit(&staged, ext, meta)?);
+        }
+        Ok::<_, Error>(metas)
+    })
+    .await;
+    match res {
+        Ok(Ok(frames)) => (StatusCode::OK, serde_json::to_vec(&CaptureReply { frames }).expect("serialises")),
+        Ok(Err(e)) => {
+            node.log(&format!("capture failed: {e}"));
+            (StatusCode::INTERNAL_SERVER_ERROR, error_body(&e.to_string()))
+        }
+        Err(e) => (StatusCode::INTERNAL_SERVER_ERROR, error_body(&format!("capture task: {e}"))),
+    }
+}
