@@ -93,7 +93,10 @@ impl Key {
             Error::config(
                 path,
                 "(key)",
-                format!("holds {} bytes; a rig key needs at least {MIN_KEY_BYTES} (e.g. 64 hex digits)", bytes.len()),
+                format!(
+                    "holds {} bytes; a rig key needs at least {MIN_KEY_BYTES} (e.g. 64 hex digits)",
+                    bytes.len()
+                ),
             )
         })
     }
@@ -314,14 +317,20 @@ mod tests {
         assert_eq!(v.verify("POST", "/v1/ack", b"{}", presented("5000", &s), 5200).unwrap(), s.nonce);
         assert_eq!(v.verify("POST", "/v1/ack", b"{}", presented("5000", &s), 5300), Err(Refusal::Replayed));
         let s2 = sign_request(&key, "POST", "/v1/ack", b"{}", 5000, "11112222333344445555666677778888");
-        let check = |body: &[u8], path: &str, time: &str, now: u64| v.verify("POST", path, body, presented(time, &s2), now);
+        let check = |body: &[u8], path: &str, time: &str, now: u64| {
+            v.verify("POST", path, body, presented(time, &s2), now)
+        };
         assert_eq!(check(b"{\"x\":1}", "/v1/ack", "5000", 5000), Err(Refusal::BadSignature));
         assert_eq!(check(b"{}", "/v1/capture", "5000", 5000), Err(Refusal::BadSignature));
         assert_eq!(check(b"{}", "/v1/ack", "5001", 5000), Err(Refusal::BadSignature));
         assert_eq!(check(b"{}", "/v1/ack", "5000", 7000), Err(Refusal::Stale { skew_ms: -2000 }));
         assert_eq!(check(b"{}", "/v1/ack", "soon", 5000), Err(Refusal::Malformed(TIME_HEADER)));
-        let wrong = sign_request(&Key::from_bytes(&[8u8; 32]).unwrap(), "POST", "/v1/ack", b"{}", 5000, &s2.nonce);
-        assert_eq!(v.verify("POST", "/v1/ack", b"{}", presented("5000", &wrong), 5000), Err(Refusal::BadSignature));
+        let wrong =
+            sign_request(&Key::from_bytes(&[8u8; 32]).unwrap(), "POST", "/v1/ack", b"{}", 5000, &s2.nonce);
+        assert_eq!(
+            v.verify("POST", "/v1/ack", b"{}", presented("5000", &wrong), 5000),
+            Err(Refusal::BadSignature)
+        );
         assert_eq!(v.verify("GET", "/", b"", Presented::default(), 5000), Err(Refusal::Missing(TIME_HEADER)));
         // The refusals above did not burn the nonce: the genuine request still passes once.
         assert_eq!(check(b"{}", "/v1/ack", "5000", 5000).unwrap(), s2.nonce);

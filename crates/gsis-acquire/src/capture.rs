@@ -138,7 +138,10 @@ fn failed(what: &str, e: Failure) -> Error {
 }
 
 /// Clock exchanges with one node; the best one.
-async fn measure(c: &NodeClient, samples: usize) -> std::result::Result<(crate::wire::Status, Exchange), Failure> {
+async fn measure(
+    c: &NodeClient,
+    samples: usize,
+) -> std::result::Result<(crate::wire::Status, Exchange), Failure> {
     let mut ex = Vec::new();
     let mut last = None;
     for _ in 0..samples.max(1) {
@@ -156,14 +159,23 @@ enum Event {
 }
 
 /// Pulls `metas` from one node into `stage`, one file at a time, each verified.
-async fn pull(cam: usize, client: NodeClient, metas: Vec<FrameMeta>, stage: PathBuf, retry: Duration, tx: mpsc::UnboundedSender<Event>) {
+async fn pull(
+    cam: usize,
+    client: NodeClient,
+    metas: Vec<FrameMeta>,
+    stage: PathBuf,
+    retry: Duration,
+    tx: mpsc::UnboundedSender<Event>,
+) {
     for meta in metas {
         let done = stage.join(&meta.file);
         let part = stage.join(format!("{}.part", meta.file));
         let verify = |p: PathBuf, m: FrameMeta| async move {
-            tokio::task::spawn_blocking(move || sha256_file(&p).map(|(s, n)| s == m.sha256 && n == m.bytes).unwrap_or(false))
-                .await
-                .unwrap_or(false)
+            tokio::task::spawn_blocking(move || {
+                sha256_file(&p).map(|(s, n)| s == m.sha256 && n == m.bytes).unwrap_or(false)
+            })
+            .await
+            .unwrap_or(false)
         };
         if done.is_file() && verify(done.clone(), meta.clone()).await {
             let _ = tx.send(Event::Done { cam, meta, staged: done, resumed_from: 0 });
@@ -179,7 +191,8 @@ async fn pull(cam: usize, client: NodeClient, metas: Vec<FrameMeta>, stage: Path
                     resumed_from = resumed_from.max(start);
                     if verify(part.clone(), meta.clone()).await {
                         if let Err(e) = std::fs::rename(&part, &done) {
-                            let _ = tx.send(Event::Failed { cam, message: format!("{}: {e}", done.display()) });
+                            let _ =
+                                tx.send(Event::Failed { cam, message: format!("{}: {e}", done.display()) });
                             return;
                         }
                         let _ = tx.send(Event::Done { cam, meta, staged: done, resumed_from });
@@ -187,7 +200,8 @@ async fn pull(cam: usize, client: NodeClient, metas: Vec<FrameMeta>, stage: Path
                     }
                     let _ = std::fs::remove_file(&part);
                     mismatches += 1;
-                    let message = format!("{}: {} failed its SHA-256 check ({mismatches}×)", client.camera, meta.file);
+                    let message =
+                        format!("{}: {} failed its SHA-256 check ({mismatches}×)", client.camera, meta.file);
                     if mismatches >= 3 {
                         let _ = tx.send(Event::Failed { cam, message });
                         return;
@@ -251,7 +265,13 @@ async fn acker(client: NodeClient, mut rx: mpsc::UnboundedReceiver<String>) -> V
 /// appended to `out/capture.json`. A frame that could not be collected from every camera is
 /// left on the nodes (and staged files in `out/.gsis-capture`): the error names it, and the
 /// next `gsis capture` collects it.
-pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptions, progress: &dyn Progress) -> Result<CaptureRecord> {
+pub async fn capture(
+    rig_path: &Path,
+    key: &Key,
+    out: &Path,
+    opts: &CaptureOptions,
+    progress: &dyn Progress,
+) -> Result<CaptureRecord> {
     opts.validate()?;
     let t_start = Instant::now();
     let started_unix_ns = now_unix_ns();
@@ -260,7 +280,11 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
     let mut clients = Vec::new();
     for cam in &rig.cameras {
         let a = cam.address.as_deref().ok_or_else(|| {
-            Error::config(rig_path, format!("camera `{}`.address", cam.name), "missing: the capture node of the camera (host:port)")
+            Error::config(
+                rig_path,
+                format!("camera `{}`.address", cam.name),
+                "missing: the capture node of the camera (host:port)",
+            )
         })?;
         clients.push(NodeClient::new(&cam.name, a, key.clone(), timeout));
     }
@@ -269,10 +293,12 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
     // Clocks, and who the nodes say they are.
     progress.begin("clocks", k as u64);
     let samples = opts.clock_samples;
-    let handles: Vec<_> = clients.iter().cloned().map(|c| tokio::spawn(async move { measure(&c, samples).await })).collect();
+    let handles: Vec<_> =
+        clients.iter().cloned().map(|c| tokio::spawn(async move { measure(&c, samples).await })).collect();
     let mut before = Vec::new();
     for (c, h) in clients.iter().zip(handles) {
-        let (status, ex) = h.await.map_err(|e| Error::stage("clocks", e.to_string()))?.map_err(|e| failed("clocks", e))?;
+        let (status, ex) =
+            h.await.map_err(|e| Error::stage("clocks", e.to_string()))?.map_err(|e| failed("clocks", e))?;
         if status.camera != c.camera {
             return Err(Error::config(
                 rig_path,
@@ -290,7 +316,8 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
     for c in &clients {
         held.push(c.frames().await.map_err(|e| failed("frames held", e))?);
     }
-    let dataset: Vec<BTreeMap<String, PathBuf>> = rig.cameras.iter().map(|c| stems(&out.join(&c.name))).collect();
+    let dataset: Vec<BTreeMap<String, PathBuf>> =
+        rig.cameras.iter().map(|c| stems(&out.join(&c.name))).collect();
     let mut taken: BTreeSet<String> = dataset.iter().flat_map(|d| d.keys().cloned()).collect();
     taken.extend(held.iter().flatten().map(|m| m.frame.clone()));
 
@@ -301,7 +328,9 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
     let mut new_frames: Vec<Vec<FrameMeta>> = vec![Vec::new(); k];
     if !names.is_empty() {
         progress.begin("trigger", k as u64);
-        let wait = timeout + Duration::from_millis(opts.lead_ms) + Duration::from_secs_f64(names.len() as f64 / opts.rate_hz * 2.0 + 30.0);
+        let wait = timeout
+            + Duration::from_millis(opts.lead_ms)
+            + Duration::from_secs_f64(names.len() as f64 / opts.rate_hz * 2.0 + 30.0);
         let handles: Vec<_> = clients
             .iter()
             .zip(&before)
@@ -329,7 +358,11 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
         if !errors.is_empty() {
             return Err(Error::stage(
                 "capture",
-                format!("the burst failed on {} node(s): {}; frames taken stay on the nodes", errors.len(), errors.join("; ")),
+                format!(
+                    "the burst failed on {} node(s): {}; frames taken stay on the nodes",
+                    errors.len(),
+                    errors.join("; ")
+                ),
             ));
         }
     }
@@ -347,7 +380,9 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
     for f in &earlier {
         let complete = (0..k).all(|j| held[j].iter().any(|m| &m.frame == f) || dataset[j].contains_key(f));
         if !complete {
-            warnings.push(format!("frame `{f}` held by some nodes only and missing from the others: left on the nodes"));
+            warnings.push(format!(
+                "frame `{f}` held by some nodes only and missing from the others: left on the nodes"
+            ));
             continue;
         }
         recovered.push(f.clone());
@@ -356,11 +391,16 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
             match held[j].iter().find(|m| &m.frame == f) {
                 Some(m) => match dataset[j].get(f) {
                     // Stored before the node heard the acknowledgement: acknowledge again.
-                    Some(p) if sha256_file(p).map(|(s, _)| s == m.sha256).unwrap_or(false) => slots[j] = Some(p.clone()),
+                    Some(p) if sha256_file(p).map(|(s, _)| s == m.sha256).unwrap_or(false) => {
+                        slots[j] = Some(p.clone())
+                    }
                     Some(p) => {
                         return Err(Error::dataset(
                             p,
-                            format!("differs from the copy node {} holds under the same name", clients[j].camera),
+                            format!(
+                                "differs from the copy node {} holds under the same name",
+                                clients[j].camera
+                            ),
                         ))
                     }
                     None => jobs[j].push(m.clone()),
@@ -383,7 +423,14 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
     let mut ack_tasks = Vec::new();
     for (j, c) in clients.iter().enumerate() {
         let stage = out.join(STAGING_DIR).join(&c.camera);
-        tokio::spawn(pull(j, c.clone(), jobs[j].clone(), stage, Duration::from_secs_f64(opts.retry_s), tx.clone()));
+        tokio::spawn(pull(
+            j,
+            c.clone(),
+            jobs[j].clone(),
+            stage,
+            Duration::from_secs_f64(opts.retry_s),
+            tx.clone(),
+        ));
         let (atx, arx) = mpsc::unbounded_channel();
         ack_tx.push(atx);
         ack_tasks.push(tokio::spawn(acker(c.clone(), arx)));
@@ -399,7 +446,8 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
     let mut failures = Vec::new();
     let mut stored = Vec::new();
     // Frames already whole (every camera stored, only acknowledgements missing).
-    let ready: Vec<String> = want.iter().filter(|(_, s)| s.iter().all(|x| x.is_some())).map(|(f, _)| f.clone()).collect();
+    let ready: Vec<String> =
+        want.iter().filter(|(_, s)| s.iter().all(|x| x.is_some())).map(|(f, _)| f.clone()).collect();
     for f in ready {
         want.remove(&f);
         for a in &ack_tx {
@@ -480,7 +528,12 @@ pub async fn capture(rig_path: &Path, key: &Key, out: &Path, opts: &CaptureOptio
 }
 
 /// Moves a frame's verified files from the staging folder into the camera folders.
-fn commit_frame(out: &Path, rig: &gsis::geometry::Rig, frame: &str, staged: &[Option<PathBuf>]) -> Result<()> {
+fn commit_frame(
+    out: &Path,
+    rig: &gsis::geometry::Rig,
+    frame: &str,
+    staged: &[Option<PathBuf>],
+) -> Result<()> {
     for (cam, s) in rig.cameras.iter().zip(staged) {
         let s = s.as_ref().expect("complete frame");
         let dir = out.join(&cam.name);
@@ -491,7 +544,10 @@ fn commit_frame(out: &Path, rig: &gsis::geometry::Rig, frame: &str, staged: &[Op
         if target.exists() {
             let same = sha256_file(&target)?.0 == sha256_file(s)?.0;
             if !same {
-                return Err(Error::dataset(&target, format!("exists with other content than frame `{frame}` just captured")));
+                return Err(Error::dataset(
+                    &target,
+                    format!("exists with other content than frame `{frame}` just captured"),
+                ));
             }
             std::fs::remove_file(s).map_err(|e| Error::io(s, e))?;
             continue;
@@ -561,7 +617,10 @@ fn summarise(s: SummaryInputs<'_>) -> CaptureRecord {
             fired_coord.push(fc);
             late_ms.insert(c.camera.clone(), (m.fired_ns - m.scheduled_ns) as f64 * 1e-6);
             lates.push((fc - scheduled as f64) * 1e-6);
-            files.insert(c.camera.clone(), FileReport { file: m.file.clone(), sha256: m.sha256.clone(), bytes: m.bytes });
+            files.insert(
+                c.camera.clone(),
+                FileReport { file: m.file.clone(), sha256: m.sha256.clone(), bytes: m.bytes },
+            );
         }
         let lo = fired_coord.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = fired_coord.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -620,7 +679,10 @@ mod tests {
         let t = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<BTreeSet<_>>();
         assert_eq!(next_names(&t(&[]), true, 1), vec!["reference"]);
         assert_eq!(next_names(&t(&["reference"]), true, 2), vec!["reference_0001", "reference_0002"]);
-        assert_eq!(next_names(&t(&["reference", "frame_0007", "x"]), false, 2), vec!["frame_0008", "frame_0009"]);
+        assert_eq!(
+            next_names(&t(&["reference", "frame_0007", "x"]), false, 2),
+            vec!["frame_0008", "frame_0009"]
+        );
         assert!(next_names(&t(&[]), false, 0).is_empty());
     }
 

@@ -14,7 +14,9 @@ use hyper_util::rt::TokioIo;
 use serde::de::DeserializeOwned;
 use tokio::io::AsyncWriteExt;
 
-use crate::auth::{new_nonce, sign_request, verify_response, Key, NONCE_HEADER, SIGNATURE_HEADER, TIME_HEADER};
+use crate::auth::{
+    new_nonce, sign_request, verify_response, Key, NONCE_HEADER, SIGNATURE_HEADER, TIME_HEADER,
+};
 use crate::clock::{now_unix_ns, Exchange};
 use crate::wire::{Ack, AckReply, CaptureReply, CaptureRequest, FrameMeta, Status};
 
@@ -63,15 +65,18 @@ impl NodeClient {
         body: Vec<u8>,
         range_from: Option<u64>,
         wait: Duration,
-    ) -> Result<(Response<Incoming>, String), Failure> {
-        let t = |what: &str, e: &dyn std::fmt::Display| Failure::Transient(format!("{} ({}): {what}: {e}", self.camera, self.address));
+    ) -> Result<(Response<Incoming>, String, i64), Failure> {
+        let t = |what: &str, e: &dyn std::fmt::Display| {
+            Failure::Transient(format!("{} ({}): {what}: {e}", self.camera, self.address))
+        };
         let stream = tokio::time::timeout(self.timeout, tokio::net::TcpStream::connect(&self.address))
             .await
             .map_err(|_| t("connect", &"timed out"))?
             .map_err(|e| t("connect", &e))?;
         let _ = stream.set_nodelay(true);
-        let (mut sender, conn) =
-            hyper::client::conn::http1::handshake(TokioIo::new(stream)).await.map_err(|e| t("handshake", &e))?;
+        let (mut sender, conn) = hyper::client::conn::http1::handshake(TokioIo::new(stream))
+            .await
+            .map_err(|e| t("handshake", &e))?;
         tokio::spawn(async move {
             let _ = conn.await;
         });
@@ -90,12 +95,16 @@ impl NodeClient {
         if let Some(from) = range_from {
             req = req.header(RANGE, format!("bytes={from}-"));
         }
-        let req = req.body(Full::new(Bytes::from(body))).map_err(|e| Failure::Fatal(format!("request: {e}")))?;
+        let req =
+            req.body(Full::new(Bytes::from(body))).map_err(|e| Failure::Fatal(format!("request: {e}")))?;
+        // The clock exchange starts here, with the connection open, so that both legs are one
+        // transit each (connecting first would lengthen only the outward leg).
+        let t0 = now_unix_ns();
         let resp = tokio::time::timeout(wait, sender.send_request(req))
             .await
             .map_err(|_| t(&format!("{method} {path}"), &"no reply in time"))?
             .map_err(|e| t(&format!("{method} {path}"), &e))?;
-        Ok((resp, nonce))
+        Ok((resp, nonce, t0))
     }
 
     /// A signed JSON request; the reply must carry a valid signature. Returns the reply and
@@ -107,25 +116,31 @@ impl NodeClient {
         body: Vec<u8>,
         wait: Duration,
     ) -> Result<(T, i64, i64), Failure> {
-        let t0 = now_unix_ns();
-        let (resp, nonce) = self.send(method, path, body, None, wait).await?;
+        let (resp, nonce, t0) = self.send(method, path, body, None, wait).await?;
+        let t3 = now_unix_ns();
         let status = resp.status();
         let sig = resp.headers().get(SIGNATURE_HEADER).and_then(|v| v.to_str().ok()).map(str::to_string);
-        let bytes = tokio::time::timeout(wait, http_body_util::Limited::new(resp.into_body(), MAX_REPLY_BYTES).collect())
-            .await
-            .map_err(|_| Failure::Transient(format!("{}: reply to {path} stalled", self.camera)))?
-            .map_err(|e| Failure::Transient(format!("{}: reply to {path}: {e}", self.camera)))?
-            .to_bytes();
-        let t3 = now_unix_ns();
+        let bytes = tokio::time::timeout(
+            wait,
+            http_body_util::Limited::new(resp.into_body(), MAX_REPLY_BYTES).collect(),
+        )
+        .await
+        .map_err(|_| Failure::Transient(format!("{}: reply to {path} stalled", self.camera)))?
+        .map_err(|e| Failure::Transient(format!("{}: reply to {path}: {e}", self.camera)))?
+        .to_bytes();
         if status == StatusCode::UNAUTHORIZED {
             return Err(Failure::Fatal(format!(
                 "{} ({}) refused the request: wrong rig key, or its clock is off by more than its window",
                 self.camera, self.address
             )));
         }
-        let authentic = sig.as_deref().is_some_and(|s| verify_response(&self.key, status.as_u16(), &nonce, &bytes, s));
+        let authentic =
+            sig.as_deref().is_some_and(|s| verify_response(&self.key, status.as_u16(), &nonce, &bytes, s));
         if !authentic {
-            return Err(Failure::Fatal(format!("{} ({}): reply to {path} is not signed with the rig key", self.camera, self.address)));
+            return Err(Failure::Fatal(format!(
+                "{} ({}): reply to {path} is not signed with the rig key",
+                self.camera, self.address
+            )));
         }
         if !status.is_success() {
             let msg = serde_json::from_slice::<serde_json::Value>(&bytes)
@@ -134,7 +149,8 @@ impl NodeClient {
                 .unwrap_or_else(|| status.to_string());
             return Err(Failure::Fatal(format!("{} ({}): {path}: {msg}", self.camera, self.address)));
         }
-        let v = serde_json::from_slice(&bytes).map_err(|e| Failure::Fatal(format!("{}: reply to {path}: {e}", self.camera)))?;
+        let v = serde_json::from_slice(&bytes)
+            .map_err(|e| Failure::Fatal(format!("{}: reply to {path}: {e}", self.camera)))?;
         Ok((v, t0, t3))
     }
 
@@ -177,30 +193,49 @@ impl NodeClient {
             return Ok(have);
         }
         let path = format!("/v1/frames/{}", meta.file);
-        let (resp, _) = self.send("GET", &path, Vec::new(), (have > 0).then_some(have), self.timeout).await?;
+        let (resp, _, _) =
+            self.send("GET", &path, Vec::new(), (have > 0).then_some(have), self.timeout).await?;
         let status = resp.status();
         let start = match status {
             StatusCode::OK => 0,
             StatusCode::PARTIAL_CONTENT => {
                 let cr = resp.headers().get(CONTENT_RANGE).and_then(|v| v.to_str().ok()).unwrap_or("");
-                let from: Option<u64> = cr.strip_prefix("bytes ").and_then(|r| r.split('-').next()).and_then(|a| a.parse().ok());
+                let from: Option<u64> =
+                    cr.strip_prefix("bytes ").and_then(|r| r.split('-').next()).and_then(|a| a.parse().ok());
                 if from != Some(have) {
-                    return Err(Failure::Fatal(format!("{}: {path}: asked from byte {have}, got `{cr}`", self.camera)));
+                    return Err(Failure::Fatal(format!(
+                        "{}: {path}: asked from byte {have}, got `{cr}`",
+                        self.camera
+                    )));
                 }
                 have
             }
             StatusCode::UNAUTHORIZED => {
-                return Err(Failure::Fatal(format!("{} ({}) refused the download: wrong rig key?", self.camera, self.address)))
+                return Err(Failure::Fatal(format!(
+                    "{} ({}) refused the download: wrong rig key?",
+                    self.camera, self.address
+                )))
             }
             s => return Err(Failure::Fatal(format!("{} ({}): {path}: {s}", self.camera, self.address))),
         };
-        let mut f = tokio::fs::OpenOptions::new().create(true).append(start > 0).write(true).truncate(start == 0).open(part).await.map_err(io)?;
+        let mut f = tokio::fs::OpenOptions::new()
+            .create(true)
+            .append(start > 0)
+            .write(true)
+            .truncate(start == 0)
+            .open(part)
+            .await
+            .map_err(io)?;
         let mut body = resp.into_body();
         let result = loop {
             match tokio::time::timeout(self.timeout, body.frame()).await {
-                Err(_) => break Err(Failure::Transient(format!("{}: {path}: transfer stalled", self.camera))),
+                Err(_) => {
+                    break Err(Failure::Transient(format!("{}: {path}: transfer stalled", self.camera)))
+                }
                 Ok(None) => break Ok(()),
-                Ok(Some(Err(e))) => break Err(Failure::Transient(format!("{}: {path}: connection broke: {e}", self.camera))),
+                Ok(Some(Err(e))) => {
+                    break Err(Failure::Transient(format!("{}: {path}: connection broke: {e}", self.camera)))
+                }
                 Ok(Some(Ok(frame))) => {
                     if let Ok(data) = frame.into_data() {
                         f.write_all(&data).await.map_err(io)?;
@@ -214,7 +249,10 @@ impl NodeClient {
         result?;
         let got = tokio::fs::metadata(part).await.map(|m| m.len()).map_err(io)?;
         if got != meta.bytes {
-            return Err(Failure::Transient(format!("{}: {path}: {got} of {} bytes arrived", self.camera, meta.bytes)));
+            return Err(Failure::Transient(format!(
+                "{}: {path}: {got} of {} bytes arrived",
+                self.camera, meta.bytes
+            )));
         }
         Ok(start)
     }

@@ -17,9 +17,7 @@ pub fn temperature_c(root: &Path) -> Option<f64> {
         let milli: f64 = std::fs::read_to_string(p.join("temp")).ok()?.trim().parse().ok()?;
         Some(milli / 1000.0)
     };
-    let is_cpu = |p: &Path| {
-        std::fs::read_to_string(p.join("type")).is_ok_and(|t| t.trim() == "cpu-thermal")
-    };
+    let is_cpu = |p: &Path| std::fs::read_to_string(p.join("type")).is_ok_and(|t| t.trim() == "cpu-thermal");
     zones.iter().find(|p| is_cpu(p)).and_then(|p| read(p)).or_else(|| zones.iter().find_map(|p| read(p)))
 }
 

@@ -28,7 +28,7 @@ pub mod wire;
 
 pub use auth::Key;
 pub use capture::{capture, CaptureOptions};
-pub use node::{NodeConfig, spawn, serve};
+pub use node::{serve, spawn, NodeConfig};
 
 /// Version, reported by nodes and in summaries.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

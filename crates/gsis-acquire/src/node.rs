@@ -24,7 +24,9 @@ use crate::body::{parse_range, Reply};
 use crate::clock::now_unix_ns;
 use crate::store::Store;
 use crate::trigger::Trigger;
-use crate::wire::{valid_name, Ack, AckReply, CaptureReply, CaptureRequest, FrameMeta, Status, MAX_REQUEST_BYTES};
+use crate::wire::{
+    valid_name, Ack, AckReply, CaptureReply, CaptureRequest, FrameMeta, Status, MAX_REQUEST_BYTES,
+};
 
 /// Where a node's log lines go (the command line prints them to stderr).
 pub type Log = Arc<dyn Fn(&str) + Send + Sync>;
@@ -166,7 +168,9 @@ async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Re
     let body: Bytes = match Limited::new(body, MAX_REQUEST_BYTES).collect().await {
         Ok(c) => c.to_bytes(),
         Err(_) => {
-            node.log(&format!("refused {method} {path} from {peer}: body unreadable or over {MAX_REQUEST_BYTES} bytes"));
+            node.log(&format!(
+                "refused {method} {path} from {peer}: body unreadable or over {MAX_REQUEST_BYTES} bytes"
+            ));
             return plain(StatusCode::UNAUTHORIZED);
         }
     };
@@ -175,7 +179,11 @@ async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Re
         method.as_str(),
         &path,
         &body,
-        Presented { time: header(TIME_HEADER), nonce: header(NONCE_HEADER), signature: header(SIGNATURE_HEADER) },
+        Presented {
+            time: header(TIME_HEADER),
+            nonce: header(NONCE_HEADER),
+            signature: header(SIGNATURE_HEADER),
+        },
         (received_ns / 1_000_000).max(0) as u64,
     ) {
         Ok(n) => n,
@@ -227,7 +235,11 @@ async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Re
                     }
                 }
                 if !r.removed.is_empty() {
-                    node.log(&format!("acknowledged {} frame(s); {} held", r.removed.len(), node.store.list().map(|l| l.len()).unwrap_or(0)));
+                    node.log(&format!(
+                        "acknowledged {} frame(s); {} held",
+                        r.removed.len(),
+                        node.store.list().map(|l| l.len()).unwrap_or(0)
+                    ));
                 }
                 reply(StatusCode::OK, serde_json::to_vec(&r).expect("serialises"))
             }
@@ -243,15 +255,26 @@ async fn send_file(node: &Node, nonce: &str, file: &str, range: Option<&HeaderVa
     };
     let data = match tokio::fs::read(&path).await {
         Ok(d) => Bytes::from(d),
-        Err(e) => return json(node, nonce, StatusCode::INTERNAL_SERVER_ERROR, error_body(&format!("{file}: {e}"))),
+        Err(e) => {
+            return json(node, nonce, StatusCode::INTERNAL_SERVER_ERROR, error_body(&format!("{file}: {e}")))
+        }
     };
     let len = data.len() as u64;
     if len != meta.bytes {
-        return json(node, nonce, StatusCode::INTERNAL_SERVER_ERROR, error_body(&format!("{file}: size changed on disk")));
+        return json(
+            node,
+            nonce,
+            StatusCode::INTERNAL_SERVER_ERROR,
+            error_body(&format!("{file}: size changed on disk")),
+        );
     }
     let (status, part, content_range) = match range.and_then(|r| r.to_str().ok()) {
         Some(r) => match parse_range(r, len) {
-            Some((a, b)) => (StatusCode::PARTIAL_CONTENT, data.slice(a as usize..=b as usize), Some(format!("bytes {a}-{b}/{len}"))),
+            Some((a, b)) => (
+                StatusCode::PARTIAL_CONTENT,
+                data.slice(a as usize..=b as usize),
+                Some(format!("bytes {a}-{b}/{len}")),
+            ),
             None => {
                 let mut resp = plain(StatusCode::RANGE_NOT_SATISFIABLE);
                 if let Ok(v) = HeaderValue::from_str(&format!("bytes */{len}")) {
@@ -292,7 +315,10 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
             return bad(format!("frame `{f}` requested twice"));
         }
         if node.store.get(f).is_some() {
-            return (StatusCode::CONFLICT, error_body(&format!("frame `{f}` is held and not yet acknowledged")));
+            return (
+                StatusCode::CONFLICT,
+                error_body(&format!("frame `{f}` is held and not yet acknowledged")),
+            );
         }
     }
     if let Err(e) = req.settings.validate() {
@@ -323,30 +349,7 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
     let n = node.clone();
     let res = tokio::task::spawn_blocking(move || {
         let _guard = guard;
-        let mut metas = Vec::new();
-        for (i, (frame, ext)) in req.frames.iter().zip(&exts).enumerate() {
-            let at = req.first_at_ns + i as i64 * req.period_ns;
-            let fired = n.cfg.trigger.wait(at, n.cfg.clock_skew_ns, n.cfg.gpio_timeout)?;
-            let staged = n.store.staging_path(frame, ext);
-            let taken = n.cfg.backend.capture(frame, &req.settings, &staged);
-            if let Err(e) = taken {
-                let _ = std::fs::remove_file(&staged);
-                return Err(e);
-            }
-            let meta = FrameMeta {
-                frame: frame.clone(),
-                file: String::new(),
-                bytes: 0,
-                sha256: String::new(),
-                camera: n.cfg.camera.clone(),
-                scheduled_ns: at,
-                fired_ns: fired,
-                trigger: n.cfg.trigger.label(),
-                settings: req.settings,
-            };
-            metas.push(n.store.commit(&staged, ext, meta)?);
-        }
-        Ok::<_, Error>(metas)
+        burst(&n, &req, &exts)
     })
     .await;
     match res {
@@ -356,5 +359,81 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
             (StatusCode::INTERNAL_SERVER_ERROR, error_body(&e.to_string()))
         }
         Err(e) => (StatusCode::INTERNAL_SERVER_ERROR, error_body(&format!("capture task: {e}"))),
+    }
+}
+
+/// Fires the burst: this thread only waits for each instant and records it; a second thread
+/// at lower scheduling priority reads the camera out and stores the frame, so that writing
+/// one frame never delays the next trigger (nor, on a shared CPU, another node's).
+fn burst(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMeta>> {
+    let (tx, rx) = std::sync::mpsc::channel::<(usize, i64, i64)>();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|s| {
+        let worker = s.spawn(|| {
+            lower_priority();
+            let mut metas = Vec::new();
+            for (i, at, fired) in rx {
+                let (frame, ext) = (&req.frames[i], &exts[i]);
+                let staged = n.store.staging_path(frame, ext);
+                if let Err(e) = n.cfg.backend.capture(frame, &req.settings, &staged) {
+                    let _ = std::fs::remove_file(&staged);
+                    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                    return Err(e);
+                }
+                let meta = FrameMeta {
+                    frame: frame.clone(),
+                    file: String::new(),
+                    bytes: 0,
+                    sha256: String::new(),
+                    camera: n.cfg.camera.clone(),
+                    scheduled_ns: at,
+                    fired_ns: fired,
+                    trigger: n.cfg.trigger.label(),
+                    settings: req.settings,
+                };
+                match n.store.commit(&staged, ext, meta) {
+                    Ok(m) => metas.push(m),
+                    Err(e) => {
+                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                        return Err(e);
+                    }
+                }
+            }
+            Ok(metas)
+        });
+        let mut trigger_error = None;
+        for i in 0..req.frames.len() {
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                break;
+            }
+            let at = req.first_at_ns + i as i64 * req.period_ns;
+            match n.cfg.trigger.wait(at, n.cfg.clock_skew_ns, n.cfg.gpio_timeout) {
+                Ok(fired) => {
+                    if tx.send((i, at, fired)).is_err() {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    trigger_error = Some(e);
+                    break;
+                }
+            }
+        }
+        drop(tx);
+        let stored = worker.join().map_err(|_| Error::stage("capture", "the storing thread panicked"))?;
+        match (stored, trigger_error) {
+            (Err(e), _) | (Ok(_), Some(e)) => Err(e),
+            (Ok(m), None) => Ok(m),
+        }
+    })
+}
+
+/// Lowers the calling thread's priority (Linux: nice +10 for this thread only).
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority only reads its integer arguments; on Linux `who = 0` with
+    // PRIO_PROCESS names the calling thread.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
     }
 }

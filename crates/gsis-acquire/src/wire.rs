@@ -37,7 +37,7 @@ impl Format {
 }
 
 /// Camera settings of a capture.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Settings {
     /// Exposure time, µs (`None`: the camera's automatic exposure).
     pub exposure_us: Option<u32>,
@@ -53,6 +53,12 @@ pub struct Settings {
 
 fn one() -> u32 {
     1
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings { exposure_us: None, gain: None, binning: 1, format: Format::Png }
+    }
 }
 
 impl Settings {

@@ -33,7 +33,9 @@ impl Dir {
             .map(|e| e.path())
             .filter(|p| {
                 p.is_file()
-                    && p.extension().and_then(|e| e.to_str()).is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+                    && p.extension()
+                        .and_then(|e| e.to_str())
+                        .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
                     && !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.'))
             })
             .collect();
@@ -57,7 +59,8 @@ impl Dir {
             let n = frame_number(frame).unwrap_or(1).max(1);
             Some(others[(n - 1) % others.len()])
         };
-        pick.cloned().ok_or_else(|| Error::dataset(&self.root, format!("no image to replay for frame `{frame}`")))
+        pick.cloned()
+            .ok_or_else(|| Error::dataset(&self.root, format!("no image to replay for frame `{frame}`")))
     }
 }
 

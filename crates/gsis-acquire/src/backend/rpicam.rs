@@ -80,16 +80,27 @@ impl Backend for Rpicam {
 
     fn capture(&self, frame: &str, settings: &Settings, out: &Path) -> Result<()> {
         let args = self.arguments(settings, out);
-        let shown = format!("{} {}", self.program.display(), args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" "));
+        let shown = format!(
+            "{} {}",
+            self.program.display(),
+            args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" ")
+        );
         let res = Command::new(&self.program).args(&args).output().map_err(|e| {
-            Error::stage(format!("capture of `{frame}`"), format!("cannot run `{shown}`: {e} (is rpicam-apps installed?)"))
+            Error::stage(
+                format!("capture of `{frame}`"),
+                format!("cannot run `{shown}`: {e} (is rpicam-apps installed?)"),
+            )
         })?;
         if !res.status.success() {
             let err = String::from_utf8_lossy(&res.stderr);
             let tail: Vec<&str> = err.lines().rev().take(3).collect();
             return Err(Error::stage(
                 format!("capture of `{frame}`"),
-                format!("`{shown}` failed ({}): {}", res.status, tail.into_iter().rev().collect::<Vec<_>>().join(" | ")),
+                format!(
+                    "`{shown}` failed ({}): {}",
+                    res.status,
+                    tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+                ),
             ));
         }
         match std::fs::metadata(out) {
@@ -104,7 +115,11 @@ mod tests {
     use super::*;
 
     fn line(r: &Rpicam, s: &Settings) -> String {
-        r.arguments(s, Path::new("/tmp/f.png")).iter().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>().join(" ")
+        r.arguments(s, Path::new("/tmp/f.png"))
+            .iter()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect::<Vec<_>>()
+            .join(" ")
     }
 
     #[test]
@@ -128,10 +143,15 @@ mod tests {
     fn missing_program_and_failing_program_are_named() {
         let d = tempfile::tempdir().unwrap();
         let r = Rpicam { program: d.path().join("no-such-rpicam-still"), ..Default::default() };
-        let e = r.capture("frame_0001", &Settings::default(), &d.path().join("o.png")).unwrap_err().to_string();
-        assert!(e.contains("frame_0001") && e.contains("no-such-rpicam-still") && e.contains("cannot run"), "{e}");
+        let e =
+            r.capture("frame_0001", &Settings::default(), &d.path().join("o.png")).unwrap_err().to_string();
+        assert!(
+            e.contains("frame_0001") && e.contains("no-such-rpicam-still") && e.contains("cannot run"),
+            "{e}"
+        );
         let r = Rpicam { program: "false".into(), ..Default::default() };
-        let e = r.capture("frame_0002", &Settings::default(), &d.path().join("o.png")).unwrap_err().to_string();
+        let e =
+            r.capture("frame_0002", &Settings::default(), &d.path().join("o.png")).unwrap_err().to_string();
         assert!(e.contains("failed"), "{e}");
     }
 }

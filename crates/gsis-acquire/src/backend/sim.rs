@@ -24,7 +24,10 @@ impl Sim {
     pub fn new(scene: &Scene, camera: &str) -> Result<Sim> {
         let k = scene.rig.cameras.iter().position(|c| c.name == camera).ok_or_else(|| {
             let names: Vec<&str> = scene.rig.cameras.iter().map(|c| c.name.as_str()).collect();
-            Error::param("camera", format!("`{camera}` is not a camera of scene `{}` ({})", scene.name, names.join(", ")))
+            Error::param(
+                "camera",
+                format!("`{camera}` is not a camera of scene `{}` ({})", scene.name, names.join(", ")),
+            )
         })?;
         let r = render_camera(scene, k);
         Ok(Sim { reference: r.reference, frames: r.frames })

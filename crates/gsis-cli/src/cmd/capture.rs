@@ -96,7 +96,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "trigger spread across cameras: median {:.3} ms, max {:.3} ms; clock offsets {}",
         r.trigger_spread_ms.median,
         r.trigger_spread_ms.max,
-        r.nodes.iter().map(|n| format!("{} {:+.2} ms", n.camera, n.clock_offset_ms)).collect::<Vec<_>>().join(", ")
+        r.nodes
+            .iter()
+            .map(|n| format!("{} {:+.2} ms", n.camera, n.clock_offset_ms))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     Ok(())
 }

@@ -79,11 +79,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         anyhow::bail!("--key, --backend and --camera are required");
     };
     let key = Key::load(&key)?;
-    anyhow::ensure!(a.window_s > 0.0 && a.window_s <= 86_400.0, "--window-s {} is out of (0, 86400]", a.window_s);
+    anyhow::ensure!(
+        a.window_s > 0.0 && a.window_s <= 86_400.0,
+        "--window-s {} is out of (0, 86400]",
+        a.window_s
+    );
     let backend: Arc<dyn Backend> = match kind {
         BackendKind::Rpicam => Arc::new(Rpicam { program: a.rpicam_program, extra_args: a.rpicam_arg }),
         BackendKind::Sim => {
-            anyhow::ensure!((1..=1000).contains(&a.sim_frames), "--sim-frames {} is out of 1..1000", a.sim_frames);
+            anyhow::ensure!(
+                (1..=1000).contains(&a.sim_frames),
+                "--sim-frames {} is out of 1..1000",
+                a.sim_frames
+            );
             let mut scene = match std::path::Path::new(&a.scene) {
                 p if p.is_file() => gsis::simulate::Scene::load(p)?.0,
                 _ => gsis::simulate::builtin_scene(&a.scene)?,
