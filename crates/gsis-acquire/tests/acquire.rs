@@ -217,18 +217,21 @@ async fn six_sim_nodes_hundred_frames_into_a_dataset_gsis_runs() {
     assert_eq!(summary["captures"].as_array().unwrap().len(), 2);
     assert_eq!(summary["captures"][1]["trigger_spread_ms"]["median"].as_f64().unwrap(), s.median);
 
-    // The dataset is one `gsis run` accepts: every frame processed.
-    let opened = gsis::io::dataset::open_dataset(&ds).unwrap();
+    // The dataset is one `gsis run` accepts: it opens with all 100 frames in every camera and
+    // no warning; the pipeline (about 0.5 s of CPU a frame even at this size) runs on the
+    // first, a middle and the last frame, and finds the scene's 0.6 kg/m³ pipe.
+    let mut opened = gsis::io::dataset::open_dataset(&ds).unwrap();
     assert_eq!(opened.frames.len(), 100);
     assert!(opened.warnings.is_empty(), "{:?}", opened.warnings);
+    opened.frames = vec!["frame_0001".into(), "frame_0050".into(), "frame_0100".into()];
     let out = tmp.path().join("run");
     let opts = gsis::pipeline::RunOptions { pictures: false, ..Default::default() };
-    let t1 = Instant::now();
     let summary = gsis::pipeline::run(&opened, &out, &opts, &Silent).unwrap();
-    eprintln!("gsis run over the 100 captured frames: {:.2} s", t1.elapsed().as_secs_f64());
-    assert_eq!(summary.frames.len(), 100);
-    // A CO₂ pipe is denser than ambient: the reconstructed peak is positive.
-    assert!(summary.frames.iter().all(|f| f.peak_delta_density_kg_m3.is_some_and(|p| p > 0.0)));
+    assert_eq!(summary.frames.len(), 3);
+    for f in &summary.frames {
+        let peak = f.peak_delta_density_kg_m3.unwrap();
+        assert!((peak - 0.6).abs() < 0.03, "{}: peak Δρ {peak} kg/m³, the scene has 0.6", f.frame);
+    }
 }
 
 /// A 16-bit noise PNG of `w`×`h` (incompressible: about 2 bytes a pixel).
