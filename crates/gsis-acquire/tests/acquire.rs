@@ -188,8 +188,15 @@ async fn six_sim_nodes_hundred_frames_into_a_dataset_gsis_runs() {
     // them, on the coordinator's clock; without the offsets it would be 1.9 s.
     let s = &r.trigger_spread_ms;
     eprintln!(
-        "100 frames x 6 sim nodes: {seconds:.2} s; trigger spread median {:.3} ms, p95 {:.3} ms, max {:.3} ms; late median {:.3} ms",
-        s.median, s.p95, s.max, r.trigger_late_ms.median
+        "100 frames x 6 sim nodes: {seconds:.2} s (downloads {} files, {:.1} MB in {:.2} s); trigger spread median {:.3} ms, \
+         p95 {:.3} ms, max {:.3} ms; late median {:.3} ms",
+        r.transfer.files,
+        r.transfer.bytes as f64 * 1e-6,
+        r.transfer.seconds,
+        s.median,
+        s.p95,
+        s.max,
+        r.trigger_late_ms.median
     );
     // What the nodes report themselves: firing instant minus commanded instant, own clock.
     let own: Vec<f64> = r
@@ -315,6 +322,10 @@ async fn node_killed_mid_transfer_and_restarted_loses_nothing() {
     };
     let r = capture(&rig_path, &key(), &ds, &opts, &Silent).await.unwrap();
     let (cut_at, _restarted) = killer.await.unwrap();
+    eprintln!(
+        "killed with {cut_at} bytes of frame_0002 received; {} file(s) resumed, {} retries, capture {:.2} s",
+        r.transfer.resumed, r.transfer.retries, r.seconds
+    );
     assert!(cut_at > 0 && cut_at < std::fs::metadata(sources[1].join("b.png")).unwrap().len());
     assert_eq!(r.frames_stored, 3);
     assert!(r.transfer.resumed >= 1 && r.transfer.retries >= 1, "{:?}", r.transfer);
