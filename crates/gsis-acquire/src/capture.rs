@@ -328,6 +328,7 @@ pub async fn capture(
     let mut new_frames: Vec<Vec<FrameMeta>> = vec![Vec::new(); k];
     if !names.is_empty() {
         progress.begin("trigger", k as u64);
+        let t_trigger = Instant::now();
         let wait = timeout
             + Duration::from_millis(opts.lead_ms)
             + Duration::from_secs_f64(names.len() as f64 / opts.rate_hz * 2.0 + 30.0);
@@ -354,7 +355,7 @@ pub async fn capture(
             }
             progress.advance(1);
         }
-        progress.end("trigger", t_start.elapsed().as_secs_f64());
+        progress.end("trigger", t_trigger.elapsed().as_secs_f64());
         if !errors.is_empty() {
             return Err(Error::stage(
                 "capture",

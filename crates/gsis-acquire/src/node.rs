@@ -234,12 +234,10 @@ async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Re
                         r.unknown.push(f);
                     }
                 }
-                if !r.removed.is_empty() {
-                    node.log(&format!(
-                        "acknowledged {} frame(s); {} held",
-                        r.removed.len(),
-                        node.store.list().map(|l| l.len()).unwrap_or(0)
-                    ));
+                let held = node.store.list().map(|l| l.len()).unwrap_or(0);
+                // One line per burst rather than per frame: when the store is empty again.
+                if !r.removed.is_empty() && held == 0 {
+                    node.log("every frame acknowledged; the store is empty");
                 }
                 reply(StatusCode::OK, serde_json::to_vec(&r).expect("serialises"))
             }

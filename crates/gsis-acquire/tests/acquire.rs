@@ -222,7 +222,9 @@ async fn six_sim_nodes_hundred_frames_into_a_dataset_gsis_runs() {
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(ds.join("capture.json")).unwrap()).unwrap();
     assert_eq!(summary["captures"].as_array().unwrap().len(), 2);
-    assert_eq!(summary["captures"][1]["trigger_spread_ms"]["median"].as_f64().unwrap(), s.median);
+    // (serde_json parses floats to within an ulp, not always exactly.)
+    let median = summary["captures"][1]["trigger_spread_ms"]["median"].as_f64().unwrap();
+    assert!((median - s.median).abs() <= 1e-12 * s.median.abs().max(1.0));
 
     // The dataset is one `gsis run` accepts: it opens with all 100 frames in every camera and
     // no warning; the pipeline (about 0.5 s of CPU a frame even at this size) runs on the
