@@ -82,29 +82,39 @@ impl CaptureOptions {
     }
 }
 
-/// Copies `rig_path` into `out/rig.toml` (or checks that the one there is the same file) and
-/// creates the camera folders; returns the rig.
-fn prepare_dataset(rig_path: &Path, out: &Path) -> Result<gsis::geometry::Rig> {
+/// Reads the rig and checks that `out` can take its frames: if `out/rig.toml` exists it must
+/// be the same file. Creates nothing.
+fn check_dataset(rig_path: &Path, out: &Path) -> Result<(gsis::geometry::Rig, Vec<u8>)> {
     let loaded = gsis::io::rig::load_rig(rig_path)?;
     let text = std::fs::read(rig_path).map_err(|e| Error::io(rig_path, e))?;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    if out.exists() && !out.is_dir() {
+        return Err(Error::dataset(out, "exists and is not a folder"));
+    }
     let target = out.join("rig.toml");
-    match std::fs::read(&target) {
-        Ok(existing) if existing == text => {}
-        Ok(_) => {
+    if let Ok(existing) = std::fs::read(&target) {
+        if existing != text {
             return Err(Error::dataset(
                 &target,
                 format!("differs from {}: a dataset has one rig; use another --out", rig_path.display()),
-            ))
+            ));
         }
-        Err(_) => gsis::io::atomic_write(&target, &text)?,
     }
-    for cam in &loaded.rig.cameras {
+    Ok((loaded.rig, text))
+}
+
+/// Creates the dataset folder with its rig.toml and the camera and staging folders.
+fn prepare_dataset(rig: &gsis::geometry::Rig, rig_text: &[u8], out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let target = out.join("rig.toml");
+    if !target.is_file() {
+        gsis::io::atomic_write(&target, rig_text)?;
+    }
+    for cam in &rig.cameras {
         for d in [out.join(&cam.name), out.join(STAGING_DIR).join(&cam.name)] {
             std::fs::create_dir_all(&d).map_err(|e| Error::io(&d, e))?;
         }
     }
-    Ok(loaded.rig)
+    Ok(())
 }
 
 /// Image stems in `dir`.
@@ -275,7 +285,9 @@ pub async fn capture(
     opts.validate()?;
     let t_start = Instant::now();
     let started_unix_ns = now_unix_ns();
-    let rig = prepare_dataset(rig_path, out)?;
+    // Nothing is created until the burst is taken: a rig that cannot be reached leaves no
+    // dataset folder behind.
+    let (rig, rig_text) = check_dataset(rig_path, out)?;
     let timeout = Duration::from_secs_f64(opts.timeout_s);
     let mut clients = Vec::new();
     for cam in &rig.cameras {
@@ -371,6 +383,8 @@ pub async fn capture(
     for c in &clients {
         after.push(measure(c, 3).await.map_err(|e| failed("clocks", e))?.1);
     }
+
+    prepare_dataset(&rig, &rig_text, out)?;
 
     // Collect: this burst, and every earlier frame each camera either holds or already stored.
     let mut jobs: Vec<Vec<FrameMeta>> = vec![Vec::new(); k];

@@ -341,6 +341,27 @@ async fn node_killed_mid_transfer_and_restarted_loses_nothing() {
         assert!(files_in(&tmp.path().join(format!("node{k}"))).is_empty());
     }
     assert!(files_in(&ds.join(".gsis-capture/cam1")).is_empty());
+
+    // A coordinator that died right after triggering: the nodes hold frame_0004; the next
+    // capture (`--frames 0`: collect only) finds it on every node and stores it.
+    for (k, a) in addrs.iter().enumerate() {
+        let c = NodeClient::new(&format!("cam{k}"), a, key(), Duration::from_secs(5));
+        let req = gsis_acquire::wire::CaptureRequest {
+            frames: vec!["frame_0004".into()],
+            first_at_ns: gsis_acquire::clock::now_unix_ns(),
+            period_ns: 0,
+            settings: Default::default(),
+        };
+        c.capture(&req, Duration::from_secs(10)).await.unwrap();
+    }
+    let collect = CaptureOptions { frames: 0, ..opts };
+    let r = capture(&rig_path, &key(), &ds, &collect, &Silent).await.unwrap();
+    assert_eq!(r.recovered, vec!["frame_0004"]);
+    for (k, source) in sources.iter().enumerate() {
+        let got = std::fs::read(ds.join(format!("cam{k}/frame_0004.png"))).unwrap();
+        assert!(got == std::fs::read(source.join("a.png")).unwrap());
+        assert!(files_in(&tmp.path().join(format!("node{k}"))).is_empty());
+    }
 }
 
 /// Sends `request` as it is on a fresh connection; returns the status and the body.
