@@ -1,6 +1,13 @@
 //! The Raspberry Pi HQ camera (Sony IMX477) through `rpicam-still` of rpicam-apps, one process
 //! per frame: exposure (`--shutter`, µs), analogue gain (`--gain`), binning (the sensor's 2×2
 //! binned mode) and encoding from the request.
+//!
+//! The node records the instant it starts `rpicam-still`; the exposure follows after the
+//! program's start-up (camera open and configure, typically a large fraction of a second and
+//! not measured here), so this backend synchronises the *trigger*, not the exposure, and
+//! caps the burst rate at about one frame per start-up. For exposures together to the
+//! millisecond use the sensor's hardware trigger wired to a GPIO edge (`--trigger gpio:PIN`)
+//! or a resident camera process released by a signal.
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
