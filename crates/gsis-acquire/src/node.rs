@@ -206,7 +206,7 @@ async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Re
                 sent_ns: 0,
                 temperature_c: crate::health::temperature_c(&node.cfg.thermal_root),
                 free_disk_bytes: crate::health::free_disk_bytes(node.store.dir()),
-                stored_frames: node.store.list().map(|l| l.len()).unwrap_or(0),
+                stored_frames: node.store.count(),
                 version: crate::VERSION.to_string(),
             };
             let status = Status { sent_ns: node.now_ns(), ..status };
@@ -234,7 +234,7 @@ async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Re
                         r.unknown.push(f);
                     }
                 }
-                let held = node.store.list().map(|l| l.len()).unwrap_or(0);
+                let held = node.store.count();
                 // One line per burst rather than per frame: when the store is empty again.
                 if !r.removed.is_empty() && held == 0 {
                     node.log("every frame acknowledged; the store is empty");

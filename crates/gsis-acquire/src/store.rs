@@ -104,6 +104,21 @@ impl Store {
         Ok(out)
     }
 
+    /// Number of frames held (metadata files counted, not read).
+    pub fn count(&self) -> usize {
+        std::fs::read_dir(&self.dir)
+            .map(|rd| {
+                rd.flatten()
+                    .filter(|e| {
+                        let n = e.file_name();
+                        let n = n.to_string_lossy();
+                        n.ends_with(".json") && !n.starts_with('.')
+                    })
+                    .count()
+            })
+            .unwrap_or(0)
+    }
+
     /// The frame `frame`, if held.
     pub fn get(&self, frame: &str) -> Option<FrameMeta> {
         if !valid_name(frame) {
@@ -167,6 +182,7 @@ mod tests {
         std::fs::write(s.staging_path("frame_0002", "png"), b"half").unwrap();
         let s = Store::open(d.path()).unwrap();
         assert_eq!(s.list().unwrap(), vec![m.clone()]);
+        assert_eq!(s.count(), 1);
         assert!(!s.staging_path("frame_0002", "png").exists());
         assert_eq!(s.file_path("frame_0001.png").unwrap().0, m);
         assert!(s.file_path("../frame_0001.png").is_none() && s.file_path("frame_0001.jpg").is_none());
