@@ -6,8 +6,8 @@
 //! Each step linearises the warped reference, `I_ref(p + ∇φ + ∇δφ) ≈ J(p) + g(p)·∇δφ(p)` (quintic
 //! B-spline reference, `g` its gradient at the warped point), and solves the normal equations
 //! `(Dᵀ g gᵀ D + λ L²) δφ = Dᵀ g r − λ L² φ` (D the central-difference gradient, L the 5-point
-//! Laplacian, `r = I_flow − J`) by conjugate gradients preconditioned with the exact Neumann
-//! Poisson solver of [`crate::poisson::fast`]. The curl-free parametrisation is the physics
+//! Laplacian, `r = I_flow − J`) by conjugate gradients (f32 vectors) preconditioned by the
+//! operator's constant-coefficient part, diagonal in the DCT basis of [`crate::poisson`]. The curl-free parametrisation is the physics
 //! (`∇ρ* = −c·w_ray`) and removes the aperture problem of a per-pixel two-component fit.
 
 //!
@@ -61,7 +61,7 @@ impl Default for RefineParams {
     fn default() -> Self {
         RefineParams {
             steps: 3,
-            cg_iterations: 20,
+            cg_iterations: 8,
             cg_tolerance: 1e-3,
             smoothness: 1.0,
             edge_scale: 0.02,
@@ -300,11 +300,7 @@ fn gauss_newton<const N: usize>(
     let (h, w) = (flow.h, flow.w);
     let n = h * w;
     let phi = phi.as_slice_mut().expect("standard layout");
-    let sched: Vec<usize> = std::env::var("CGSCHED")
-        .map(|s| s.split(',').filter_map(|x| x.parse().ok()).collect())
-        .unwrap_or_default();
-    for step in 0..p.steps {
-        let t0 = std::time::Instant::now();
+    for _ in 0..p.steps {
         // Residual and texture gradient at the warped points: `Dᵀ(g r)` goes into b, through
         // the scratch the operator uses for `G D x`.
         let fl = &flow.data;
@@ -323,9 +319,6 @@ fn gauss_newton<const N: usize>(
                 sample_row::<N>(&row, [g00, g01, g11], ru, rv)
             })
             .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
-        if std::env::var("GSIS_REFINE_TRACE").is_ok() {
-            eprintln!("sampling {:.2} ms", 1e3 * t0.elapsed().as_secs_f64());
-        }
         let (sig_u, sig_v) = (gsum_u / n as f64, gsum_v / n as f64);
         let sigma2 = 0.5 * (sig_u + sig_v);
         let lambda = p.smoothness * sigma2;
@@ -350,12 +343,8 @@ fn gauss_newton<const N: usize>(
             break;
         }
         let w_mean = wsum / n as f64;
-        build_symbol(&mut ws.symbol, ws.spectral.eigenvalues(), sig_u, sig_v, lambda * w_mean, sigma2);
-        let mut pp = p.clone();
-        if let Some(&k) = sched.get(step) {
-            pp.cg_iterations = k;
-        }
-        conjugate_gradients(w, h, lambda, ws, b_norm, &pp);
+        build_symbol(&mut ws.symbol, ws.spectral.eigenvalues(), sig_u, sig_v, lambda * w_mean);
+        conjugate_gradients(w, h, lambda, ws, b_norm, p);
         phi.iter_mut().zip(&ws.x).for_each(|(a, &d)| *a += d as f64);
     }
 }
@@ -431,36 +420,21 @@ fn sample_row_body<const N: usize, const FMA: bool>(
     (su, sv)
 }
 
-/// Which preconditioner (experiment switch).
-fn spectral_preconditioner() -> bool {
-    std::env::var("GSIS_REFINE_PRE").map(|v| v != "poisson").unwrap_or(true)
-}
-
 /// The spectral preconditioner: the inverse of the operator with the texture tensor and the
 /// prior weight replaced by their means, `σ_u²·sin²θ_u + σ_v²·sin²θ_v + λ w̄ (e_u + e_v)²`,
 /// diagonal in the DCT basis (`e = −4 sin²(θ/2)` the Laplacian's eigenvalue, `sin²θ = −e(1 + e/4)`
-/// that of the central difference's `DᵀD`). Or the plain `−L⁻¹/σ²`.
-fn build_symbol(
-    symbol: &mut [f32],
-    (eu, ev): (&[f64], &[f64]),
-    sig_u: f64,
-    sig_v: f64,
-    lw: f64,
-    sigma2: f64,
-) {
+/// that of the central difference's `DᵀD`). It needs about a third fewer iterations than the
+/// plain `−L⁻¹/σ²` for the same residual (the biharmonic prior dominates the high frequencies,
+/// which `L⁻¹` under-weights) at the same cost.
+fn build_symbol(symbol: &mut [f32], (eu, ev): (&[f64], &[f64]), sig_u: f64, sig_v: f64, lw: f64) {
     let h = ev.len();
-    let spectral = spectral_preconditioner();
     symbol.par_chunks_mut(h).enumerate().for_each(|(ku, line)| {
         let e_u = eu[ku];
         let s_u = -e_u * (1.0 + 0.25 * e_u);
         for (kv, o) in line.iter_mut().enumerate() {
             let e_v = ev[kv];
-            let d = if spectral {
-                let s_v = -e_v * (1.0 + 0.25 * e_v);
-                sig_u * s_u + sig_v * s_v + lw * (e_u + e_v).powi(2)
-            } else {
-                -sigma2 * (e_u + e_v)
-            };
+            let s_v = -e_v * (1.0 + 0.25 * e_v);
+            let d = sig_u * s_u + sig_v * s_v + lw * (e_u + e_v).powi(2);
             *o = if ku == 0 && kv == 0 || d <= 0.0 { 0.0 } else { (1.0 / d) as f32 };
         }
     });
@@ -477,16 +451,8 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
     q.copy_from_slice(z);
     let mut rz = dot(r, z);
     let stop = p.cg_tolerance * b_norm;
-    let trace = std::env::var("GSIS_REFINE_TRACE").is_ok();
-    let mut last = 0.0;
-    let mut used = 0;
-    let (mut t_apply, mut t_pre, mut t_vec) = (0.0, 0.0, 0.0);
-    for it in 0..p.cg_iterations {
-        used = it + 1;
-        let t0 = std::time::Instant::now();
+    for _ in 0..p.cg_iterations {
         let qaq = op.apply(q, aq, apply);
-        t_apply += t0.elapsed().as_secs_f64();
-        let t0 = std::time::Instant::now();
         if !(qaq > 0.0) {
             break;
         }
@@ -503,16 +469,11 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
                 ops::dot_serial(r, r)
             })
             .sum();
-        last = rr.sqrt() / b_norm;
         if rr.sqrt() < stop {
             break;
         }
-        t_vec += t0.elapsed().as_secs_f64();
-        let t0 = std::time::Instant::now();
         z.copy_from_slice(r);
         spectral.apply_symbol(z, symbol);
-        t_pre += t0.elapsed().as_secs_f64();
-        let t0 = std::time::Instant::now();
         let rz_new = dot(r, z);
         let beta = (rz_new / rz) as f32;
         rz = rz_new;
@@ -521,15 +482,6 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
                 *qi = zi + beta * *qi;
             }
         });
-        t_vec += t0.elapsed().as_secs_f64();
-    }
-    if trace {
-        eprintln!(
-            "cg {used} its, rel residual {last:.2e}; ms per it: apply {:.2} precond {:.2} vec {:.2}",
-            1e3 * t_apply / used as f64,
-            1e3 * t_pre / used as f64,
-            1e3 * t_vec / used as f64
-        );
     }
 }
 
@@ -593,6 +545,16 @@ mod tests {
             5,
         );
         let init = Array3::<f32>::zeros((80, 96, 2));
+        assert!(RefineReference::new(
+            p.reference.view(),
+            &RefineParams { spline_degree: 4, ..Default::default() }
+        )
+        .is_err());
+        let prepared =
+            RefineReference::new(p.reference.view(), &RefineParams { steps: 4, ..Default::default() })
+                .unwrap();
+        assert!(prepared.refine_ray(p.flow.slice(ndarray::s![..79, ..]), init.view()).is_err());
+        assert!(prepared.refine_ray(p.flow.view(), init.slice(ndarray::s![.., ..95, ..])).is_err());
         let params = RefineParams { steps: 4, ..Default::default() };
         let w = crate::flow::refine_ray(p.reference.view(), p.flow.view(), init.view(), &params).unwrap();
         let (mut su, mut sv, mut n) = (0.0f64, 0.0f64, 0.0f64);
@@ -605,5 +567,11 @@ mod tests {
         }
         let (mu, mv) = (su / n, sv / n);
         assert!((mu - du as f64).abs() < 5e-3 && (mv - dv as f64).abs() < 5e-3, "mean w_ray ({mu}, {mv})");
+        // The prepared reference gives the one-shot result, on a second call too (reused scratch).
+        for _ in 0..2 {
+            let again = prepared.refine_ray(p.flow.view(), init.view()).unwrap();
+            let diff = again.iter().zip(w.iter()).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(diff < 1e-4, "prepared vs one-shot: {diff} px");
+        }
     }
 }
