@@ -25,6 +25,7 @@ def min_ms(name):
 N = "poisson_fast_neumann_640x480_1core"
 L = "poisson_line_integral_640x480_1core"
 D = "poisson_fast_dirichlet_rows_640x480_1core"
+S = "poisson_spectral32_neumann_640x480_1core"
 rows = [
     ("fast solve, Neumann (DCT-II both axes), median", med_ms(N), peer["solve_ms"]),
     ("fast solve, Neumann (DCT-II both axes), min", min_ms(N), peer["solve_min_ms"]),
@@ -32,6 +33,8 @@ rows = [
     ("line_integral (div + solve + zero level), min", min_ms(L), peer["line_integral_min_ms"]),
     ("fast solve, Dirichlet rows (DST-I x DCT-II), median", med_ms(D), None),
     ("fast solve, Dirichlet rows (DST-I x DCT-II), min", min_ms(D), None),
+    ("f32 spectral Neumann (refine preconditioner), median", med_ms(S), None),
+    ("f32 spectral Neumann (refine preconditioner), min", min_ms(S), None),
 ]
 print(f"scipy {peer['scipy_version']}, numpy {peer['numpy_version']}; 640x480, one core")
 print(f"{'case':54s} {'gsis ms':>9s} {'scipy ms':>9s} {'scipy/gsis':>10s}")

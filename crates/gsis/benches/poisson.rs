@@ -2,6 +2,7 @@
 //! `line_integral` on a 640 × 480 field, on one core (a one-thread rayon pool) and on all cores.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use gsis::poisson::neumann32::NeumannSpectral32;
 use gsis::poisson::{line_integral, AxisBc, FastPoisson, PoissonParams};
 use ndarray::{Array2, Array3};
 use std::hint::black_box;
@@ -50,6 +51,27 @@ fn bench(c: &mut Criterion) {
                 })
             });
         }
+        // The f32 spectral operator (the flow refinement's preconditioner), inverse-Laplacian symbol.
+        let mut spectral = NeumannSpectral32::new(H, W).unwrap();
+        let (eu, ev) = spectral.eigenvalues();
+        let symbol: Vec<f32> = (0..W * H)
+            .map(|i| {
+                let (ku, kv) = (i / H, i % H);
+                if i == 0 {
+                    0.0
+                } else {
+                    (1.0 / (eu[ku] + ev[kv])) as f32
+                }
+            })
+            .collect();
+        let rhs32: Vec<f32> = rhs.iter().map(|&x| x as f32).collect();
+        let mut f32buf = rhs32.clone();
+        c.bench_function(&format!("poisson_spectral32_neumann_640x480_{tag}"), |b| {
+            b.iter(|| {
+                f32buf.copy_from_slice(&rhs32);
+                pool.install(|| spectral.apply_symbol(black_box(&mut f32buf), &symbol));
+            })
+        });
         let params = PoissonParams::default();
         c.bench_function(&format!("poisson_line_integral_640x480_{tag}"), |b| {
             b.iter(|| pool.install(|| line_integral(black_box(w.view()), C, &params).unwrap()))

@@ -156,6 +156,12 @@ pub struct RefineReference {
     pool: Mutex<Vec<Workspace>>,
 }
 
+// Shared by the cameras' threads: the pipeline keeps one per camera in its set-up.
+const _: () = {
+    const fn shareable<T: Send + Sync>() {}
+    shareable::<RefineReference>()
+};
+
 /// Mean and standard deviation of an image; errors for non-finite or flat images.
 fn stats(img: ArrayView2<f32>, name: &str) -> Result<(f64, f64)> {
     let n = img.len() as f64;
