@@ -2,8 +2,9 @@
 
 Phantoms and their analytic line integrals are written here in numpy, independently of the
 Rust code. Every method sees the same sinogram; errors are relative L2 over the disc against
-the phantom's area-averaged voxels; times are medians of wall-clock seconds per slice (gsis
-includes its process start and .npy I/O).
+the phantom's area-averaged voxels; times are medians of wall-clock seconds per slice (`gsis <method>`
+includes its process start and .npy I/O; `gsis tv in-process` is the median of 9 in-process
+reconstructions with the projector set up once, as the peers run).
 """
 import argparse, os, resource, subprocess, sys, tempfile, time
 import numpy as np
@@ -110,6 +111,11 @@ def main():
                        "--pixel-mm", repr(h), "--out", out, "--method", m]
                 _, dt = timed(lambda: subprocess.run(cmd, check=True), args.repeats if m != "paper" else 1)
                 res[f"gsis {m}"] = (np.load(out), dt)
+                if m == "tv":
+                    # In-process as the peers run: the projector set up once, median of 9.
+                    r = subprocess.run(cmd + ["--time-repeats", "9"], check=True, capture_output=True, text=True)
+                    ms = float(r.stdout.split("median ")[1].split(" ms")[0])
+                    res["gsis tv in-process"] = (np.load(out), ms * 1e-3)
             # scikit-image: radon's convention found by matching its projection of the truth.
             sk_proj = lambda img, ang: radon(img, theta=ang, circle=True).T
             e, off, flip_t, flip_img = calibrate(sk_proj, truth, sino_px)

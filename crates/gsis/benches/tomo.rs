@@ -1,6 +1,6 @@
 //! Benchmarks of the tomography stage (issue 5): the projector pair, one slice per method at
-//! N = 320 (six views over 40–140°, exact sinograms of the plume phantoms), and a batch of
-//! 240² slices on all threads.
+//! N = 320 (six views over 40–140°, exact sinograms of the plume phantoms), and the volume of
+//! 240² × 640 slices on `RAYON_NUM_THREADS` threads.
 //!
 //! `cargo bench -p gsis --bench tomo`; accuracy figures come with `bench/tomo/run.sh`.
 
@@ -46,10 +46,10 @@ fn slices(c: &mut Criterion) {
 }
 
 fn batch(c: &mut Criterion) {
-    // A 240² × 64-slice volume of a jet whose strength and position drift along Z (the
-    // issue's 640 slices scale linearly; the bench script runs all 640).
+    // The issue's 240² × 640-slice volume of a jet whose strength and position drift along Z,
+    // on RAYON_NUM_THREADS threads (also `examples/tomo_speed.rs volume`).
     let g = geometry(240);
-    let nz = 64;
+    let nz = 640;
     let mut stack = Array3::<f32>::zeros((nz, g.views(), g.bins));
     for (iz, mut s) in stack.axis_iter_mut(Axis(0)).enumerate() {
         let z = iz as f64 / nz as f64;
@@ -65,7 +65,7 @@ fn batch(c: &mut Criterion) {
     }
     let mut group = c.benchmark_group("tomo/batch");
     group.sample_size(10);
-    group.bench_function("tv/N240x64", |b| {
+    group.bench_function("tv/N240x640", |b| {
         b.iter(|| tomo::reconstruct_batch(stack.view(), &g, Method::Tv, &Params::default()).unwrap())
     });
     group.finish();

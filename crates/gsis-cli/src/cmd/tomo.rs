@@ -29,6 +29,10 @@ pub struct Args {
     /// Method: tv (default), sart, paper, fbp, abel.
     #[arg(long, default_value = "tv")]
     method: String,
+    /// Benchmarks: also reconstruct this many more times in-process with the projector set up
+    /// once (as for the slices of a volume) and print the median milliseconds per slice.
+    #[arg(long)]
+    time_repeats: Option<usize>,
 }
 
 /// Reads the sinogram, reconstructs, writes the slice.
@@ -66,5 +70,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let slice = tomo::reconstruct(sino.view(), &geom, method, &Params::default())
         .with_context(|| format!("reconstructing {}", a.sinogram.display()))?;
     gsis::io::npy::write_npy(&a.out, &slice)?;
+    if let Some(k) = a.time_repeats.filter(|&k| k > 0) {
+        let proj = tomo::Projector::new(&geom);
+        let params = Params::default();
+        tomo::reconstruct_with(&proj, sino.view(), method, &params)?;
+        let mut ms: Vec<f64> = (0..k)
+            .map(|_| {
+                let t0 = std::time::Instant::now();
+                tomo::reconstruct_with(&proj, sino.view(), method, &params)
+                    .map(|_| t0.elapsed().as_secs_f64() * 1e3)
+            })
+            .collect::<gsis::Result<_>>()?;
+        ms.sort_by(|a, b| a.total_cmp(b));
+        println!("tomo {method}: median {:.3} ms per slice over {k} runs, projector set up once", ms[k / 2]);
+    }
     Ok(())
 }

@@ -19,6 +19,7 @@ pub mod abel;
 pub mod fbp;
 pub mod geometry;
 pub mod paper;
+mod pdhg;
 pub mod phantom;
 pub mod projector;
 pub mod regularised;
@@ -122,10 +123,14 @@ pub fn reconstruct_with(
 ) -> Result<Array2<f32>> {
     check_sino(&sino, proj.geometry())?;
     match method {
-        Method::Tv => {
-            let ext = filled_projector(proj.geometry(), &params.tv)?;
-            tv_slice(proj, ext.as_ref(), sino, &params.tv, None)
-        }
+        Method::Tv => match proj.filled_cached(params.tv.fill_gap_deg) {
+            // The wedge-filled projector is set up once per projector, not once per slice.
+            Some(ext) => tv_slice(proj, ext, sino, &params.tv, None),
+            None => {
+                let ext = filled_projector(proj.geometry(), &params.tv)?;
+                tv_slice(proj, ext.as_ref(), sino, &params.tv, None)
+            }
+        },
         Method::Sart => sart::sart(proj, sino, &params.sart),
         Method::Paper => paper::paper(sino, proj.geometry(), &params.paper),
         Method::Fbp => Ok(fbp::fbp(proj, sino, &params.fbp)),
@@ -147,13 +152,30 @@ fn tv_slice(
     p: &TvParams,
     init: Option<ArrayView2<f32>>,
 ) -> Result<Array2<f32>> {
+    let n = proj.geometry().n;
+    let mut out = Array2::zeros((n, n));
+    let slice = out.as_slice_mut().expect("own");
+    tv_slice_into(proj, ext, sino, p, init, slice, &mut pdhg::Work::default())?;
+    Ok(out)
+}
+
+/// [`tv_slice`] into `out` (row-major `n × n`) with reusable buffers.
+fn tv_slice_into(
+    proj: &Projector,
+    ext: Option<&Projector>,
+    sino: ArrayView2<f32>,
+    p: &TvParams,
+    init: Option<ArrayView2<f32>>,
+    out: &mut [f32],
+    work: &mut pdhg::Work,
+) -> Result<TvReport> {
     let g = proj.geometry();
     match ext {
         Some(pe) => {
             let filled = wedge::fill_sinogram(sino, &g.angles_deg, p.fill_gap_deg);
-            regularised::reconstruct_tv_filled(pe, filled.view(), p, init, g.views()).map(|r| r.0)
+            regularised::reconstruct_tv_into(pe, filled.view(), p, init, g.views(), out, work)
         }
-        None => regularised::reconstruct_tv_warm(proj, sino, p, init).map(|r| r.0),
+        None => regularised::reconstruct_tv_into(proj, sino, p, init, g.views(), out, work),
     }
 }
 
@@ -170,8 +192,9 @@ pub fn reconstruct(
 }
 
 /// Every slice of a `(nz, views, bins)` stack, in parallel over runs of slices, with the
-/// geometry and projector set up once; returns `(nz, n, n)`. With [`Method::Tv`] each slice
-/// of a run starts from the previous one ([`TvParams::warm_start_batch`]).
+/// geometry and projector set up once and the solver's buffers reused within each run;
+/// returns `(nz, n, n)`. With [`Method::Tv`] each slice of a run starts from the previous one
+/// ([`TvParams::warm_start_batch`]) with the TV weight that one chose.
 pub fn reconstruct_batch(
     sinos: ArrayView3<f32>,
     geom: &Geometry,
@@ -202,19 +225,32 @@ pub fn reconstruct_batch(
         .into_par_iter()
         .zip(sinos.axis_chunks_iter(Axis(0), chunk).into_par_iter())
         .map(|(mut dst, src)| {
+            // Buffers of this run of slices, reused by each; a warm-started slice keeps the
+            // TV weight its predecessor chose.
+            let mut work = pdhg::Work::default();
+            work.skip_residual = true;
+            let mut warm_params = params.tv.clone();
+            warm_params.lambda_auto = false;
             for iz in 0..src.len_of(Axis(0)) {
                 let s = src.index_axis(Axis(0), iz);
-                let x = if warm && iz > 0 {
-                    check_sino(&s, geom)?;
-                    let prev = dst.index_axis(Axis(0), iz - 1).to_owned();
-                    tv_slice(&proj, ext.as_ref(), s, &params.tv, Some(prev.view()))?
-                } else if method == Method::Tv {
-                    check_sino(&s, geom)?;
-                    tv_slice(&proj, ext.as_ref(), s, &params.tv, None)?
+                if method != Method::Tv {
+                    let x = reconstruct_with(&proj, s, method, params)?;
+                    dst.index_axis_mut(Axis(0), iz).assign(&x);
+                    continue;
+                }
+                check_sino(&s, geom)?;
+                let (before, mut rest) = dst.view_mut().split_at(Axis(0), iz);
+                let mut cur = rest.index_axis_mut(Axis(0), 0);
+                let cur = cur.as_slice_mut().expect("slices of a standard-layout stack are contiguous");
+                let report = if warm && iz > 0 {
+                    let prev = before.index_axis(Axis(0), iz - 1);
+                    tv_slice_into(&proj, ext.as_ref(), s, &warm_params, Some(prev), cur, &mut work)?
                 } else {
-                    reconstruct_with(&proj, s, method, params)?
+                    tv_slice_into(&proj, ext.as_ref(), s, &params.tv, None, cur, &mut work)?
                 };
-                dst.index_axis_mut(Axis(0), iz).assign(&x);
+                if report.lambda_rel > 0.0 {
+                    warm_params.lambda_rel = report.lambda_rel;
+                }
             }
             Ok(())
         })

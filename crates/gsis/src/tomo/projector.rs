@@ -41,6 +41,28 @@ impl Support {
         Support::from_fn(n, |iy, ix| mask[iy * n + ix])
     }
 
+    /// The voxels of `mask` (row-major, of `within`'s side) that also belong to `within`.
+    pub fn from_mask_within(mask: &[bool], within: &Support) -> Self {
+        let n = within.n;
+        let mut runs = Vec::new();
+        for &(iy, a, b) in &within.runs {
+            let row = &mask[iy as usize * n..][..n];
+            let mut ix = a as usize;
+            while ix < b as usize {
+                if row[ix] {
+                    let start = ix;
+                    while ix < b as usize && row[ix] {
+                        ix += 1;
+                    }
+                    runs.push((iy, start as u32, ix as u32));
+                } else {
+                    ix += 1;
+                }
+            }
+        }
+        Support { n, runs }
+    }
+
     /// Side of the slice.
     pub fn n(&self) -> usize {
         self.n
@@ -104,6 +126,13 @@ pub struct Projector {
     /// Weight of one sub-sample: `h²/(sub²·Δt)`, so that a bin holds a line integral.
     weight: f64,
     disc: Support,
+    /// Column sums of `A` over the disc (the same for every support), computed when first
+    /// needed.
+    col_sums: std::sync::OnceLock<Vec<f32>>,
+    /// The projector of the half-resolution geometry, built when first needed.
+    coarse: std::sync::OnceLock<Option<Box<Projector>>>,
+    /// The projector with the missing wedge filled for the gap (degrees) first asked for.
+    filled: std::sync::OnceLock<(f64, Option<Box<Projector>>)>,
 }
 
 impl Projector {
@@ -134,7 +163,18 @@ impl Projector {
             .collect();
         let disc = Support::from_fn(geom.n, |iy, ix| geom.in_disc(iy, ix));
         let weight = h * h / ((sub * sub) as f64 * dt);
-        Projector { geom: geom.clone(), views, sub, offset, buf_len, weight, disc }
+        Projector {
+            geom: geom.clone(),
+            views,
+            sub,
+            offset,
+            buf_len,
+            weight,
+            disc,
+            col_sums: Default::default(),
+            coarse: Default::default(),
+            filled: Default::default(),
+        }
     }
 
     /// The geometry.
@@ -145,6 +185,56 @@ impl Projector {
     /// The disc's voxels.
     pub fn disc(&self) -> &Support {
         &self.disc
+    }
+
+    /// Column sums of `A` (`Aᵀ·1`, row-major `n × n`, 0 off the disc): what each voxel adds to
+    /// all bins together. A column does not depend on which other voxels take part, so one
+    /// computation serves every support of every slice.
+    pub fn column_sums(&self) -> &[f32] {
+        self.col_sums.get_or_init(|| {
+            let n = self.geom.n;
+            let ones = vec![1.0f32; self.views.len() * self.geom.bins];
+            let mut out = vec![0.0f32; n * n];
+            let mut scratch = vec![0.0f64; self.scratch_len()];
+            self.adjoint(&ones, &self.disc, &mut out, &mut scratch);
+            out
+        })
+    }
+
+    /// The projector of this geometry with the views that [`super::wedge::fill_geometry`]
+    /// adds for gaps over `max_gap_deg` (`Some(None)`: none to add), set up once for the first
+    /// gap asked for; `None` when `max_gap_deg` is another gap than that one.
+    pub(crate) fn filled_cached(&self, max_gap_deg: f64) -> Option<Option<&Projector>> {
+        let (gap, p) = self.filled.get_or_init(|| {
+            let g = super::wedge::fill_geometry(&self.geom, max_gap_deg).ok().flatten();
+            (max_gap_deg, g.map(|g| Box::new(Projector::new(&g))))
+        });
+        (gap.to_bits() == max_gap_deg.to_bits()).then_some(p.as_deref())
+    }
+
+    /// The projector of the same views on the grid of half the voxels per side (`n/2`, each
+    /// voxel `D/(n/2)`) and half the bins (`⌈bins/2⌉`, twice as wide), set up once; `None`
+    /// when the grid cannot be halved.
+    pub fn coarse(&self) -> Option<&Projector> {
+        self.coarse
+            .get_or_init(|| {
+                let g = &self.geom;
+                let nc = g.n / 2;
+                if nc == 0 || g.bins < 4 {
+                    return None;
+                }
+                Geometry::new(
+                    g.angles_deg.clone(),
+                    g.bins.div_ceil(2),
+                    2.0 * g.pixel_mm,
+                    nc,
+                    g.voxel_mm * g.n as f64 / nc as f64,
+                    g.diameter_mm,
+                )
+                .ok()
+                .map(|gc| Box::new(Projector::new(&gc)))
+            })
+            .as_deref()
     }
 
     /// Length of the scratch buffer that [`Projector::forward`] and [`Projector::adjoint`] need.
@@ -181,6 +271,22 @@ impl Projector {
         debug_assert_eq!(sino.len(), nv * bins);
         let buf = &mut scratch[..nv * len];
         buf.fill(0.0);
+        if self.sub == 1 {
+            // Voxels no wider than bins: groups of three views per pass over the voxels.
+            for (vg, bg) in views.chunks(GROUP).zip(buf.chunks_mut(GROUP * len)) {
+                match vg.len() {
+                    3 => scatter_group::<3>(vg, bg, len, x, n, support),
+                    2 => scatter_group::<2>(vg, bg, len, x, n, support),
+                    _ => scatter_group::<1>(vg, bg, len, x, n, support),
+                }
+            }
+            for k in 0..nv {
+                for (s, &bv) in sino[k * bins..][..bins].iter_mut().zip(&buf[k * len + self.offset..]) {
+                    *s = (bv * self.weight) as f32;
+                }
+            }
+            return;
+        }
         // Each voxel is read once and scattered to every view (independent bins, so the adds
         // of different views overlap in the pipeline).
         let mut fr = vec![0.0f64; nv];
@@ -241,6 +347,16 @@ impl Projector {
         }
         let buf = &*buf;
         support.for_each(|p| x[p] = 0.0);
+        if self.sub == 1 {
+            for (vg, bg) in views.chunks(GROUP).zip(buf.chunks(GROUP * len)) {
+                match vg.len() {
+                    3 => gather_group::<3>(vg, bg, len, x, n, support),
+                    2 => gather_group::<2>(vg, bg, len, x, n, support),
+                    _ => gather_group::<1>(vg, bg, len, x, n, support),
+                }
+            }
+            return;
+        }
         let mut fr = vec![0.0f64; nv];
         for oy in self.sub_offsets() {
             for ox in self.sub_offsets() {
@@ -292,6 +408,80 @@ impl Projector {
             &mut scratch,
         );
         out
+    }
+}
+
+/// Views handled together in one pass over the voxels: enough independent scatter chains to
+/// hide the latency of adding into a bin that the previous voxel has just written.
+const GROUP: usize = 3;
+
+/// Fractional buffer positions `f = f0 + ix·df_dx` of `G` views along row `iy` (no sub-samples):
+/// the same arithmetic in [`scatter_group`] and [`gather_group`], so `A` and `Aᵀ` share weights.
+#[inline(always)]
+fn row_start<const G: usize>(views: &[View], iy: u32) -> ([f64; G], [f64; G]) {
+    (
+        std::array::from_fn(|g| views[g].f00 + iy as f64 * views[g].df_dy),
+        std::array::from_fn(|g| views[g].df_dx),
+    )
+}
+
+/// Forward projection of `G` views into their buffers (`bufs`: `G` runs of `len`).
+fn scatter_group<const G: usize>(
+    views: &[View],
+    bufs: &mut [f64],
+    len: usize,
+    x: &[f32],
+    n: usize,
+    support: &Support,
+) {
+    let mut it = bufs.chunks_exact_mut(len);
+    let b: [&mut [f64]; G] = std::array::from_fn(|_| it.next().expect("G buffers"));
+    let last = len - 2;
+    for &(iy, a, e) in support.runs() {
+        let row = &x[iy as usize * n..][..n];
+        let (f0, df) = row_start::<G>(views, iy);
+        for (ix, &val) in row.iter().enumerate().take(e as usize).skip(a as usize) {
+            let m = val as f64;
+            let xf = ix as f64;
+            for g in 0..G {
+                let f = f0[g] + xf * df[g];
+                let i = (f as i32 as usize).min(last);
+                let c1 = (f - i as f64) * m;
+                let pair = &mut b[g][i..i + 2];
+                pair[0] += m - c1;
+                pair[1] += c1;
+            }
+        }
+    }
+}
+
+/// Adds the back projection of `G` views (`bufs`: `G` runs of `len`) into the support of `x`.
+fn gather_group<const G: usize>(
+    views: &[View],
+    bufs: &[f64],
+    len: usize,
+    x: &mut [f32],
+    n: usize,
+    support: &Support,
+) {
+    let mut it = bufs.chunks_exact(len);
+    let b: [&[f64]; G] = std::array::from_fn(|_| it.next().expect("G buffers"));
+    let last = len - 2;
+    for &(iy, a, e) in support.runs() {
+        let row = &mut x[iy as usize * n..][..n];
+        let (f0, df) = row_start::<G>(views, iy);
+        for (ix, out) in row.iter_mut().enumerate().take(e as usize).skip(a as usize) {
+            let xf = ix as f64;
+            let mut acc = 0.0f64;
+            for g in 0..G {
+                let f = f0[g] + xf * df[g];
+                let i = (f as i32 as usize).min(last);
+                let w1 = f - i as f64;
+                let pair = &b[g][i..i + 2];
+                acc += pair[0] + w1 * (pair[1] - pair[0]);
+            }
+            *out += acc as f32;
+        }
     }
 }
 

@@ -9,7 +9,7 @@
 
 use ndarray::{Array2, ArrayView2};
 
-use super::geometry::Geometry;
+use super::pdhg::{coarse_solve, pdhg, residual_rel, upsample_into, Discrepancy, Weights, Work};
 use super::projector::{Projector, Support};
 use crate::error::{Error, Result};
 
@@ -23,8 +23,17 @@ pub struct TvParams {
     /// Stop when the relative change of the slice over 10 iterations falls below this
     /// (default 1e-4).
     pub tolerance: f64,
-    /// TV weight λ relative to the largest projection, dimensionless (default 0.02).
+    /// TV weight λ relative to the largest projection, dimensionless (default 0.02): the
+    /// prior weight that exact data need, and with [`TvParams::lambda_auto`] the least λ.
     pub lambda_rel: f64,
+    /// Choose λ by the discrepancy principle (default true): as the iterations of a cold start
+    /// go (every level), λ is raised from `lambda_rel` while the residual over the measured
+    /// views is below the noise read from the sinogram ([`noise_estimate`]),
+    /// `‖A x − b‖² < τ²·m·σ²`, and lowered again (not below `lambda_rel`) while it is above,
+    /// at most 5-fold. Exact data keep `lambda_rel`; a warm start keeps its predecessor's λ.
+    pub lambda_auto: bool,
+    /// τ of the discrepancy rule (default 1).
+    pub discrepancy_tau: f64,
     /// Visual hull: a voxel is kept only where every view's projection exceeds this fraction
     /// of the largest projection (default 0.01), and three noise deviations.
     pub hull_rel: f64,
@@ -34,17 +43,20 @@ pub struct TvParams {
     pub sign: Option<f64>,
     /// Balance of the TV block against the projector in the preconditioner (default 1).
     pub tv_scale: f64,
-    /// Iterations on the half-resolution grid before the full one (default 60; 0 turns the
+    /// Iterations on the coarsest grid before the finer ones (default 60; 0 turns the
     /// coarse start off and the full-resolution budget is then `iterations`).
     pub coarse_iterations: usize,
-    /// Full-resolution iterations after a coarse start (default 8).
+    /// Iterations on each finer level after a coarse start (default 8).
     pub fine_iterations: usize,
-    /// More than two levels: halve the grid until it is under 128 voxels across, run
-    /// `coarse_iterations` there and `fine_iterations` on every finer level (default false).
+    /// More than two levels (default true): halve the grid until it is under 128 voxels
+    /// across, run `coarse_iterations` there and `fine_iterations` on every finer level. On
+    /// the phantoms at N = 320 and 640 as accurate as two levels (mean relative L2 0.103
+    /// against 0.104, 0.108 against 0.111) at about 60 % of the work.
     pub pyramid: bool,
     /// Iterations from a warm start (the previous slice of a batch; default 8: on a drifting
-    /// jet volume 4, 8 and 15 give volume errors 0.062, 0.073, 0.077, so fewer is not worse
-    /// while slices change slowly).
+    /// jet volume of 240² × 640 slices 4 give the same volume error at 70 % of the time, but in
+    /// the pipeline's short runs of slices (120² × 41, runs of 6) 4 left the lab pipe's
+    /// vertical beam path 1.1 % short against 0.8 % with 8).
     pub warm_iterations: usize,
     /// In [`crate::tomo::reconstruct_batch`], start each slice from its predecessor's result
     /// (default true: neighbouring slices of a plume differ little).
@@ -65,13 +77,15 @@ impl Default for TvParams {
             iterations: 60,
             tolerance: 1e-4,
             lambda_rel: 0.02,
+            lambda_auto: true,
+            discrepancy_tau: 1.0,
             hull_rel: 0.01,
             hull_margin_px: 1,
             sign: None,
             tv_scale: 1.0,
             coarse_iterations: 60,
             fine_iterations: 8,
-            pyramid: false,
+            pyramid: true,
             warm_iterations: 8,
             warm_start_batch: true,
             fill_gap_deg: 20.0,
@@ -91,17 +105,21 @@ pub struct TvReport {
     pub iterations: usize,
     /// Relative residual `‖A x − b‖/‖b‖` at the end.
     pub residual_rel: f64,
-    /// Robust estimate of the noise deviation of the sinogram, kg/m².
+    /// Robust estimate of the noise deviation of the measured views, kg/m².
     pub noise_kg_m2: f64,
+    /// TV weight used, relative to the largest projection (`lambda_rel`, or what the
+    /// discrepancy rule chose).
+    pub lambda_rel: f64,
 }
 
 /// Noise deviation of a sinogram from the median absolute second difference along `t`
 /// (a smooth projection has almost none; white noise of deviation σ gives √6·σ).
 pub fn noise_estimate(b: ArrayView2<f32>) -> f64 {
-    let mut d: Vec<f64> = Vec::new();
+    let (views, bins) = b.dim();
+    let mut d: Vec<f64> = Vec::with_capacity(views * bins.saturating_sub(2));
     for row in b.outer_iter() {
-        for w in row.as_slice().map(|s| s.windows(3).collect::<Vec<_>>()).unwrap_or_default() {
-            d.push((w[0] as f64 - 2.0 * w[1] as f64 + w[2] as f64).abs());
+        for j in 2..bins {
+            d.push((row[j - 2] as f64 - 2.0 * row[j - 1] as f64 + row[j] as f64).abs());
         }
     }
     if d.is_empty() {
@@ -119,21 +137,26 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
     let g = proj.geometry();
     let n = g.n;
     let bins = g.bins;
+    let views = g.views();
+    let b = b.as_standard_layout();
+    let bs = b.as_slice().expect("standard layout");
     let trig: Vec<(f64, f64)> = g.angles_deg.iter().map(|a| a.to_radians().sin_cos()).collect();
     let mut mask = vec![false; n * n];
     // Each view bounds the hull to the strip t_lo ≤ t ≤ t_hi where it sees anything; per row
     // the strips give a column range, and only voxels there are tested in full.
     let r_disc = 0.5 * g.diameter_mm;
-    let strips: Vec<(f64, f64)> = (0..g.views())
+    let strips: Vec<(f64, f64)> = (0..views)
         .map(|k| {
-            let above: Vec<usize> = (0..bins).filter(|&j| b[[k, j]] as f64 > threshold).collect();
-            match (above.first(), above.last()) {
+            let row = &bs[k * bins..][..bins];
+            let lo = row.iter().position(|&v| v as f64 > threshold);
+            let hi = row.iter().rposition(|&v| v as f64 > threshold);
+            match (lo, hi) {
                 // Voxels beyond a detector that does not cover the disc stay in: no bound.
                 _ if g.bin_t_mm(0) > -r_disc || g.bin_t_mm(bins - 1) < r_disc => {
                     (f64::NEG_INFINITY, f64::INFINITY)
                 }
                 // A plume reaching the detector's end may go on beyond it: no bound there.
-                (Some(&lo), Some(&hi)) => (
+                (Some(lo), Some(hi)) => (
                     if lo == 0 { f64::NEG_INFINITY } else { g.bin_t_mm(lo - 1) },
                     if hi + 1 >= bins { f64::INFINITY } else { g.bin_t_mm(hi + 1) },
                 ),
@@ -141,19 +164,12 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
             }
         })
         .collect();
-    let test = |p: usize| -> bool {
-        let (x, y) = (g.coord_mm(p % n), g.coord_mm(p / n));
-        trig.iter().enumerate().all(|(k, &(s, c))| {
-            let f = (-x * s + y * c) / g.pixel_mm + (bins as f64 - 1.0) / 2.0;
-            if f < 0.0 || f > (bins - 1) as f64 {
-                return true;
-            }
-            let i = (f as usize).min(bins - 2);
-            let a = f - i as f64;
-            let v = (1.0 - a) * b[[k, i]] as f64 + a * b[[k, i + 1]] as f64;
-            v > threshold
-        })
-    };
+    // −X·sin θ per view and column: the test below evaluates t exactly as
+    // `Geometry::t_mm` does, so the hull does not depend on how it is computed.
+    let xs: Vec<f64> = trig.iter().flat_map(|&(s, _)| (0..n).map(move |ix| -g.coord_mm(ix) * s)).collect();
+    let (mid, top) = ((bins as f64 - 1.0) / 2.0, (bins - 1) as f64);
+    let mut keep = vec![false; n];
+    let (mut r0, mut r1, mut c0, mut c1) = (n, 0, n, 0);
     for &(iy, a, e) in proj.disc().runs() {
         let (mut lo, mut hi) = (a as f64, e as f64 - 1.0);
         let y = g.coord_mm(iy as usize);
@@ -180,29 +196,57 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
         if lo > hi {
             continue;
         }
+        let (ca, cb) = (lo.max(a as f64) as usize, hi.min(e as f64 - 1.0) as usize + 1);
+        let keep = &mut keep[ca..cb];
+        keep.fill(true);
+        // View by view over the row: a voxel stays where every view's interpolated projection
+        // exceeds the threshold (views that do not cover its t leave it in).
+        for (k, &(_, c)) in trig.iter().enumerate() {
+            let yc = y * c;
+            let prof = &bs[k * bins..][..bins];
+            let xk = &xs[k * n + ca..k * n + cb];
+            // Without branches: every voxel is evaluated, clamped onto the detector.
+            for (kp, &xv) in keep.iter_mut().zip(xk) {
+                let f = (xv + yc) / g.pixel_mm + mid;
+                let covered = (f >= 0.0) & (f <= top);
+                let fc = f.clamp(0.0, top);
+                let i = (fc as usize).min(bins - 2);
+                let w = fc - i as f64;
+                let v = (1.0 - w) * prof[i] as f64 + w * prof[i + 1] as f64;
+                *kp &= !covered | (v > threshold);
+            }
+        }
         let row = iy as usize * n;
-        for ix in lo.max(a as f64) as usize..=(hi.min(e as f64 - 1.0) as usize) {
-            mask[row + ix] = test(row + ix);
+        mask[row + ca..row + cb].copy_from_slice(keep);
+        if keep.iter().any(|&v| v) {
+            r0 = r0.min(iy as usize);
+            r1 = r1.max(iy as usize + 1);
+            c0 = c0.min(ca);
+            c1 = c1.max(cb);
         }
     }
+    // Growth by `margin` voxels, within the hull's bounding box grown as it goes.
     for _ in 0..margin {
-        let prev = mask.clone();
-        for iy in 0..n {
-            for ix in 0..n {
-                let p = iy * n + ix;
+        if r0 >= r1 {
+            break;
+        }
+        (r0, r1, c0, c1) = (r0.saturating_sub(1), (r1 + 1).min(n), c0.saturating_sub(1), (c1 + 1).min(n));
+        let prev: Vec<bool> = mask[r0 * n..r1 * n].to_vec();
+        for iy in r0..r1 {
+            for ix in c0..c1 {
+                let p = (iy - r0) * n + ix;
                 if !prev[p]
                     && ((ix > 0 && prev[p - 1])
                         || (ix + 1 < n && prev[p + 1])
-                        || (iy > 0 && prev[p - n])
-                        || (iy + 1 < n && prev[p + n]))
+                        || (iy > r0 && prev[p - n])
+                        || (iy + 1 < r1 && prev[p + n]))
                 {
-                    mask[p] = true;
+                    mask[iy * n + ix] = true;
                 }
             }
         }
     }
-    let disc = proj.disc().mask();
-    Support::from_fn(n, |iy, ix| mask[iy * n + ix] && disc[iy * n + ix])
+    Support::from_mask_within(&mask, proj.disc())
 }
 
 /// Sign of a sinogram's content: that of the view sum largest in magnitude.
@@ -219,187 +263,6 @@ pub fn data_sign(b: ArrayView2<f32>) -> f64 {
     } else {
         0.0
     }
-}
-
-/// Weights of the objective: TV weight λ (kg/m³·mm) and each view's data weight.
-#[derive(Clone, Copy)]
-struct Weights<'a> {
-    lambda: f32,
-    view_w: &'a [f32],
-}
-
-/// Solves on the grid of half the resolution: returns the coarse slice and its geometry.
-fn coarse_solve(
-    proj: &Projector,
-    b: ArrayView2<f32>,
-    threshold: f64,
-    p: &TvParams,
-    w: Weights,
-) -> Result<(Vec<f32>, Geometry)> {
-    let g = proj.geometry();
-    let nc = g.n / 2;
-    let bc = g.bins.div_ceil(2);
-    let gc = Geometry::new(
-        g.angles_deg.clone(),
-        bc,
-        2.0 * g.pixel_mm,
-        nc,
-        g.voxel_mm * g.n as f64 / nc as f64,
-        g.diameter_mm,
-    )?;
-    // Coarse bins average the fine ones with a triangle of ±Δt (weights ¼, ½, ¼).
-    let mut bcoarse = vec![0.0f32; g.views() * bc];
-    let sample = |k: usize, t: f64| -> f64 {
-        let f = t / g.pixel_mm + (g.bins as f64 - 1.0) / 2.0;
-        if f < 0.0 || f > (g.bins - 1) as f64 {
-            return 0.0;
-        }
-        let i = (f as usize).min(g.bins - 2);
-        let a = f - i as f64;
-        (1.0 - a) * b[[k, i]] as f64 + a * b[[k, i + 1]] as f64
-    };
-    for k in 0..g.views() {
-        for j in 0..bc {
-            let t = gc.bin_t_mm(j);
-            let dt = g.pixel_mm;
-            bcoarse[k * bc + j] =
-                (0.25 * sample(k, t - dt) + 0.5 * sample(k, t) + 0.25 * sample(k, t + dt)) as f32;
-        }
-    }
-    let pc = Projector::new(&gc);
-    let bview = ArrayView2::from_shape((g.views(), bc), &bcoarse).expect("shape");
-    let support = visual_hull(&pc, bview, threshold, p.hull_margin_px);
-    let mut x = vec![0.0f32; nc * nc];
-    if !support.is_empty() {
-        if p.pyramid && nc / 2 >= 64 && bc >= 64 {
-            // A further level below: its result starts this one.
-            let (xcc, gcc) = coarse_solve(&pc, bview, threshold, p, w)?;
-            upsample_into(&xcc, &gcc, &gc, &support, &mut x);
-            pdhg(&pc, &support, &bcoarse, &mut x, p.fine_iterations, p, w);
-        } else {
-            pdhg(&pc, &support, &bcoarse, &mut x, p.coarse_iterations, p, w);
-        }
-    }
-    Ok((x, gc))
-}
-
-/// Bilinear interpolation of the coarse slice onto the fine support.
-fn upsample_into(xc: &[f32], gc: &Geometry, g: &Geometry, support: &Support, x: &mut [f32]) {
-    let (n, nc) = (g.n, gc.n);
-    let half = (nc as f64 - 1.0) / 2.0;
-    let at = |iy: usize, ix: usize| xc[iy * nc + ix] as f64;
-    support.for_each(|q| {
-        let fx = (g.coord_mm(q % n) / gc.voxel_mm + half).clamp(0.0, (nc - 1) as f64);
-        let fy = (g.coord_mm(q / n) / gc.voxel_mm + half).clamp(0.0, (nc - 1) as f64);
-        let (ix, iy) = ((fx as usize).min(nc - 2), (fy as usize).min(nc - 2));
-        let (a, c) = (fx - ix as f64, fy - iy as f64);
-        let v = (1.0 - c) * ((1.0 - a) * at(iy, ix) + a * at(iy, ix + 1))
-            + c * ((1.0 - a) * at(iy + 1, ix) + a * at(iy + 1, ix + 1));
-        x[q] = v as f32;
-    });
-}
-
-/// The preconditioned primal–dual iterations on `support`, from `x` (updated in place):
-/// `b` is the data in kg/m³·mm with the plume positive. Returns the iterations run.
-fn pdhg(
-    proj: &Projector,
-    support: &Support,
-    b: &[f32],
-    x: &mut [f32],
-    iterations: usize,
-    p: &TvParams,
-    w: Weights,
-) -> usize {
-    let Weights { lambda, view_w } = w;
-    let g = proj.geometry();
-    let (n, views, bins) = (g.n, g.views(), g.bins);
-    let m = views * bins;
-    let mut scratch = vec![0.0f64; proj.scratch_len()];
-    // Diagonal preconditioners (Pock & Chambolle 2011, α = 1): row and column sums of |K|.
-    let ones = vec![1.0f32; n * n];
-    let mut row_sum = vec![0.0f32; m];
-    proj.forward(&ones, support, &mut row_sum, &mut scratch);
-    let ones_m = vec![1.0f32; m];
-    let mut col_sum = vec![0.0f32; n * n];
-    proj.adjoint(&ones_m, support, &mut col_sum, &mut scratch);
-    let gamma = p.tv_scale as f32;
-    let sigma_y: Vec<f32> = row_sum.iter().map(|&r| if r > 1e-6 { 1.0 / r } else { 0.0 }).collect();
-    let mut tau = vec![0.0f32; n * n];
-    support.for_each(|q| tau[q] = 1.0 / (col_sum[q] + 4.0 * gamma));
-    let sigma_z = 1.0 / (2.0 * gamma);
-    let bound = lambda / gamma;
-    // TV region: the support's bounding box grown by two voxels.
-    let (mut r0, mut r1, mut c0, mut c1) = (n, 0, n, 0);
-    for &(iy, a, bb) in support.runs() {
-        r0 = r0.min(iy as usize);
-        r1 = r1.max(iy as usize + 1);
-        c0 = c0.min(a as usize);
-        c1 = c1.max(bb as usize);
-    }
-    let (r0, r1, c0, c1) = (r0.saturating_sub(2), (r1 + 2).min(n), c0.saturating_sub(2), (c1 + 2).min(n));
-
-    let mut xbar = x.to_vec();
-    let mut y = vec![0.0f32; m];
-    let mut zx = vec![0.0f32; n * n];
-    let mut zy = vec![0.0f32; n * n];
-    let mut ax = vec![0.0f32; m];
-    let mut aty = vec![0.0f32; n * n];
-    let mut it = 0;
-    while it < iterations {
-        it += 1;
-        proj.forward(&xbar, support, &mut ax, &mut scratch);
-        for i in 0..m {
-            let s = sigma_y[i];
-            let w = view_w[i / bins];
-            y[i] = if w > 0.0 { (y[i] + s * (ax[i] - b[i])) / (1.0 + s / w) } else { 0.0 };
-        }
-        for iy in r0..r1 {
-            for ix in c0..c1 {
-                let q = iy * n + ix;
-                let gx = if ix + 1 < c1 { xbar[q + 1] - xbar[q] } else { 0.0 };
-                let gy = if iy + 1 < r1 { xbar[q + n] - xbar[q] } else { 0.0 };
-                let ux = zx[q] + sigma_z * gamma * gx;
-                let uy = zy[q] + sigma_z * gamma * gy;
-                let norm = (ux * ux + uy * uy).sqrt();
-                let shrink = if norm > bound { bound / norm } else { 1.0 };
-                zx[q] = ux * shrink;
-                zy[q] = uy * shrink;
-            }
-        }
-        proj.adjoint(&y, support, &mut aty, &mut scratch);
-        let mut change = 0.0f64;
-        let mut norm = 0.0f64;
-        for &(iy, a, bb) in support.runs() {
-            let iy = iy as usize;
-            for ix in a as usize..bb as usize {
-                let q = iy * n + ix;
-                // ∇ᵀz = −div z with the region's boundary terms.
-                let mut div = 0.0;
-                if ix + 1 < c1 {
-                    div += zx[q];
-                }
-                if ix > c0 {
-                    div -= zx[q - 1];
-                }
-                if iy + 1 < r1 {
-                    div += zy[q];
-                }
-                if iy > r0 {
-                    div -= zy[q - n];
-                }
-                let old = x[q];
-                let new = (old - tau[q] * (aty[q] - gamma * div)).max(0.0);
-                x[q] = new;
-                xbar[q] = 2.0 * new - old;
-                change += ((new - old) as f64).powi(2);
-                norm += (new as f64).powi(2);
-            }
-        }
-        if it % 10 == 0 && norm > 0.0 && (change / norm).sqrt() < p.tolerance {
-            break;
-        }
-    }
-    it
 }
 
 /// TV reconstruction of one slice: `sino` holds ρ* in kg/m² `(views, bins)` for the
@@ -434,9 +297,32 @@ pub fn reconstruct_tv_filled(
     init: Option<ArrayView2<f32>>,
     measured: usize,
 ) -> Result<(Array2<f32>, TvReport)> {
+    let n = proj.geometry().n;
+    let mut out = Array2::zeros((n, n));
+    let report = reconstruct_tv_into(
+        proj,
+        sino,
+        p,
+        init,
+        measured,
+        out.as_slice_mut().expect("own"),
+        &mut Work::default(),
+    )?;
+    Ok((out, report))
+}
+
+/// [`reconstruct_tv_filled`] into `out` (row-major `n × n`, overwritten) with the buffers of
+/// `work`, which a batch reuses from slice to slice.
+pub(crate) fn reconstruct_tv_into(
+    proj: &Projector,
+    sino: ArrayView2<f32>,
+    p: &TvParams,
+    init: Option<ArrayView2<f32>>,
+    measured: usize,
+    out: &mut [f32],
+    work: &mut Work,
+) -> Result<TvReport> {
     let g = proj.geometry();
-    let view_w: Vec<f32> =
-        (0..g.views()).map(|k| if k < measured { 1.0 } else { p.filled_view_weight as f32 }).collect();
     let (n, views, bins) = (g.n, g.views(), g.bins);
     if sino.dim() != (views, bins) {
         return Err(Error::Shape {
@@ -448,29 +334,6 @@ pub fn reconstruct_tv_filled(
     if let Some(v) = sino.iter().find(|v| !v.is_finite()) {
         return Err(Error::stage("tomo", format!("sinogram holds a non-finite value {v}")));
     }
-    let noise = noise_estimate(sino);
-    let sign = p.sign.unwrap_or_else(|| data_sign(sino));
-    let mut report = TvReport { sign, noise_kg_m2: noise, ..Default::default() };
-    let mut out = Array2::zeros((n, n));
-    if sign == 0.0 {
-        return Ok((out, report));
-    }
-    // Data in kg/m³·mm, the projector's unit, with the plume made positive.
-    let b: Vec<f32> = sino.iter().map(|&v| (v as f64 * 1e3 * sign) as f32).collect();
-    let bmax = b.iter().cloned().fold(0.0f32, f32::max) as f64;
-    if !(bmax > 0.0) {
-        return Ok((out, report));
-    }
-    let b_arr = ArrayView2::from_shape((views, bins), &b).expect("shape");
-    let threshold = (p.hull_rel * bmax).max(3.0 * noise * 1e3);
-    let support = visual_hull(proj, b_arr, threshold, p.hull_margin_px);
-    report.support_voxels = support.len();
-    if support.is_empty() {
-        return Ok((out, report));
-    }
-    let lambda = (p.lambda_rel * bmax) as f32;
-    let mut x = vec![0.0f32; n * n];
-    let mut fine_iterations = p.iterations;
     if let Some(init) = init {
         if init.dim() != (n, n) {
             return Err(Error::Shape {
@@ -479,29 +342,99 @@ pub fn reconstruct_tv_filled(
                 found: init.shape().to_vec(),
             });
         }
+    }
+    let measured = measured.clamp(1, views);
+    let view_w: Vec<f32> =
+        (0..views).map(|k| if k < measured { 1.0 } else { p.filled_view_weight as f32 }).collect();
+    // The noise of the measured views only: the filled ones are blends, with less of it.
+    let noise = noise_estimate(sino.slice(ndarray::s![..measured, ..]));
+    let sign = p.sign.unwrap_or_else(|| data_sign(sino));
+    let mut report = TvReport { sign, noise_kg_m2: noise, lambda_rel: p.lambda_rel, ..Default::default() };
+    out.fill(0.0);
+    if sign == 0.0 {
+        return Ok(report);
+    }
+    // Data in kg/m³·mm, the projector's unit, with the plume made positive.
+    let mut b = std::mem::take(&mut work.b);
+    b.clear();
+    b.extend(sino.iter().map(|&v| (v as f64 * 1e3 * sign) as f32));
+    let bmax = b.iter().cloned().fold(0.0f32, f32::max) as f64;
+    let mut x = std::mem::take(&mut work.x);
+    let result =
+        solve(proj, &b, bmax, noise * 1e3, p, init, sign, &view_w, measured, &mut x, &mut report, work);
+    if result.is_ok() && bmax > 0.0 {
+        let s = sign as f32;
+        for (o, &v) in out.iter_mut().zip(&x) {
+            *o = v * s;
+        }
+    }
+    work.b = b;
+    work.x = x;
+    result.map(|()| report)
+}
+
+/// The solve of [`reconstruct_tv_into`] on data `b` (kg/m³·mm, plume positive, largest
+/// `bmax`): fills `x` (`n × n`, 0 off the support) and the report.
+#[allow(clippy::too_many_arguments)]
+fn solve(
+    proj: &Projector,
+    b: &[f32],
+    bmax: f64,
+    sigma: f64,
+    p: &TvParams,
+    init: Option<ArrayView2<f32>>,
+    sign: f64,
+    view_w: &[f32],
+    measured: usize,
+    x: &mut Vec<f32>,
+    report: &mut TvReport,
+    work: &mut Work,
+) -> Result<()> {
+    let g = proj.geometry();
+    let (n, views, bins) = (g.n, g.views(), g.bins);
+    x.clear();
+    x.resize(n * n, 0.0);
+    if !(bmax > 0.0) {
+        return Ok(());
+    }
+    let b_arr = ArrayView2::from_shape((views, bins), b).expect("shape");
+    let threshold = (p.hull_rel * bmax).max(3.0 * sigma);
+    let support = visual_hull(proj, b_arr, threshold, p.hull_margin_px);
+    report.support_voxels = support.len();
+    if support.is_empty() {
+        return Ok(());
+    }
+    let lambda0 = (p.lambda_rel * bmax) as f32;
+    let w = Weights { lambda: lambda0, view_w };
+    let disc = (p.lambda_auto && sigma > 0.0).then_some(Discrepancy {
+        sigma,
+        tau: p.discrepancy_tau,
+        measured_views: measured,
+        lambda_min: lambda0,
+        lambda_max: 5.0 * lambda0,
+    });
+    let mut lambda = lambda0;
+    let mut fine_iterations = p.iterations;
+    let mut fine_disc = disc;
+    if let Some(init) = init {
         let s = sign as f32;
         support.for_each(|q| x[q] = (init[[q / n, q % n]] * s).max(0.0));
         fine_iterations = p.warm_iterations;
+        fine_disc = None;
     } else if p.coarse_iterations > 0 && n >= 64 && bins >= 32 {
-        // Coarse-to-fine: most iterations on a grid twice as coarse (a quarter of the voxels,
-        // half the bins), then a few at full resolution from its upsampled result.
-        let (xc, gc) = coarse_solve(proj, b_arr, threshold, p, Weights { lambda, view_w: &view_w })?;
-        upsample_into(&xc, &gc, g, &support, &mut x);
+        // Coarse-to-fine: most iterations on grids twice (or more) as coarse, then a few at
+        // full resolution from the upsampled result, with the λ the coarse level chose.
+        let (xc, gc, l) = coarse_solve(proj, b_arr, threshold, p, w, disc, work)?;
+        upsample_into(&xc, &gc, g, &support, x);
+        lambda = l;
         fine_iterations = p.fine_iterations;
     }
-    let it = pdhg(proj, &support, &b, &mut x, fine_iterations, p, Weights { lambda, view_w: &view_w });
-    let m = views * bins;
-    let mut ax = vec![0.0f32; m];
-    let mut scratch = vec![0.0f64; proj.scratch_len()];
+    let w = Weights { lambda, view_w };
+    let (it, lambda) = pdhg(proj, &support, b, x, fine_iterations, p, w, fine_disc, work);
     report.iterations = it;
-    proj.forward(&x, &support, &mut ax, &mut scratch);
-    let (mut rr, mut bb2) = (0.0f64, 0.0f64);
-    for i in 0..m {
-        rr += ((ax[i] - b[i]) as f64).powi(2);
-        bb2 += (b[i] as f64).powi(2);
+    report.lambda_rel = lambda as f64 / bmax;
+    if !work.skip_residual {
+        report.residual_rel = residual_rel(proj, &support, x, b, work);
     }
-    report.residual_rel = (rr / bb2.max(1e-300)).sqrt();
-    let s = sign as f32;
-    support.for_each(|q| out[[q / n, q % n]] = x[q] * s);
-    Ok((out, report))
+    Ok(())
 }

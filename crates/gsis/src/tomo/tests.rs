@@ -262,6 +262,76 @@ fn noisy_data_still_reconstructs() {
     }
 }
 
+/// `sino` plus white noise of deviation `frac` of its peak (deterministic generator).
+fn with_noise(sino: &Array2<f32>, frac: f64, seed: u64) -> Array2<f32> {
+    let mut state = seed;
+    let peak = sino.iter().fold(0.0f32, |a, &b| a.max(b.abs())) as f64;
+    sino.mapv(|v| {
+        let mut acc = 0.0;
+        for _ in 0..12 {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            acc += (state >> 11) as f64 / (1u64 << 53) as f64;
+        }
+        v + (frac * peak * (acc - 6.0)) as f32
+    })
+}
+
+#[test]
+fn automatic_weight_keeps_the_bounds_with_noise() {
+    // Must-show 2 with 1 % white noise (of the peak projection) on the exact sinograms, λ
+    // chosen by the discrepancy rule: the bounds still hold.
+    for n in [160, 320, 640] {
+        let g = geometry(n);
+        let proj = Projector::new(&g);
+        let ext = wedge::fill_geometry(&g, 20.0).unwrap().map(|ge| Projector::new(&ge)).unwrap();
+        let p = TvParams::default();
+        let (mut sum, mut pipe) = (0.0, 0.0);
+        for (i, ph) in [Phantom::jet(), Phantom::pipe(), Phantom::two_blobs()].iter().enumerate() {
+            let noisy = with_noise(&ph.sinogram_kg_m2(&g), 0.01, 11 + i as u64);
+            let filled = wedge::fill_sinogram(noisy.view(), &g.angles_deg, p.fill_gap_deg);
+            let (rec, rep) =
+                regularised::reconstruct_tv_filled(&ext, filled.view(), &p, None, g.views()).unwrap();
+            assert_eq!(rec, reconstruct_with(&proj, noisy.view(), Method::Tv, &Params::default()).unwrap());
+            let e = rel_l2(&rec, &ph.sample(&g, 4));
+            eprintln!("N={n} noisy {ph:?}: rel L2 {e:.4}, λ_rel {:.4}", rep.lambda_rel);
+            sum += e;
+            if i == 1 {
+                pipe = half_max_diameter_mm(&rec, g.voxel_mm);
+            }
+        }
+        assert!(sum / 3.0 <= 0.15, "N={n}: mean relative L2 {}", sum / 3.0);
+        assert!((pipe - 22.0).abs() <= 0.2, "N={n}: pipe half-max diameter {pipe}");
+    }
+}
+
+#[test]
+fn weight_is_automatic_and_scale_free() {
+    // Exact data keep the prior weight, strong noise (5 %) raises it; the slice of a sinogram
+    // scaled by 10 (with its noise) is the slice scaled by 10, because λ follows the data and
+    // the noise, not a constant.
+    let g = geometry(160);
+    let ext = wedge::fill_geometry(&g, 20.0).unwrap().map(|ge| Projector::new(&ge)).unwrap();
+    let p = TvParams::default();
+    let solve = |s: &Array2<f32>| {
+        let filled = wedge::fill_sinogram(s.view(), &g.angles_deg, p.fill_gap_deg);
+        regularised::reconstruct_tv_filled(&ext, filled.view(), &p, None, g.views()).unwrap()
+    };
+    let exact = Phantom::pipe().sinogram_kg_m2(&g);
+    let (_, rep) = solve(&exact);
+    assert!((rep.lambda_rel - p.lambda_rel).abs() < 1e-6 * p.lambda_rel, "{}", rep.lambda_rel);
+    let noisy = with_noise(&exact, 0.05, 3);
+    let (a, ra) = solve(&noisy);
+    let (b, rb) = solve(&noisy.mapv(|v| 10.0 * v));
+    assert!(ra.lambda_rel > 1.2 * p.lambda_rel, "λ_rel {} with 5 % noise", ra.lambda_rel);
+    assert!(
+        (ra.lambda_rel - rb.lambda_rel).abs() <= 1e-3 * ra.lambda_rel,
+        "{} vs {}",
+        ra.lambda_rel,
+        rb.lambda_rel
+    );
+    assert!(rel_l2(&b.mapv(|v| v / 10.0), &a) < 1e-3);
+}
+
 #[test]
 fn visual_hull_matches_brute_force() {
     // The strip-bounded hull equals testing every disc voxel against every view: detectors

@@ -1,0 +1,280 @@
+//! The diagonally preconditioned primal–dual iterations of Chambolle and Pock (2011, α = 1)
+//! for `min ½‖W^½(A x − b)‖² + λ·TV(x)` subject to `x ≥ 0` on a support, the coarse-to-fine
+//! start, and the discrepancy rule (Morozov) that sets λ from the sinogram's noise.
+
+use ndarray::ArrayView2;
+
+use super::geometry::Geometry;
+use super::projector::{Projector, Support};
+use super::regularised::{visual_hull, TvParams};
+use crate::error::Result;
+
+/// Buffers of the solver, reused from slice to slice of a batch (one per worker), so that no
+/// slice allocates its working arrays.
+#[derive(Debug, Default)]
+pub(crate) struct Work {
+    xbar: Vec<f32>,
+    y: Vec<f32>,
+    zx: Vec<f32>,
+    zy: Vec<f32>,
+    ax: Vec<f32>,
+    aty: Vec<f32>,
+    tau: Vec<f32>,
+    sigma_y: Vec<f32>,
+    ones: Vec<f32>,
+    scratch: Vec<f64>,
+    /// The data of the finest level (kg/m³·mm, plume positive) and its slice.
+    pub(crate) b: Vec<f32>,
+    pub(crate) x: Vec<f32>,
+    /// Leave [`super::regularised::TvReport::residual_rel`] at 0 (a batch does not report it).
+    pub(crate) skip_residual: bool,
+}
+
+/// `v` resized to `len` and set to `value` everywhere, keeping its allocation.
+fn reset(v: &mut Vec<f32>, len: usize, value: f32) {
+    v.clear();
+    v.resize(len, value);
+}
+
+/// Weights of the objective: TV weight λ (kg/m³·mm) and each view's data weight.
+#[derive(Clone, Copy)]
+pub(crate) struct Weights<'a> {
+    pub(crate) lambda: f32,
+    pub(crate) view_w: &'a [f32],
+}
+
+/// Morozov's discrepancy principle for λ: the data residual over the measured views should
+/// equal the noise, `‖A x − b‖² = τ²·m·σ²` (m measured bins). Where the solver fits the data
+/// more closely than the noise allows, λ grows; where it fits worse, λ falls, never below the
+/// prior weight that exact data need (a few views leave a null space that TV must fill).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Discrepancy {
+    /// Noise deviation of one bin of the finest level, kg/m³·mm.
+    pub(crate) sigma: f64,
+    /// τ of the rule.
+    pub(crate) tau: f64,
+    /// Views that are measured (the first ones); the others are filled in.
+    pub(crate) measured_views: usize,
+    /// Bounds of λ, kg/m³·mm.
+    pub(crate) lambda_min: f32,
+    pub(crate) lambda_max: f32,
+}
+
+/// Solves on the grid of half the resolution (and recursively below it with
+/// [`TvParams::pyramid`]): returns the coarse slice, its geometry and the λ it ended with.
+pub(crate) fn coarse_solve(
+    proj: &Projector,
+    b: ArrayView2<f32>,
+    threshold: f64,
+    p: &TvParams,
+    w: Weights,
+    disc: Option<Discrepancy>,
+    work: &mut Work,
+) -> Result<(Vec<f32>, Geometry, f32)> {
+    let g = proj.geometry();
+    let pc = proj.coarse().ok_or_else(|| crate::error::Error::param("n", "grid too small to halve"))?;
+    let gc = pc.geometry();
+    let (nc, bc) = (gc.n, gc.bins);
+    // Coarse bins average the fine ones with a triangle of ±Δt (weights ¼, ½, ¼): their noise
+    // variance is (1/16 + 1/4 + 1/16) = 0.375 of the fine bins'.
+    let disc = disc.map(|d| Discrepancy { sigma: d.sigma * 0.375f64.sqrt(), ..d });
+    let mut bcoarse = vec![0.0f32; g.views() * bc];
+    let sample = |k: usize, t: f64| -> f64 {
+        let f = t / g.pixel_mm + (g.bins as f64 - 1.0) / 2.0;
+        if f < 0.0 || f > (g.bins - 1) as f64 {
+            return 0.0;
+        }
+        let i = (f as usize).min(g.bins - 2);
+        let a = f - i as f64;
+        (1.0 - a) * b[[k, i]] as f64 + a * b[[k, i + 1]] as f64
+    };
+    for k in 0..g.views() {
+        for j in 0..bc {
+            let t = gc.bin_t_mm(j);
+            let dt = g.pixel_mm;
+            bcoarse[k * bc + j] =
+                (0.25 * sample(k, t - dt) + 0.5 * sample(k, t) + 0.25 * sample(k, t + dt)) as f32;
+        }
+    }
+    let bview = ArrayView2::from_shape((g.views(), bc), &bcoarse).expect("shape");
+    let support = visual_hull(pc, bview, threshold, p.hull_margin_px);
+    let mut x = vec![0.0f32; nc * nc];
+    let mut lambda = w.lambda;
+    if !support.is_empty() {
+        if p.pyramid && nc / 2 >= 64 && bc >= 64 {
+            // A further level below: its result starts this one, with the λ it found.
+            let (xcc, gcc, l) = coarse_solve(pc, bview, threshold, p, w, disc, work)?;
+            upsample_into(&xcc, &gcc, gc, &support, &mut x);
+            lambda = l;
+            let w = Weights { lambda, ..w };
+            (_, lambda) = pdhg(pc, &support, &bcoarse, &mut x, p.fine_iterations, p, w, disc, work);
+        } else {
+            (_, lambda) = pdhg(pc, &support, &bcoarse, &mut x, p.coarse_iterations, p, w, disc, work);
+        }
+    }
+    Ok((x, gc.clone(), lambda))
+}
+
+/// Bilinear interpolation of the coarse slice onto the fine support.
+pub(crate) fn upsample_into(xc: &[f32], gc: &Geometry, g: &Geometry, support: &Support, x: &mut [f32]) {
+    let (n, nc) = (g.n, gc.n);
+    let half = (nc as f64 - 1.0) / 2.0;
+    let at = |iy: usize, ix: usize| xc[iy * nc + ix] as f64;
+    support.for_each(|q| {
+        let fx = (g.coord_mm(q % n) / gc.voxel_mm + half).clamp(0.0, (nc - 1) as f64);
+        let fy = (g.coord_mm(q / n) / gc.voxel_mm + half).clamp(0.0, (nc - 1) as f64);
+        let (ix, iy) = ((fx as usize).min(nc - 2), (fy as usize).min(nc - 2));
+        let (a, c) = (fx - ix as f64, fy - iy as f64);
+        let v = (1.0 - c) * ((1.0 - a) * at(iy, ix) + a * at(iy, ix + 1))
+            + c * ((1.0 - a) * at(iy + 1, ix) + a * at(iy + 1, ix + 1));
+        x[q] = v as f32;
+    });
+}
+
+/// The preconditioned primal–dual iterations on `support`, from `x` (updated in place):
+/// `b` is the data in kg/m³·mm with the plume positive. With `disc`, λ follows the
+/// discrepancy rule as the iterations go. Returns the iterations run and the final λ.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn pdhg(
+    proj: &Projector,
+    support: &Support,
+    b: &[f32],
+    x: &mut [f32],
+    iterations: usize,
+    p: &TvParams,
+    w: Weights,
+    disc: Option<Discrepancy>,
+    work: &mut Work,
+) -> (usize, f32) {
+    let Weights { mut lambda, view_w } = w;
+    let g = proj.geometry();
+    let (n, bins) = (g.n, g.bins);
+    let m = g.views() * bins;
+    let Work { xbar, y, zx, zy, ax, aty, tau, sigma_y, ones, scratch, .. } = work;
+    scratch.resize(proj.scratch_len().max(scratch.len()), 0.0);
+    // Diagonal preconditioners (Pock & Chambolle 2011, α = 1): row and column sums of |K|;
+    // the columns of A are the projector's, the rows depend on the support.
+    reset(ones, n * n, 1.0);
+    reset(sigma_y, m, 0.0);
+    proj.forward(ones, support, sigma_y, scratch);
+    let col = proj.column_sums();
+    reset(tau, n * n, 0.0);
+    let gamma = p.tv_scale as f32;
+    sigma_y.iter_mut().for_each(|r| *r = if *r > 1e-6 { 1.0 / *r } else { 0.0 });
+    support.for_each(|q| tau[q] = 1.0 / (col[q] + 4.0 * gamma));
+    let sigma_z = 1.0 / (2.0 * gamma);
+    let mut bound = lambda / gamma;
+    // TV region: the support's bounding box grown by two voxels.
+    let (mut r0, mut r1, mut c0, mut c1) = (n, 0, n, 0);
+    for &(iy, a, bb) in support.runs() {
+        r0 = r0.min(iy as usize);
+        r1 = r1.max(iy as usize + 1);
+        c0 = c0.min(a as usize);
+        c1 = c1.max(bb as usize);
+    }
+    let (r0, r1, c0, c1) = (r0.saturating_sub(2), (r1 + 2).min(n), c0.saturating_sub(2), (c1 + 2).min(n));
+    let measured_views = disc.map_or(0, |d| d.measured_views);
+    let target_r2 = disc.map_or(0.0, |d| (d.tau * d.sigma).powi(2) * (measured_views * bins) as f64);
+
+    xbar.clear();
+    xbar.extend_from_slice(x);
+    reset(y, m, 0.0);
+    reset(zx, n * n, 0.0);
+    reset(zy, n * n, 0.0);
+    reset(ax, m, 0.0);
+    reset(aty, n * n, 0.0);
+    let mut it = 0;
+    while it < iterations {
+        it += 1;
+        proj.forward(xbar, support, ax, scratch);
+        let mut r2 = 0.0f64;
+        for (k, &w) in view_w.iter().enumerate() {
+            let rows = k * bins..(k + 1) * bins;
+            let (yk, sk) = (&mut y[rows.clone()], &sigma_y[rows.clone()]);
+            let (axk, bk) = (&ax[rows.clone()], &b[rows]);
+            let fit = k < measured_views;
+            for j in 0..bins {
+                let r = axk[j] - bk[j];
+                if fit {
+                    r2 += (r as f64).powi(2);
+                }
+                yk[j] = if w > 0.0 { (yk[j] + sk[j] * r) / (1.0 + sk[j] / w) } else { 0.0 };
+            }
+        }
+        if let Some(d) = disc {
+            // ‖A x̄ − b‖ of this iterate against the noise, every other iteration once the
+            // first have settled: λ moves by at most 25 % at a time.
+            if it > 4 && it % 2 == 0 && r2 > 0.0 {
+                let f = (target_r2 / r2).sqrt().clamp(0.8, 1.25) as f32;
+                lambda = (lambda * f).clamp(d.lambda_min, d.lambda_max);
+                bound = lambda / gamma;
+            }
+        }
+        for iy in r0..r1 {
+            for ix in c0..c1 {
+                let q = iy * n + ix;
+                let gx = if ix + 1 < c1 { xbar[q + 1] - xbar[q] } else { 0.0 };
+                let gy = if iy + 1 < r1 { xbar[q + n] - xbar[q] } else { 0.0 };
+                let ux = zx[q] + sigma_z * gamma * gx;
+                let uy = zy[q] + sigma_z * gamma * gy;
+                let norm = (ux * ux + uy * uy).sqrt();
+                let shrink = if norm > bound { bound / norm } else { 1.0 };
+                zx[q] = ux * shrink;
+                zy[q] = uy * shrink;
+            }
+        }
+        proj.adjoint(y, support, aty, scratch);
+        let mut change = 0.0f64;
+        let mut norm = 0.0f64;
+        for &(iy, a, bb) in support.runs() {
+            let iy = iy as usize;
+            for ix in a as usize..bb as usize {
+                let q = iy * n + ix;
+                // ∇ᵀz = −div z with the region's boundary terms.
+                let mut div = 0.0;
+                if ix + 1 < c1 {
+                    div += zx[q];
+                }
+                if ix > c0 {
+                    div -= zx[q - 1];
+                }
+                if iy + 1 < r1 {
+                    div += zy[q];
+                }
+                if iy > r0 {
+                    div -= zy[q - n];
+                }
+                let old = x[q];
+                let new = (old - tau[q] * (aty[q] - gamma * div)).max(0.0);
+                x[q] = new;
+                xbar[q] = 2.0 * new - old;
+                change += ((new - old) as f64).powi(2);
+                norm += (new as f64).powi(2);
+            }
+        }
+        if it % 10 == 0 && norm > 0.0 && (change / norm).sqrt() < p.tolerance {
+            break;
+        }
+    }
+    (it, lambda)
+}
+
+/// `‖A x − b‖/‖b‖` over all views, with the buffers of `work`.
+pub(crate) fn residual_rel(
+    proj: &Projector,
+    support: &Support,
+    x: &[f32],
+    b: &[f32],
+    work: &mut Work,
+) -> f64 {
+    let m = b.len();
+    reset(&mut work.ax, m, 0.0);
+    work.scratch.resize(proj.scratch_len().max(work.scratch.len()), 0.0);
+    proj.forward(x, support, &mut work.ax, &mut work.scratch);
+    let (mut rr, mut bb) = (0.0f64, 0.0f64);
+    for (&a, &v) in work.ax.iter().zip(b) {
+        rr += ((a - v) as f64).powi(2);
+        bb += (v as f64).powi(2);
+    }
+    (rr / bb.max(1e-300)).sqrt()
+}
