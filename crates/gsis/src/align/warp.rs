@@ -2,6 +2,7 @@
 //! of `q = scale·R(a)·(x − c) + c + shift_px` and turning the vectors, `w_al(q) = scale·R(a)·w_raw(x)`.
 
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
+use rayon::prelude::*;
 
 use super::Alignment;
 use crate::error::{Error, Result};
@@ -34,15 +35,35 @@ pub fn apply_to_displacement(w_raw: ArrayView3<f32>, al: &Alignment) -> Result<A
         });
     }
     let (s, c) = al.rotation_deg.to_radians().sin_cos();
+    // The inverse map is affine: x = M·(q − c − shift)/scale + c, M = R(−a).
+    let [cu, cv] = al.centre_px;
+    let (m00, m01, m10, m11) = (c / al.scale, s / al.scale, -s / al.scale, c / al.scale);
+    let (ou, ov) = (cu + al.shift_px[0], cv + al.shift_px[1]);
+    let raw = w_raw.as_standard_layout();
+    let src = raw.as_slice().expect("standard layout");
+    let (rot_a, rot_b) = (al.scale * c, al.scale * s);
     let mut out = Array3::<f32>::zeros((h, w, 2));
-    for v in 0..h {
+    let dst = out.as_slice_mut().expect("fresh array");
+    dst.par_chunks_mut(2 * w).enumerate().for_each(|(v, row)| {
+        let dv = v as f64 - ov;
         for u in 0..w {
-            let [x, y] = al.aligned_to_raw([u as f64, v as f64]);
-            let (a, b) = (bilinear(&w_raw, 0, x, y), bilinear(&w_raw, 1, x, y));
-            out[[v, u, 0]] = (al.scale * (c * a - s * b)) as f32;
-            out[[v, u, 1]] = (al.scale * (s * a + c * b)) as f32;
+            let du = u as f64 - ou;
+            let x = (m00 * du + m01 * dv + cu).clamp(0.0, (w - 1) as f64);
+            let y = (m10 * du + m11 * dv + cv).clamp(0.0, (h - 1) as f64);
+            let (u0, v0) = ((x.floor() as usize).min(w - 2), (y.floor() as usize).min(h - 2));
+            let (fu, fv) = (x - u0 as f64, y - v0 as f64);
+            let i00 = 2 * (v0 * w + u0);
+            let i10 = i00 + 2 * w;
+            let lerp = |k: usize| {
+                let top = src[i00 + k] as f64 * (1.0 - fu) + src[i00 + 2 + k] as f64 * fu;
+                let bot = src[i10 + k] as f64 * (1.0 - fu) + src[i10 + 2 + k] as f64 * fu;
+                top * (1.0 - fv) + bot * fv
+            };
+            let (a, b) = (lerp(0), lerp(1));
+            row[2 * u] = (rot_a * a - rot_b * b) as f32;
+            row[2 * u + 1] = (rot_b * a + rot_a * b) as f32;
         }
-    }
+    });
     Ok(out)
 }
 
