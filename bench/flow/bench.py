@@ -108,6 +108,7 @@ def main():
     rows = {}
     for name, fn in [("gsis default 1t", lambda: gsis("default", 1)),
                      ("gsis default 2t", lambda: gsis("default", 2)),
+                     ("gsis default prepared-ref 2t", lambda: gsis("default-prepared", 2)),
                      ("gsis @opencv 1t", lambda: gsis("opencv", 1)),
                      ("gsis dic 2t", lambda: gsis("dic", 2))]:
         rows[name] = {c: (errors(e, np.load(os.path.join(PAIRS, c, "w.npy"))), ms)

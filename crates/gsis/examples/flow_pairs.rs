@@ -1,13 +1,13 @@
 //! Writes the standard 640×480 random-dot test pairs with their truth for the Python peers,
 //! and times gsis on them: `flow_pairs write DIR` and `flow_pairs run DIR METHOD REPS`
-//! (METHOD: default | opencv | opencv-linear | dic); `run` prints one JSON line per case and
+//! (METHOD: default | default-prepared | opencv | opencv-linear | dic); `run` prints one JSON line per case and
 //! writes `DIR/<case>/est_<METHOD>.npy`.
 
 use std::path::Path;
 use std::time::Instant;
 
 use gsis::flow::cases::{render_pair, Field};
-use gsis::flow::{displacement, FarnebackParams, Interp, Method};
+use gsis::flow::{displacement, FarnebackParams, Interp, Method, Reference};
 use gsis::io::npy::{read_npy, write_npy};
 use gsis::simulate::background::DotPattern;
 
@@ -52,8 +52,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "run" => {
             let which = args.get(3).map(String::as_str).unwrap_or("default");
             let reps: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(5);
+            // `default-prepared`: the default method with the reference prepared once per
+            // pair outside the timing (`flow::Reference`), as the pipeline runs every frame.
             let method = match which {
-                "default" => Method::default(),
+                "default" | "default-prepared" => Method::default(),
                 "opencv" => Method::Farneback(FarnebackParams::opencv()),
                 "opencv-linear" => {
                     Method::Farneback(FarnebackParams { interp: Interp::Linear, ..FarnebackParams::opencv() })
@@ -66,9 +68,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let b = read_npy(&d.join("flow.npy"))?.into_dimensionality::<ndarray::Ix2>()?;
                 let mut times = Vec::new();
                 let mut est = None;
+                let prepared =
+                    if which == "default-prepared" { Some(Reference::new(a.view(), &method)?) } else { None };
                 for _ in 0..reps {
                     let t = Instant::now();
-                    est = Some(displacement(a.view(), b.view(), &method)?);
+                    est = Some(match &prepared {
+                        Some(r) => r.displacement(b.view())?,
+                        None => displacement(a.view(), b.view(), &method)?,
+                    });
                     times.push(t.elapsed().as_secs_f64() * 1e3);
                 }
                 times.sort_by(f64::total_cmp);

@@ -59,17 +59,37 @@ pub struct FarnebackParams {
     /// Ours: a level stops iterating once the root-mean-square change of the flow falls under
     /// this (pixels of that level); `iterations` is then the most it runs. 0: always all.
     pub tolerance_px: f64,
+    /// Ours: σ (pixels) of the gated smoothing applied once to the final flow, at half this σ
+    /// and then at this σ (0: none). It lowers the random error (sensor noise, texture) where
+    /// the field is smooth and leaves it alone where it curves: see `final_gate`.
+    pub final_smooth_px: f64,
+    /// Ours: order of the final smoothing: 1 a Gaussian `G` (passes linear fields), 2
+    /// `1 − (1 − G)² = 2G − G∗G` (passes quadratic fields too: no curvature bias).
+    pub final_order: usize,
+    /// Ours: a smoothed flow replaces the current one where their locally averaged difference
+    /// is under this many robust standard deviations of that difference (fading out to twice
+    /// it): there the difference is noise, beyond it is the smoothing's bias. 0: smooth
+    /// everywhere (no gate).
+    pub final_gate: f64,
+    /// Ours: σ (pixels) over which the gate's test averages the difference, so that a smooth
+    /// bias stands out of the finer-grained noise.
+    pub final_test_px: f64,
+    /// Ours: least standard deviation the gate assumes, pixels: on clean pairs, a bias this
+    /// small is accepted for the lower random error.
+    pub final_floor_px: f64,
 }
 
 impl Default for FarnebackParams {
     /// Tuned for BOS (sub-pixel to few-pixel displacements of a random-dot background, plume
-    /// gradients up to ~0.15 px/px): see `bench/flow/RESULTS.md`.
+    /// gradients up to ~0.15 px/px): two coarser levels and three warped iterations suffice for
+    /// displacements of a few pixels; the gated final smoothing (σ 12 px, quadratic-passing)
+    /// takes the random error down where the field is smooth. See `bench/flow/RESULTS.md`.
     fn default() -> Self {
         FarnebackParams {
             pyr_scale: 0.5,
-            levels: 3,
+            levels: 2,
             winsize: 31,
-            iterations: 4,
+            iterations: 3,
             poly_n: 7,
             poly_sigma: 1.5,
             gaussian_window: true,
@@ -77,6 +97,11 @@ impl Default for FarnebackParams {
             warp: true,
             flow_smooth_px: 3.0,
             tolerance_px: 1e-4,
+            final_smooth_px: 12.0,
+            final_order: 2,
+            final_gate: 2.5,
+            final_test_px: 6.0,
+            final_floor_px: 0.0005,
         }
     }
 }
@@ -96,6 +121,11 @@ impl FarnebackParams {
             warp: false,
             flow_smooth_px: 0.0,
             tolerance_px: 1e-4,
+            final_smooth_px: 0.0,
+            final_order: 2,
+            final_gate: 2.5,
+            final_test_px: 6.0,
+            final_floor_px: 0.0,
         }
     }
 
@@ -119,6 +149,27 @@ impl FarnebackParams {
         if !(self.tolerance_px >= 0.0) {
             return Err(Error::param("tolerance_px", format!("{} is not ≥ 0", self.tolerance_px)));
         }
+        if !(self.final_smooth_px >= 0.0 && self.final_smooth_px <= 200.0) {
+            return Err(Error::param(
+                "final_smooth_px",
+                format!("{} is not in [0, 200] px", self.final_smooth_px),
+            ));
+        }
+        if !(1..=2).contains(&self.final_order) {
+            return Err(Error::param("final_order", format!("{} is not 1 or 2", self.final_order)));
+        }
+        for (name, x) in [
+            ("final_gate", self.final_gate),
+            ("final_test_px", self.final_test_px),
+            ("final_floor_px", self.final_floor_px),
+        ] {
+            if !(x >= 0.0 && x.is_finite()) {
+                return Err(Error::param(name, format!("{x} is not a finite number ≥ 0")));
+            }
+        }
+        if self.final_gate > 0.0 && self.final_smooth_px > 0.0 && !(self.final_test_px > 0.0) {
+            return Err(Error::param("final_test_px", "must be > 0 when the final smoothing is gated"));
+        }
         if !(self.flow_smooth_px >= 0.0 && self.flow_smooth_px <= 50.0) {
             return Err(Error::param(
                 "flow_smooth_px",
@@ -138,20 +189,68 @@ pub struct FlowPlanes {
     pub v: Plane,
 }
 
+/// The reference side of [`farneback`], the same for every flow image of a camera: the
+/// pyramid levels' sizes and the reference's polynomial expansion on each. Prepared once
+/// ([`ReferencePyramid::new`]) and reused, it takes the reference's share of the work (one
+/// pyramid and one expansion per level) out of every frame.
+#[derive(Debug, Clone)]
+pub struct ReferencePyramid {
+    params: FarnebackParams,
+    w: usize,
+    h: usize,
+    /// Coarsest first: (scale, width, height, expansion of the reference).
+    levels: Vec<(f64, usize, usize, Vec<Coeffs>)>,
+}
+
+impl ReferencePyramid {
+    /// Builds the levels of the normalised reference `a` for the parameters `p` (checked).
+    pub fn new(a: &Plane, p: &FarnebackParams) -> Result<Self> {
+        p.validate()?;
+        let (w0, h0) = (a.w, a.h);
+        // Coarsest level: as OpenCV, stop before a side would fall under 32 px.
+        let mut levels = 0;
+        let mut scale = 1.0;
+        while levels < p.levels {
+            scale *= p.pyr_scale;
+            if (w0 as f64 * scale) < 32.0 || (h0 as f64 * scale) < 32.0 {
+                break;
+            }
+            levels += 1;
+        }
+        let basis = PolyBasis::new(p.poly_n, p.poly_sigma);
+        let levels = (0..=levels)
+            .rev()
+            .map(|k| {
+                let s = p.pyr_scale.powi(k as i32);
+                let (w, h) =
+                    (((w0 as f64 * s).round() as usize).max(1), ((h0 as f64 * s).round() as usize).max(1));
+                (s, w, h, basis.expand(&level_image(a, s, w, h)))
+            })
+            .collect();
+        Ok(ReferencePyramid { params: p.clone(), w: w0, h: h0, levels })
+    }
+
+    /// The parameters the pyramid was built for.
+    pub fn params(&self) -> &FarnebackParams {
+        &self.params
+    }
+}
+
 /// Farnebäck flow from `a` to `b` (both normalised, same size): `d(q)` such that the content
 /// at `q` of `a` is at `q + d(q)` in `b`, starting from `init` (full-resolution) if given.
 pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPlanes>) -> Result<FlowPlanes> {
-    p.validate()?;
-    let (w0, h0) = (a.w, a.h);
-    // Coarsest level: as OpenCV, stop before a side would fall under 32 px.
-    let mut levels = 0;
-    let mut scale = 1.0;
-    while levels < p.levels {
-        scale *= p.pyr_scale;
-        if (w0 as f64 * scale) < 32.0 || (h0 as f64 * scale) < 32.0 {
-            break;
-        }
-        levels += 1;
+    farneback_from(&ReferencePyramid::new(a, p)?, b, init)
+}
+
+/// [`farneback`] against a prepared reference (`b` of the reference's size).
+pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>) -> Result<FlowPlanes> {
+    let p = &r.params;
+    if (b.w, b.h) != (r.w, r.h) {
+        return Err(Error::Shape {
+            what: "flow image (must match the reference image)".into(),
+            expected: vec![r.h, r.w],
+            found: vec![b.h, b.w],
+        });
     }
     let basis = PolyBasis::new(p.poly_n, p.poly_sigma);
     let window = if p.gaussian_window {
@@ -168,15 +267,14 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
         vec![1.0]
     };
     let mut flow: Option<FlowPlanes> = None;
-    for k in (0..=levels).rev() {
-        let s = p.pyr_scale.powi(k as i32);
-        let (w, h) = (((w0 as f64 * s).round() as usize).max(1), ((h0 as f64 * s).round() as usize).max(1));
-        let (la, lb) = (level_image(a, s, w, h), level_image(b, s, w, h));
-        let ra = basis.expand(&la);
+    let mut hz = Vec::new();
+    for (s, w, h, ra) in &r.levels {
+        let (s, w, h) = (*s, *w, *h);
+        let lb = level_image(b, s, w, h);
         // Without warping: the flow image's coefficients, looked up at displaced positions.
         // With warping: the flow image itself, resampled each iteration.
         let warp = p.warp;
-        let mut rb = if warp { Vec::new() } else { basis.expand(&lb) };
+        let mut rb = if warp { vec![[0.0; 5]; w * h] } else { basis.expand(&lb) };
         let mut lb_coef: Vec<[f32; 1]> = Vec::new();
         if warp {
             lb_coef = lb.data.iter().map(|&x| [x]).collect();
@@ -196,9 +294,9 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
         for _ in 0..p.iterations {
             if warp {
                 warp_image(&lb_coef, &f, p.interp, &mut warped);
-                rb = basis.expand(&warped);
+                basis.expand_into(&warped, &mut hz, &mut rb);
             }
-            update_matrices(&ra, &rb, &f, p.poly_n, p.interp, warp, &mut work);
+            update_matrices(ra, &rb, &f, p.poly_n, p.interp, warp, &mut work);
             for c in 0..5 {
                 let src = std::mem::replace(&mut work.m[c], Plane::zeros(0, 0));
                 smooth(&src, &mut work.blurred[c], &window, &window, &mut work.tmp);
@@ -215,7 +313,102 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
         }
         flow = Some(f);
     }
-    Ok(flow.expect("at least the original level"))
+    let mut f = flow.expect("at least the original level");
+    if p.final_smooth_px > 0.0 {
+        final_smoothing(&mut f, p);
+    }
+    Ok(f)
+}
+
+/// The final smoothing, gated per pixel (a two-scale version of the intersection of
+/// confidence intervals): the flow smoothed at `final_smooth_px / 2`, then at
+/// `final_smooth_px`, each replaces the current estimate wherever the two agree within
+/// `final_gate` robust standard deviations of their locally averaged difference, i.e. where
+/// the difference is noise; where the field curves (a plume's core) it is bias, and the
+/// finer estimate stays.
+fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
+    let (w, h) = (f.u.w, f.u.h);
+    // The noise level of the flow, from its finest-scale content (which no smooth field has,
+    // however much of the frame a plume covers); the test's noise is a fixed multiple of it,
+    // set by the estimator's noise spectrum (measured on noisy 8-bit translations with the
+    // default window: 3.9 and 7.9 for the two steps).
+    let fine = fine_noise(f);
+    for (scale, c, gain) in [(0.5, 2usize, 3.9f32), (1.0, 4, 7.9)] {
+        let sigma = scale * p.final_smooth_px;
+        let (wc, hc) = (w.div_ceil(c).max(1), h.div_ceil(c).max(1));
+        let s = wc as f64 / w as f64;
+        let (lu, lv) = (
+            smooth_coarse(&f.u, sigma, p.final_order, s, wc, hc),
+            smooth_coarse(&f.v, sigma, p.final_order, s, wc, hc),
+        );
+        if p.final_gate <= 0.0 {
+            (f.u, f.v) = (lu, lv);
+            continue;
+        }
+        // The test statistic: the difference averaged over `final_test_px`, so that a smooth
+        // bias stands out of the (finer-grained) noise.
+        let diff = |l: &Plane, x: &Plane| Plane {
+            w,
+            h,
+            data: l.data.iter().zip(&x.data).map(|(a, b)| a - b).collect(),
+        };
+        let (tu, tv) = (
+            smooth_coarse(&diff(&lu, &f.u), p.final_test_px, 1, s, wc, hc),
+            smooth_coarse(&diff(&lv, &f.v), p.final_test_px, 1, s, wc, hc),
+        );
+        let sd = (gain * fine).max(p.final_floor_px as f32);
+        let inv = 1.0 / (p.final_gate as f32 * sd * std::f32::consts::SQRT_2).max(1e-12);
+        f.u.data
+            .par_iter_mut()
+            .zip(f.v.data.par_iter_mut())
+            .zip(lu.data.par_iter().zip(&lv.data))
+            .zip(tu.data.par_iter().zip(&tv.data))
+            .for_each(|(((u, v), (&a, &b)), (&ta, &tb))| {
+                let r = ta.hypot(tb) * inv;
+                let alpha = (2.0 - r).clamp(0.0, 1.0);
+                *u += alpha * (a - *u);
+                *v += alpha * (b - *v);
+            });
+    }
+}
+
+/// Robust σ of the flow's finest-scale content `f − box₃(f)` (both components pooled), pixels:
+/// on any smooth field this is noise only.
+fn fine_noise(f: &FlowPlanes) -> f32 {
+    let (w, h) = (f.u.w, f.u.h);
+    let mut d = Vec::new();
+    for pl in [&f.u, &f.v] {
+        for y in (1..h.saturating_sub(1)).step_by(2) {
+            for x in (1..w.saturating_sub(1)).step_by(2) {
+                let mut m = 0.0;
+                for j in y - 1..=y + 1 {
+                    m += pl.data[j * w + x - 1] + pl.data[j * w + x] + pl.data[j * w + x + 1];
+                }
+                d.push((pl.data[y * w + x] - m / 9.0).abs());
+            }
+        }
+    }
+    if d.is_empty() {
+        return 0.0;
+    }
+    let mid = d.len() / 2;
+    1.4826 * *d.select_nth_unstable_by(mid, f32::total_cmp).1
+}
+
+/// `pl` smoothed by a Gaussian of σ `sigma_px` (order 2: `1 − (1 − G)²`, which passes
+/// quadratic fields) computed on the `wc × hc` grid at scale `s`, brought back bilinearly.
+fn smooth_coarse(pl: &Plane, sigma_px: f64, order: usize, s: f64, wc: usize, hc: usize) -> Plane {
+    let lo = level_image(pl, s, wc, hc);
+    let sc = sigma_px * s;
+    let k = gaussian_half(sc, (3.5 * sc).ceil() as usize);
+    let (mut tmp, mut a) = (Plane::zeros(wc, hc), Plane::zeros(wc, hc));
+    smooth(&lo, &mut a, &k, &k, &mut tmp);
+    if order >= 2 {
+        let mut b = Plane::zeros(wc, hc);
+        smooth(&a, &mut b, &k, &k, &mut tmp);
+        a.data.iter_mut().zip(&b.data).for_each(|(x, y)| *x = 2.0 * *x - y);
+    }
+    resize_bilinear(&a, pl.w, pl.h)
 }
 
 /// Scratch planes of one level: the five matrix fields before and after the window.
@@ -372,33 +565,56 @@ fn update_row_body(rows: &Rows, v: usize, out: [&mut [f32]; 5]) {
     let Rows { ra, rb, f, n, interp, warped } = *rows;
     let [o0, o1, o2, o3, o4] = out;
     let (w, h) = (f.u.w, f.u.h);
-    let ramp = (n + 1) as f32;
-    let edge = |x: f32, len: usize| ((x.min(len as f32 - 1.0 - x) + 1.0) / ramp).clamp(0.0, 1.0);
-    let ey = edge(v as f32, h);
+    let inv_ramp = 1.0 / (n + 1) as f32;
+    let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+    // Weight falling linearly to zero over the last n + 1 pixels, where the expansion sees
+    // replicated pixels; zero outside the image (branch-free so the loop vectorises).
+    let edge = |x: f32, last: f32| ((x.min(last - x) + 1.0) * inv_ramp).clamp(0.0, 1.0);
+    let ey = edge(v as f32, hm);
+    let row = v * w..(v + 1) * w;
+    let (fu, fv, r1s) = (&f.u.data[row.clone()], &f.v.data[row.clone()], &ra[row.clone()]);
+    let r2s = if warped { &rb[row] } else { &rb[..0] };
+    let (o0, o1, o2, o3, o4) = (&mut o0[..w], &mut o1[..w], &mut o2[..w], &mut o3[..w], &mut o4[..w]);
+    let (fu, fv, r1s) = (&fu[..w], &fv[..w], &r1s[..w]);
+    if warped {
+        // The warped flow image already holds its content from x + d at x: no look-up, and
+        // the systems hold the residual motion only (added to the flow after the window, so
+        // the window does not re-smooth the flow already found).
+        for u in 0..w {
+            let (x, y) = (u as f32 + fu[u], v as f32 + fv[u]);
+            let inside = x >= 0.0 && y >= 0.0 && x <= wm && y <= hm;
+            let wt = ey.min(edge(u as f32, wm)).min(edge(x, wm)).min(edge(y, hm));
+            let wt = if inside { wt } else { 0.0 };
+            let (r1, r2) = (&r1s[u], &r2s[u]);
+            let a11 = 0.5 * wt * (r1[2] + r2[2]);
+            let a22 = 0.5 * wt * (r1[3] + r2[3]);
+            let a12 = 0.5 * wt * (r1[4] + r2[4]);
+            let db1 = 0.5 * wt * (r1[0] - r2[0]);
+            let db2 = 0.5 * wt * (r1[1] - r2[1]);
+            o0[u] = a11 * a11 + a12 * a12;
+            o1[u] = a12 * (a11 + a22);
+            o2[u] = a22 * a22 + a12 * a12;
+            o3[u] = a11 * db1 + a12 * db2;
+            o4[u] = a12 * db1 + a22 * db2;
+        }
+        return;
+    }
     for u in 0..w {
-        let i = v * w + u;
-        let (du, dv) = (f.u.data[i], f.v.data[i]);
+        let (du, dv) = (fu[u], fv[u]);
         let (x, y) = (u as f32 + du, v as f32 + dv);
-        let wt = if x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32 {
-            ey.min(edge(u as f32, w)).min(edge(x, w)).min(edge(y, h))
-        } else {
-            0.0
-        };
-        if wt == 0.0 {
+        let inside = x >= 0.0 && y >= 0.0 && x <= wm && y <= hm;
+        let wt = ey.min(edge(u as f32, wm)).min(edge(x, wm)).min(edge(y, hm));
+        if !inside || wt <= 0.0 {
             (o0[u], o1[u], o2[u], o3[u], o4[u]) = (0.0, 0.0, 0.0, 0.0, 0.0);
             continue;
         }
-        let r1 = &ra[i];
-        // A warped flow image already holds its content from x + d at x.
-        let r2 = if warped { rb[i] } else { sample(rb, w, h, x, y, interp) };
+        let r1 = &r1s[u];
+        let r2 = sample(rb, w, h, x, y, interp);
         let a11 = 0.5 * (r1[2] + r2[2]);
         let a22 = 0.5 * (r1[3] + r2[3]);
         let a12 = 0.5 * (r1[4] + r2[4]);
-        // Warped: the residual motion only (added to the flow after the window), so the
-        // window does not re-smooth the flow already found.
-        let (pu, pv) = if warped { (0.0, 0.0) } else { (du, dv) };
-        let db1 = 0.5 * (r1[0] - r2[0]) + a11 * pu + a12 * pv;
-        let db2 = 0.5 * (r1[1] - r2[1]) + a12 * pu + a22 * pv;
+        let db1 = 0.5 * (r1[0] - r2[0]) + a11 * du + a12 * dv;
+        let db2 = 0.5 * (r1[1] - r2[1]) + a12 * du + a22 * dv;
         let (a11, a12, a22, db1, db2) = (wt * a11, wt * a12, wt * a22, wt * db1, wt * db2);
         o0[u] = a11 * a11 + a12 * a12;
         o1[u] = a12 * (a11 + a22);
@@ -418,14 +634,61 @@ fn smooth_flow(f: &mut FlowPlanes, k: &[f32], tmp: &mut Plane, scratch: &mut Pla
 
 /// Resamples the flow image (its samples or B-spline coefficients in `coef`) at `q + d(q)`.
 fn warp_image(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, out: &mut Plane) {
-    let (w, h) = (out.w, out.h);
-    out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
-        for (u, px) in o.iter_mut().enumerate() {
-            let i = v * w + u;
-            let (x, y) = (u as f32 + f.u.data[i], v as f32 + f.v.data[i]);
-            *px = sample(coef, w, h, x.clamp(0.0, (w - 1) as f32), y.clamp(0.0, (h - 1) as f32), interp)[0];
+    let w = out.w;
+    out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| warp_row(coef, f, interp, v, o));
+}
+
+super::filters::dispatch!(
+    /// Row `v` of [`warp_image`].
+    fn warp_row(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o: &mut [f32]) => warp_row_body
+);
+
+#[inline(always)]
+fn warp_row_body(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o: &mut [f32]) {
+    let (w, h) = (f.u.w, f.u.h);
+    let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+    let row = v * w..(v + 1) * w;
+    for (u, (px, (&du, &dv))) in
+        o.iter_mut().zip(f.u.data[row.clone()].iter().zip(&f.v.data[row])).enumerate()
+    {
+        let (x, y) = ((u as f32 + du).clamp(0.0, wm), (v as f32 + dv).clamp(0.0, hm));
+        *px = if interp == Interp::Spline {
+            bspline_at(coef, w, h, x, y)
+        } else {
+            sample(coef, w, h, x, y, interp)[0]
+        };
+    }
+}
+
+/// The cubic B-spline with coefficients `coef` at `(x, y)` (inside the image, so `≥ 0`: the
+/// cast truncates as `floor` would; multiplications only, this runs once per pixel and warp).
+#[inline(always)]
+fn bspline_at(coef: &[[f32; 1]], w: usize, h: usize, x: f32, y: f32) -> f32 {
+    let (ix, iy) = (x as usize, y as usize);
+    if ix >= 1 && iy >= 1 && ix + 3 <= w && iy + 3 <= h {
+        let weights = |t: f32| {
+            const S: f32 = 1.0 / 6.0;
+            let s = 1.0 - t;
+            let t2 = t * t;
+            let t3 = t2 * t;
+            [
+                S * s * s * s,
+                S * (3.0 * t3 - 6.0 * t2 + 4.0),
+                S * (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0),
+                S * t3,
+            ]
+        };
+        let (cx, cy) = (weights(x - ix as f32), weights(y - iy as f32));
+        let base = (iy - 1) * w + ix - 1;
+        let mut out = 0.0;
+        for (j, &wy) in cy.iter().enumerate() {
+            let r: &[[f32; 1]; 4] = coef[base + j * w..base + j * w + 4].try_into().expect("4 taps");
+            out += wy * (cx[0] * r[0][0] + cx[1] * r[1][0] + cx[2] * r[2][0] + cx[3] * r[3][0]);
         }
-    });
+        out
+    } else {
+        sample(coef, w, h, x, y, Interp::Spline)[0]
+    }
 }
 
 /// Solves the window-averaged 2×2 systems, regularised toward the current flow so that
@@ -448,13 +711,13 @@ fn solve(m: &[Plane], f: &mut FlowPlanes, increment: bool) -> f64 {
                 for u in 0..w {
                     let i = v * w + u;
                     let (g11, g12, g22) = (m[0].data[i] + lambda, m[1].data[i], m[2].data[i] + lambda);
-                    let det = g11 * g22 - g12 * g12;
+                    let inv = 1.0 / (g11 * g22 - g12 * g12);
                     let (nu, nv) = if increment {
                         let (h1, h2) = (m[3].data[i], m[4].data[i]);
-                        (fu[u] + (g22 * h1 - g12 * h2) / det, fv[u] + (g11 * h2 - g12 * h1) / det)
+                        (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
                     } else {
                         let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
-                        ((g22 * h1 - g12 * h2) / det, (g11 * h2 - g12 * h1) / det)
+                        ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
                     };
                     sq += (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
                     (fu[u], fv[u]) = (nu, nv);

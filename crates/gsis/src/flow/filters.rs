@@ -95,14 +95,32 @@ fn row_symmetric_body(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32
     let r = k.len() - 1;
     let w = src.len();
     fill_padded(src, r, pad);
-    for (o, &s) in dst.iter_mut().zip(&pad[r..r + w]) {
-        *o = k[0] * s;
-    }
-    for (i, &ki) in k.iter().enumerate().skip(1) {
-        let (lo, hi) = (&pad[r - i..r - i + w], &pad[r + i..r + i + w]);
-        for ((o, &a), &b) in dst.iter_mut().zip(lo).zip(hi) {
-            *o += ki * (a + b);
+    // Blocks of B outputs accumulate every tap in registers (one store per output instead of
+    // one per tap); the taps are summed in the same order as the tail loop, so a pixel's
+    // value does not depend on which path computed it.
+    const B: usize = 16;
+    let full = w / B * B;
+    for (blk, out) in dst[..full].chunks_exact_mut(B).enumerate() {
+        let x0 = blk * B;
+        let mut acc = [0.0f32; B];
+        let c = &pad[r + x0..r + x0 + B];
+        for l in 0..B {
+            acc[l] = k[0] * c[l];
         }
+        for (i, &ki) in k.iter().enumerate().skip(1) {
+            let (lo, hi) = (&pad[r + x0 - i..r + x0 - i + B], &pad[r + x0 + i..r + x0 + i + B]);
+            for l in 0..B {
+                acc[l] += ki * (lo[l] + hi[l]);
+            }
+        }
+        out.copy_from_slice(&acc);
+    }
+    for x in full..w {
+        let mut acc = k[0] * pad[r + x];
+        for (i, &ki) in k.iter().enumerate().skip(1) {
+            acc += ki * (pad[r + x - i] + pad[r + x + i]);
+        }
+        dst[x] = acc;
     }
 }
 
@@ -142,21 +160,35 @@ dispatch!(
 #[inline(always)]
 fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
     let (w, h) = (src.w, src.h);
-    let r = k.len() - 1;
-    {
-        let row = |j: isize| {
-            let j = j.clamp(0, h as isize - 1) as usize;
-            &src.data[j * w..(j + 1) * w]
-        };
-        for (x, &s) in o.iter_mut().zip(row(v as isize)) {
-            *x = k[0] * s;
+    let row = |j: isize| {
+        let j = j.clamp(0, h as isize - 1) as usize;
+        &src.data[j * w..(j + 1) * w]
+    };
+    let vi = v as isize;
+    // Blocks of B columns accumulate all taps in registers (see `row_symmetric_body`).
+    const B: usize = 16;
+    let full = w / B * B;
+    let o = &mut o[..w];
+    for x0 in (0..full).step_by(B) {
+        let mut acc = [0.0f32; B];
+        let c = &row(vi)[x0..x0 + B];
+        for l in 0..B {
+            acc[l] = k[0] * c[l];
         }
-        for (i, &ki) in k.iter().enumerate().skip(1).take(r) {
-            let (a, b) = (row(v as isize - i as isize), row(v as isize + i as isize));
-            for ((x, &p), &q) in o.iter_mut().zip(a).zip(b) {
-                *x += ki * (p + q);
+        for (i, &ki) in k.iter().enumerate().skip(1) {
+            let (a, b) = (&row(vi - i as isize)[x0..x0 + B], &row(vi + i as isize)[x0..x0 + B]);
+            for l in 0..B {
+                acc[l] += ki * (a[l] + b[l]);
             }
         }
+        o[x0..x0 + B].copy_from_slice(&acc);
+    }
+    for x in full..w {
+        let mut acc = k[0] * row(vi)[x];
+        for (i, &ki) in k.iter().enumerate().skip(1) {
+            acc += ki * (row(vi - i as isize)[x] + row(vi + i as isize)[x]);
+        }
+        o[x] = acc;
     }
 }
 
@@ -164,19 +196,24 @@ fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
 /// Used after anti-alias smoothing to build pyramid levels, and to carry flow between levels.
 pub fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
     let (sx, sy) = (src.w as f64 / w as f64, src.h as f64 / h as f64);
+    // The column taps are the same on every row: computed once.
+    let cols: Vec<(usize, usize, f32)> = (0..w)
+        .map(|u| {
+            let x = ((u as f64 + 0.5) * sx - 0.5).clamp(0.0, (src.w - 1) as f64);
+            let x0 = (x.floor() as usize).min(src.w.saturating_sub(2));
+            ((x0), (x0 + 1).min(src.w - 1), (x - x0 as f64) as f32)
+        })
+        .collect();
     let mut out = Plane::zeros(w, h);
     out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
         let y = ((v as f64 + 0.5) * sy - 0.5).clamp(0.0, (src.h - 1) as f64);
         let y0 = (y.floor() as usize).min(src.h.saturating_sub(2));
         let fy = (y - y0 as f64) as f32;
         let y1 = (y0 + 1).min(src.h - 1);
-        for (u, px) in o.iter_mut().enumerate() {
-            let x = ((u as f64 + 0.5) * sx - 0.5).clamp(0.0, (src.w - 1) as f64);
-            let x0 = (x.floor() as usize).min(src.w.saturating_sub(2));
-            let fx = (x - x0 as f64) as f32;
-            let x1 = (x0 + 1).min(src.w - 1);
-            let a = src.data[y0 * src.w + x0] * (1.0 - fx) + src.data[y0 * src.w + x1] * fx;
-            let b = src.data[y1 * src.w + x0] * (1.0 - fx) + src.data[y1 * src.w + x1] * fx;
+        let (r0, r1) = (&src.data[y0 * src.w..(y0 + 1) * src.w], &src.data[y1 * src.w..(y1 + 1) * src.w]);
+        for (px, &(x0, x1, fx)) in o.iter_mut().zip(&cols) {
+            let a = r0[x0] * (1.0 - fx) + r0[x1] * fx;
+            let b = r1[x0] * (1.0 - fx) + r1[x1] * fx;
             *px = a * (1.0 - fy) + b * fy;
         }
     });

@@ -62,18 +62,110 @@ impl Method {
 /// The measured displacement `w` (DATASET.md section 2), shape `(H, W, 2)`, `[.., 0] = w_u`,
 /// `[.., 1] = w_v`, pixels: the content at `q` of `reference` is at `q + w(q)` in `flow`.
 /// Errors: images of different sizes or under 16 px a side (`Shape`), a flat or non-finite
-/// image (`Param`), invalid parameters (`Param`).
+/// image (`Param`), invalid parameters (`Param`). For many flow images against one reference
+/// (every frame of a camera), prepare the reference once with [`Reference::new`].
 pub fn displacement(
     reference: ArrayView2<f32>,
     flow: ArrayView2<f32>,
     method: &Method,
 ) -> Result<Array3<f32>> {
-    let (a, b) = prepare(reference, flow)?;
-    let f = match method {
-        Method::Farneback(p) => farneback::farneback(&a, &b, p, None)?,
-        Method::Dic(p) => dic::dic(&a, &b, p)?.flow,
-    };
-    Ok(to_array(&f))
+    if reference.dim() != flow.dim() {
+        return Err(flow_shape_error(reference.shape(), flow.shape()));
+    }
+    Reference::new(reference, method)?.displacement(flow)
+}
+
+/// A reference image prepared once for [`Reference::displacement`] against any number of flow
+/// images: its normalisation and, for Farnebäck, its pyramid and polynomial expansion on every
+/// level (the reference's whole share of the work), so a frame costs only its own side.
+/// The pipeline keeps one per camera. Results are identical to [`displacement`]'s.
+#[derive(Debug, Clone)]
+pub struct Reference {
+    method: Method,
+    image: Plane,
+    mean: f32,
+    inv_sd: f32,
+    pyramid: Option<farneback::ReferencePyramid>,
+}
+
+impl Reference {
+    /// Checks `reference` (at least 16×16, finite, not flat) and the method's parameters, and
+    /// prepares the reference side.
+    pub fn new(reference: ArrayView2<f32>, method: &Method) -> Result<Self> {
+        let (h, w) = reference.dim();
+        if h < 16 || w < 16 {
+            return Err(Error::Shape {
+                what: "reference image (at least 16×16 pixels)".into(),
+                expected: vec![16, 16],
+                found: vec![h, w],
+            });
+        }
+        let (mean, sd) = image_stats(reference, "reference image")?;
+        // Both images get the reference's offset and scale: separate scales would read a
+        // contrast change as a displacement.
+        let (mean, inv_sd) = (mean as f32, (1.0 / sd) as f32);
+        let image = normalised(reference, mean, inv_sd);
+        let pyramid = match method {
+            Method::Farneback(p) => Some(farneback::ReferencePyramid::new(&image, p)?),
+            Method::Dic(_) => None,
+        };
+        Ok(Reference { method: method.clone(), image, mean, inv_sd, pyramid })
+    }
+
+    /// The method the reference was prepared for.
+    pub fn method(&self) -> &Method {
+        &self.method
+    }
+
+    /// `w` from this reference to `flow` (see [`displacement`]). Errors: a flow image of
+    /// another size (`Shape`), flat or non-finite (`Param`).
+    pub fn displacement(&self, flow: ArrayView2<f32>) -> Result<Array3<f32>> {
+        let (h, w) = (self.image.h, self.image.w);
+        if flow.dim() != (h, w) {
+            return Err(flow_shape_error(&[h, w], flow.shape()));
+        }
+        image_stats(flow, "flow image")?;
+        let b = normalised(flow, self.mean, self.inv_sd);
+        let f = match (&self.method, &self.pyramid) {
+            (Method::Farneback(_), Some(pyr)) => farneback::farneback_from(pyr, &b, None)?,
+            (Method::Dic(p), _) => dic::dic(&self.image, &b, p)?.flow,
+            (Method::Farneback(_), None) => unreachable!("a Farnebäck reference has its pyramid"),
+        };
+        Ok(to_array(&f))
+    }
+}
+
+fn flow_shape_error(reference: &[usize], flow: &[usize]) -> Error {
+    Error::Shape {
+        what: "flow image (must match the reference image)".into(),
+        expected: reference.to_vec(),
+        found: flow.to_vec(),
+    }
+}
+
+/// Mean and standard deviation of an image; errors on non-finite pixels and flat images.
+fn image_stats(img: ArrayView2<f32>, name: &str) -> Result<(f64, f64)> {
+    let n = img.len() as f64;
+    let mut sum = 0.0f64;
+    for &x in img.iter() {
+        if !x.is_finite() {
+            return Err(Error::param(name, "holds a non-finite pixel value"));
+        }
+        sum += x as f64;
+    }
+    let mean = sum / n;
+    let sd = (img.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+    // A flat picture has no texture to follow.
+    if !(sd >= 1e-3) {
+        return Err(Error::param(name, "image is flat (no texture to measure a displacement on)"));
+    }
+    Ok((mean, sd))
+}
+
+/// `(img − mean)·inv_sd` as a plane.
+fn normalised(img: ArrayView2<f32>, mean: f32, inv_sd: f32) -> Plane {
+    let (h, w) = img.dim();
+    Plane { w, h, data: img.iter().map(|&x| (x - mean) * inv_sd).collect() }
 }
 
 /// The ray displacement `w_ray` (DATASET.md section 2: `I_flow(p) = I_ref(p − w_ray(p))`),
@@ -149,11 +241,7 @@ pub fn refine_ray(
 /// (the estimators' regularisation is then independent of bit depth and exposure).
 fn prepare(reference: ArrayView2<f32>, flow: ArrayView2<f32>) -> Result<(Plane, Plane)> {
     if reference.dim() != flow.dim() {
-        return Err(Error::Shape {
-            what: "flow image (must match the reference image)".into(),
-            expected: reference.shape().to_vec(),
-            found: flow.shape().to_vec(),
-        });
+        return Err(flow_shape_error(reference.shape(), flow.shape()));
     }
     let (h, w) = reference.dim();
     if h < 16 || w < 16 {
@@ -163,30 +251,10 @@ fn prepare(reference: ArrayView2<f32>, flow: ArrayView2<f32>) -> Result<(Plane, 
             found: vec![h, w],
         });
     }
-    // Both images get the reference's offset and scale: separate scales would read a
-    // contrast change as a displacement.
-    let stats = |img: ArrayView2<f32>, name: &str| -> Result<(f64, f64)> {
-        let n = img.len() as f64;
-        let mut sum = 0.0f64;
-        for &x in img.iter() {
-            if !x.is_finite() {
-                return Err(Error::param(name, "holds a non-finite pixel value"));
-            }
-            sum += x as f64;
-        }
-        let mean = sum / n;
-        let sd = (img.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
-        // A flat picture has no texture to follow.
-        if !(sd >= 1e-3) {
-            return Err(Error::param(name, "image is flat (no texture to measure a displacement on)"));
-        }
-        Ok((mean, sd))
-    };
-    let (mean, sd) = stats(reference, "reference image")?;
-    stats(flow, "flow image")?;
+    let (mean, sd) = image_stats(reference, "reference image")?;
+    image_stats(flow, "flow image")?;
     let (m, inv) = (mean as f32, (1.0 / sd) as f32);
-    let plane = |img: ArrayView2<f32>| Plane { w, h, data: img.iter().map(|&x| (x - m) * inv).collect() };
-    Ok((plane(reference), plane(flow)))
+    Ok((normalised(reference, m, inv), normalised(flow, m, inv)))
 }
 
 /// Two flow planes as the `(H, W, 2)` array of the contract.

@@ -48,89 +48,128 @@ impl PolyBasis {
 
     /// Expands `img` at every pixel (edges replicated). Rows run in parallel.
     pub fn expand(&self, img: &Plane) -> Vec<Coeffs> {
-        let (w, h) = (img.w, img.h);
-        let n = self.g.len() - 1;
-        let g = &self.g;
-        // Pass 1 along u: Σ g·I, Σ x g·I, Σ x² g·I for every pixel.
-        let mut hz = vec![0.0f32; 3 * w * h];
-        hz.par_chunks_mut(3 * w).zip(img.data.par_chunks(w)).for_each_init(
-            Vec::new,
-            |pad: &mut Vec<f32>, (o, row)| {
-                pad.clear();
-                pad.extend(std::iter::repeat_n(row[0], n));
-                pad.extend_from_slice(row);
-                pad.extend(std::iter::repeat_n(row[w - 1], n));
-                let (h0, rest) = o.split_at_mut(w);
-                let (h1, h2) = rest.split_at_mut(w);
-                for u in 0..w {
-                    h0[u] = g[0] * pad[n + u];
-                    h1[u] = 0.0;
-                    h2[u] = 0.0;
-                }
-                for k in 1..=n {
-                    let (gk, xg, xxg) = (g[k], k as f32 * g[k], (k * k) as f32 * g[k]);
-                    let (lo, hi) = (&pad[n - k..n - k + w], &pad[n + k..n + k + w]);
-                    for u in 0..w {
-                        let (s, d) = (hi[u] + lo[u], hi[u] - lo[u]);
-                        h0[u] += gk * s;
-                        h1[u] += xg * d;
-                        h2[u] += xxg * s;
-                    }
-                }
-            },
-        );
-        // Pass 2 along v: the six moments, then the closed-form least-squares solution.
-        let mut out = vec![[0.0f32; 5]; w * h];
-        out.par_chunks_mut(w).enumerate().for_each_init(
-            || vec![0.0f32; 6 * w],
-            |acc, (v, o)| {
-                let plane = |j: isize, c: usize| {
-                    let j = j.clamp(0, h as isize - 1) as usize;
-                    &hz[3 * w * j + c * w..3 * w * j + (c + 1) * w]
-                };
-                let (m0, rest) = acc.split_at_mut(w);
-                let (mx, rest) = rest.split_at_mut(w);
-                let (mxx, rest) = rest.split_at_mut(w);
-                let (my, rest) = rest.split_at_mut(w);
-                let (myy, mxy) = rest.split_at_mut(w);
-                let vi = v as isize;
-                let (c0, c1, c2) = (plane(vi, 0), plane(vi, 1), plane(vi, 2));
-                for u in 0..w {
-                    m0[u] = g[0] * c0[u];
-                    mx[u] = g[0] * c1[u];
-                    mxx[u] = g[0] * c2[u];
-                    my[u] = 0.0;
-                    myy[u] = 0.0;
-                    mxy[u] = 0.0;
-                }
-                for k in 1..=n {
-                    let (gk, yg, yyg) = (g[k], k as f32 * g[k], (k * k) as f32 * g[k]);
-                    let ki = k as isize;
-                    let (a0, b0) = (plane(vi - ki, 0), plane(vi + ki, 0));
-                    let (a1, b1) = (plane(vi - ki, 1), plane(vi + ki, 1));
-                    let (a2, b2) = (plane(vi - ki, 2), plane(vi + ki, 2));
-                    for u in 0..w {
-                        let (s0, d0) = (b0[u] + a0[u], b0[u] - a0[u]);
-                        m0[u] += gk * s0;
-                        my[u] += yg * d0;
-                        myy[u] += yyg * s0;
-                        mx[u] += gk * (b1[u] + a1[u]);
-                        mxy[u] += yg * (b1[u] - a1[u]);
-                        mxx[u] += gk * (b2[u] + a2[u]);
-                    }
-                }
-                for u in 0..w {
-                    o[u] = [
-                        mx[u] * self.inv_s0s2,
-                        my[u] * self.inv_s0s2,
-                        (mxx[u] - self.s2_over_s0 * m0[u]) * self.inv_d,
-                        (myy[u] - self.s2_over_s0 * m0[u]) * self.inv_d,
-                        0.5 * mxy[u] * self.inv_s2s2,
-                    ];
-                }
-            },
-        );
+        let mut out = vec![[0.0f32; 5]; img.w * img.h];
+        let mut hz = Vec::new();
+        self.expand_into(img, &mut hz, &mut out);
         out
+    }
+
+    /// [`PolyBasis::expand`] into `out` (`w·h` coefficients), with `hz` as reusable scratch
+    /// (grown to `3·w·h`): no allocation once the buffers have their size.
+    pub fn expand_into(&self, img: &Plane, hz: &mut Vec<f32>, out: &mut [Coeffs]) {
+        let (w, h) = (img.w, img.h);
+        assert_eq!(out.len(), w * h, "expansion output size");
+        hz.resize(3 * w * h, 0.0);
+        let g = &self.g[..];
+        // Pass 1 along u: Σ g·I, Σ x g·I, Σ x² g·I for every pixel.
+        hz.par_chunks_mut(3 * w)
+            .zip(img.data.par_chunks(w))
+            .for_each_init(Vec::new, |pad: &mut Vec<f32>, (o, row)| expand_row_u(row, o, g, pad));
+        // Pass 2 along v: the six moments, then the closed-form least-squares solution.
+        let hz = &hz[..];
+        out.par_chunks_mut(w)
+            .enumerate()
+            .for_each_init(|| vec![0.0f32; 6 * w], |acc, (v, o)| expand_row_v(self, hz, w, h, v, o, acc));
+    }
+}
+
+super::filters::dispatch!(
+    /// Pass 1 of the expansion on one row: the three moment rows `[Σg, Σxg, Σx²g]` into `o`.
+    fn expand_row_u(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) => expand_row_u_body
+);
+
+#[inline(always)]
+fn expand_row_u_body(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) {
+    let w = row.len();
+    let n = g.len() - 1;
+    pad.clear();
+    pad.extend(std::iter::repeat_n(row[0], n));
+    pad.extend_from_slice(row);
+    pad.extend(std::iter::repeat_n(row[w - 1], n));
+    let (h0, rest) = o.split_at_mut(w);
+    let (h1, h2) = rest.split_at_mut(w);
+    let (h1, h2) = (&mut h1[..w], &mut h2[..w]);
+    for ((a, (b, c)), &p) in h0.iter_mut().zip(h1.iter_mut().zip(h2.iter_mut())).zip(&pad[n..n + w]) {
+        *a = g[0] * p;
+        *b = 0.0;
+        *c = 0.0;
+    }
+    for k in 1..=n {
+        let (gk, xg, xxg) = (g[k], k as f32 * g[k], (k * k) as f32 * g[k]);
+        let (lo, hi) = (&pad[n - k..n - k + w], &pad[n + k..n + k + w]);
+        for ((a, (b, c)), (&l, &r)) in
+            h0.iter_mut().zip(h1.iter_mut().zip(h2.iter_mut())).zip(lo.iter().zip(hi))
+        {
+            let (s, d) = (r + l, r - l);
+            *a += gk * s;
+            *b += xg * d;
+            *c += xxg * s;
+        }
+    }
+}
+
+super::filters::dispatch!(
+    /// Pass 2 of the expansion: output row `v` from the pass-1 rows `hz` (`acc`: 6·w scratch).
+    fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs], acc: &mut Vec<f32>) => expand_row_v_body
+);
+
+#[inline(always)]
+fn expand_row_v_body(
+    basis: &PolyBasis,
+    hz: &[f32],
+    w: usize,
+    h: usize,
+    v: usize,
+    o: &mut [Coeffs],
+    acc: &mut Vec<f32>,
+) {
+    let g = &basis.g[..];
+    let n = g.len() - 1;
+    let plane = |j: isize, c: usize| {
+        let j = j.clamp(0, h as isize - 1) as usize;
+        &hz[3 * w * j + c * w..3 * w * j + (c + 1) * w]
+    };
+    let (m0, rest) = acc.split_at_mut(w);
+    let (mx, rest) = rest.split_at_mut(w);
+    let (mxx, rest) = rest.split_at_mut(w);
+    let (my, rest) = rest.split_at_mut(w);
+    let (myy, mxy) = rest.split_at_mut(w);
+    let mxy = &mut mxy[..w];
+    let vi = v as isize;
+    let (c0, c1, c2) = (plane(vi, 0), plane(vi, 1), plane(vi, 2));
+    for u in 0..w {
+        m0[u] = g[0] * c0[u];
+        mx[u] = g[0] * c1[u];
+        mxx[u] = g[0] * c2[u];
+        my[u] = 0.0;
+        myy[u] = 0.0;
+        mxy[u] = 0.0;
+    }
+    for k in 1..=n {
+        let (gk, yg, yyg) = (g[k], k as f32 * g[k], (k * k) as f32 * g[k]);
+        let ki = k as isize;
+        let (a0, b0) = (plane(vi - ki, 0), plane(vi + ki, 0));
+        let (a1, b1) = (plane(vi - ki, 1), plane(vi + ki, 1));
+        let (a2, b2) = (plane(vi - ki, 2), plane(vi + ki, 2));
+        for u in 0..w {
+            let (s0, d0) = (b0[u] + a0[u], b0[u] - a0[u]);
+            m0[u] += gk * s0;
+            my[u] += yg * d0;
+            myy[u] += yyg * s0;
+            mx[u] += gk * (b1[u] + a1[u]);
+            mxy[u] += yg * (b1[u] - a1[u]);
+            mxx[u] += gk * (b2[u] + a2[u]);
+        }
+    }
+    let (i02, r20, id, i22) = (basis.inv_s0s2, basis.s2_over_s0, basis.inv_d, basis.inv_s2s2);
+    for u in 0..w {
+        o[u] = [
+            mx[u] * i02,
+            my[u] * i02,
+            (mxx[u] - r20 * m0[u]) * id,
+            (myy[u] - r20 * m0[u]) * id,
+            0.5 * mxy[u] * i22,
+        ];
     }
 }
 

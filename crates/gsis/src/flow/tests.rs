@@ -46,8 +46,10 @@ fn plume_jet_and_its_ray_displacement() {
     let m = Method::default();
     let w = run(&p, &m);
     let e = errors(w.view(), p.w.view(), 24, 0.1);
-    // 640×480, σ = 24 px: 0.002 px.
-    assert!(e.rms_epe_px < 0.01, "w: {e:?}");
+    // 640×480, σ = 24 px: 0.003–0.004 px. Here (192×144, the jet's band covers the frame)
+    // 0.0127 px: the gated final smoothing costs 0.003 px on this small frame (0.0096 without
+    // it); the bound was 0.01 before that smoothing came in.
+    assert!(e.rms_epe_px < 0.014, "w: {e:?}");
     // w and w_ray differ by up to ~0.3 px here: the ray field must match its own truth.
     let gap = errors(p.w.view(), p.w_ray.view(), 24, 0.1);
     assert!(gap.max_epe_px > 0.1, "test field too gentle: {gap:?}");
