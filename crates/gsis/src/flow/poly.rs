@@ -110,7 +110,7 @@ fn expand_row_u_body(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) 
 
 super::filters::dispatch!(
     /// Pass 2 of the expansion: output row `v` from the pass-1 rows `hz` (`acc`: 6·w scratch).
-    fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs], acc: &mut Vec<f32>) => expand_row_v_body
+    fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs], acc: &mut [f32]) => expand_row_v_body
 );
 
 #[inline(always)]
@@ -121,7 +121,7 @@ fn expand_row_v_body(
     h: usize,
     v: usize,
     o: &mut [Coeffs],
-    acc: &mut Vec<f32>,
+    acc: &mut [f32],
 ) {
     let g = &basis.g[..];
     let n = g.len() - 1;
