@@ -19,6 +19,11 @@ fn bench(c: &mut Criterion) {
             b.iter(|| displacement(pair.reference.view(), pair.flow.view(), &m).unwrap())
         });
     }
+    // The pipeline's per-frame cost: the reference prepared once per camera.
+    let prepared = gsis::flow::Reference::new(pair.reference.view(), &Method::default()).unwrap();
+    g.bench_function("default_prepared_reference", |b| {
+        b.iter(|| prepared.displacement(pair.flow.view()).unwrap())
+    });
     g.finish();
 }
 
