@@ -31,7 +31,8 @@ pub struct Args {
     #[arg(long)]
     binning: Option<usize>,
     /// Where w_ray is refined at pixel scale: full (every pixel, the default), band (only the
-    /// columns the reconstruction reads, plus a margin), none (the windowed estimate only).
+    /// columns the reconstruction reads, plus a margin: faster for a short Z range, less
+    /// accurate: up to 2 % on lab-pipe's beam columns), none (the windowed estimate only).
     #[arg(long, value_name = "band|full|none")]
     refine: Option<String>,
     /// Skip the PNG pictures, iso-surface and index.html.

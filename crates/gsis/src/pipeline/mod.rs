@@ -34,7 +34,6 @@ pub use summary::Summary;
 /// What the run derives from the rig once, before any frame.
 struct Setup {
     sizes: Vec<(usize, usize)>,
-    references: Vec<Array2<f32>>,
     alignments: Vec<Option<Alignment>>,
     grid: Grid,
     rho0_kg_m3: f64,
@@ -48,6 +47,9 @@ struct Setup {
     /// Per camera, the reference prepared for the refinement of `w_ray` (over its band), once
     /// for every frame; `None` when the run does not refine.
     refine_refs: Vec<Option<flow::refine::RefineReference>>,
+    /// Per camera, the reference prepared for the displacement estimator (pyramid and
+    /// polynomial expansion of the reference), once for every frame.
+    flow_refs: Vec<flow::Reference>,
 }
 
 fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -123,11 +125,18 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
                 .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
         })
         .collect::<Result<Vec<_>>>()?;
+    let flow_refs = (0..rig.cameras.len())
+        .into_par_iter()
+        .map(|k| {
+            flow::Reference::new(references[k].view(), &flow_method)
+                .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
+        })
+        .collect::<Result<Vec<_>>>()?;
     Ok(Setup {
+        flow_refs,
         refine_bands,
         refine_refs,
         sizes,
-        references,
         alignments,
         grid,
         rho0_kg_m3,
@@ -219,7 +228,8 @@ fn process_camera(
 ) -> Result<CameraFrame> {
     let cam_name = &rig.cameras[k].name;
     let wref = timed(timings, "flow", || {
-        flow::displacement(st.references[k].view(), img.view(), &st.flow_method)
+        st.flow_refs[k]
+            .displacement(img.view())
             .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame})"), e.to_string()))
     })?;
     // w_ray: the windowed flow carried to the flow-image grid, then refined at pixel scale

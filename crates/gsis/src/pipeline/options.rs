@@ -21,8 +21,10 @@ pub struct RunOptions {
     /// Write the PNG pictures, the iso-surface (`.vtp`, `.stl`) and index.html (default true).
     pub pictures: bool,
     /// Where `w_ray` is refined at pixel scale: `full` (every pixel, the default), `band` (the
-    /// columns the reconstruction reads, plus a margin; see `pipeline::band`) or `none` (the
-    /// windowed estimate carried to the ray grid).
+    /// columns the reconstruction reads, plus a margin; see `pipeline::band`: faster where the
+    /// Z range is short, but on lab-pipe its beam columns came out up to 2 % below `full`'s, the
+    /// seam with the windowed field reaching into the band through the Poisson solve) or
+    /// `none` (the windowed estimate carried to the ray grid).
     pub refine: String,
 }
 
