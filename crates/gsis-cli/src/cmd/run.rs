@@ -89,7 +89,7 @@ fn stream(a: &Args, reporter: &Reporter) -> anyhow::Result<()> {
         out.display()
     ));
     let so = StreamOptions { follow: a.follow, idle_exit_s: a.idle_exit_s, ..Default::default() };
-    let report = pipeline::run_stream(&a.dataset, &out, &opts, &so, reporter)?;
+    let report = pipeline::run_stream(&ds, &out, &opts, &so, reporter)?;
     if !a.quiet {
         print_summary(&report.summary);
         println!(

@@ -93,13 +93,7 @@ impl Reference {
     /// prepares the reference side.
     pub fn new(reference: ArrayView2<f32>, method: &Method) -> Result<Self> {
         let (h, w) = reference.dim();
-        if h < 16 || w < 16 {
-            return Err(Error::Shape {
-                what: "reference image (at least 16×16 pixels)".into(),
-                expected: vec![16, 16],
-                found: vec![h, w],
-            });
-        }
+        check_reference_size(h, w)?;
         let (mean, sd) = image_stats(reference, "reference image")?;
         // Both images get the reference's offset and scale: separate scales would read a
         // contrast change as a displacement.
@@ -133,6 +127,18 @@ impl Reference {
         };
         Ok(to_array(&f))
     }
+}
+
+/// The estimators need a reference of at least 16×16 pixels.
+fn check_reference_size(h: usize, w: usize) -> Result<()> {
+    if h < 16 || w < 16 {
+        return Err(Error::Shape {
+            what: "reference image (at least 16×16 pixels)".into(),
+            expected: vec![16, 16],
+            found: vec![h, w],
+        });
+    }
+    Ok(())
 }
 
 fn flow_shape_error(reference: &[usize], flow: &[usize]) -> Error {
@@ -216,41 +222,30 @@ pub fn ray_from_measured(w: &Array3<f32>) -> Array3<f32> {
 
 /// `w_ray` refined at pixel scale on the image equation `I_flow(p) = I_ref(p − w_ray(p))`
 /// from a first estimate `w_ray_init` `(H, W, 2)` (e.g. [`ray_from_measured`] of a windowed
-/// flow): see [`refine`]. The result is curl-free (`w_ray = −∇φ`, central differences).
+/// flow): see [`refine`]. The result is curl-free (`w_ray = −∇φ`, central differences). For
+/// many flow images against one reference, prepare it once with
+/// [`refine::RefineReference::new`].
 pub fn refine_ray(
     reference: ArrayView2<f32>,
     flow: ArrayView2<f32>,
     w_ray_init: ndarray::ArrayView3<f32>,
     params: &RefineParams,
 ) -> Result<Array3<f32>> {
-    let (a, b) = prepare(reference, flow)?;
-    let (h, w) = reference.dim();
-    if w_ray_init.dim() != (h, w, 2) {
-        return Err(Error::Shape {
-            what: "initial w_ray".into(),
-            expected: vec![h, w, 2],
-            found: w_ray_init.shape().to_vec(),
-        });
+    if reference.dim() != flow.dim() {
+        return Err(flow_shape_error(reference.shape(), flow.shape()));
     }
-    let phi0 = crate::poisson::line_integral(w_ray_init, 1.0, &Default::default())?.mapv(f64::from);
-    let phi = refine::refine_potential(&a, &b, phi0, params)?;
-    Ok(refine::ray_from_potential(&phi))
+    refine::RefineReference::new(reference, params)?.refine_ray(flow, w_ray_init)
 }
 
 /// Checks the pair and returns both images as planes scaled to zero mean and unit variance
 /// (the estimators' regularisation is then independent of bit depth and exposure).
+#[cfg(test)]
 fn prepare(reference: ArrayView2<f32>, flow: ArrayView2<f32>) -> Result<(Plane, Plane)> {
     if reference.dim() != flow.dim() {
         return Err(flow_shape_error(reference.shape(), flow.shape()));
     }
     let (h, w) = reference.dim();
-    if h < 16 || w < 16 {
-        return Err(Error::Shape {
-            what: "reference image (at least 16×16 pixels)".into(),
-            expected: vec![16, 16],
-            found: vec![h, w],
-        });
-    }
+    check_reference_size(h, w)?;
     let (mean, sd) = image_stats(reference, "reference image")?;
     image_stats(flow, "flow image")?;
     let (m, inv) = (mean as f32, (1.0 / sd) as f32);

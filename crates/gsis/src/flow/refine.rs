@@ -162,40 +162,14 @@ const _: () = {
     shareable::<RefineReference>()
 };
 
-/// Mean and standard deviation of an image; errors for non-finite or flat images.
-fn stats(img: ArrayView2<f32>, name: &str) -> Result<(f64, f64)> {
-    let n = img.len() as f64;
-    let mut sum = 0.0f64;
-    for &x in img.iter() {
-        if !x.is_finite() {
-            return Err(Error::param(name, "holds a non-finite pixel value"));
-        }
-        sum += x as f64;
-    }
-    let mean = sum / n;
-    let sd = (img.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
-    // A flat picture has no texture to follow.
-    if !(sd >= 1e-3) {
-        return Err(Error::param(name, "image is flat (no texture to measure a displacement on)"));
-    }
-    Ok((mean, sd))
-}
-
 impl RefineReference {
     /// Prepares `reference` `(H, W)` (at least 16×16, finite, not flat) with `params`.
     pub fn new(reference: ArrayView2<f32>, params: &RefineParams) -> Result<Self> {
         let (h, w) = reference.dim();
-        if h < 16 || w < 16 {
-            return Err(Error::Shape {
-                what: "reference image (at least 16×16 pixels)".into(),
-                expected: vec![16, 16],
-                found: vec![h, w],
-            });
-        }
-        let (mean, sd) = stats(reference, "reference image")?;
+        super::check_reference_size(h, w)?;
+        let (mean, sd) = super::image_stats(reference, "reference image")?;
         let (m, inv) = (mean as f32, (1.0 / sd) as f32);
-        let plane = Plane { w, h, data: reference.iter().map(|&x| (x - m) * inv).collect() };
-        Self::from_plane(plane, m, inv, params)
+        Self::from_plane(super::normalised(reference, m, inv), m, inv, params)
     }
 
     /// From an already normalised plane and the normalisation to apply to flow images.
@@ -227,11 +201,7 @@ impl RefineReference {
     pub fn refine_ray(&self, flow: ArrayView2<f32>, w_ray_init: ArrayView3<f32>) -> Result<Array3<f32>> {
         let (h, w) = (self.h, self.w);
         if flow.dim() != (h, w) {
-            return Err(Error::Shape {
-                what: "flow image (must match the reference image)".into(),
-                expected: vec![h, w],
-                found: flow.shape().to_vec(),
-            });
+            return Err(super::flow_shape_error(&[h, w], flow.shape()));
         }
         if w_ray_init.dim() != (h, w, 2) {
             return Err(Error::Shape {
@@ -240,9 +210,8 @@ impl RefineReference {
                 found: w_ray_init.shape().to_vec(),
             });
         }
-        stats(flow, "flow image")?;
-        let (m, inv) = (self.mean, self.inv_sd);
-        let plane = Plane { w, h, data: flow.iter().map(|&x| (x - m) * inv).collect() };
+        super::image_stats(flow, "flow image")?;
+        let plane = super::normalised(flow, self.mean, self.inv_sd);
         let mut ws = self.workspace()?;
         let phi = initial_potential(w_ray_init, &mut ws.poisson)?;
         let phi = self.refine_in(&plane, phi, &mut ws);

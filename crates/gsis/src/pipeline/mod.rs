@@ -59,6 +59,9 @@ fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -
     r
 }
 
+/// One camera's share of the set-up: its reference, alignment and prepared flow reference.
+type CameraSetup = (Array2<f32>, Option<Alignment>, flow::Reference);
+
 fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Setup> {
     let rig = &ds.rig.rig;
     let flow_method: flow::Method = match &opts.flow_method {
@@ -78,22 +81,26 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
     }
     // Each camera's reference and calibration are independent: read and fit them in parallel.
     progress.begin("references", rig.cameras.len() as u64);
-    let per_camera: Vec<Result<(Array2<f32>, Option<Alignment>)>> = (0..rig.cameras.len())
+    let per_camera: Vec<Result<CameraSetup>> = (0..rig.cameras.len())
         .into_par_iter()
         .map(|k| {
             let r = ds.reference(k)?;
             check_texture(&r, &ds.cameras[k].references[0])?;
             let al = camera_alignment(ds, k, &r, progress)?;
+            let prepared = flow::Reference::new(r.view(), &flow_method)
+                .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))?;
             progress.advance(1);
-            Ok((r, al))
+            Ok((r, al, prepared))
         })
         .collect();
     let mut references = Vec::with_capacity(rig.cameras.len());
     let mut alignments = Vec::with_capacity(rig.cameras.len());
+    let mut flow_refs = Vec::with_capacity(rig.cameras.len());
     for r in per_camera {
-        let (reference, al) = r?;
+        let (reference, al, prepared) = r?;
         references.push(reference);
         alignments.push(al);
+        flow_refs.push(prepared);
     }
     let sizes: Vec<(usize, usize)> = references.iter().map(|r| (r.ncols(), r.nrows())).collect();
     let grid = rig.grid(&sizes);
@@ -122,13 +129,6 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
             };
             flow::refine::RefineReference::new(reference, &flow::RefineParams::default())
                 .map(Some)
-                .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let flow_refs = (0..rig.cameras.len())
-        .into_par_iter()
-        .map(|k| {
-            flow::Reference::new(references[k].view(), &flow_method)
                 .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
         })
         .collect::<Result<Vec<_>>>()?;
@@ -500,16 +500,11 @@ pub fn run(ds: &Dataset, out_dir: &Path, opts: &RunOptions, progress: &dyn Progr
     let mut runner = Runner::new(ds, opts, progress)?;
     let sizes = runner.sizes().to_vec();
     std::thread::scope(|scope| -> Result<()> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<(String, f64, Result<Vec<Array2<f32>>>)>(1);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<stream::Delivery>(1);
         let sizes = &sizes;
         scope.spawn(move || {
-            for frame in &ds.frames {
-                let t = Instant::now();
-                let images = read_frame(ds, frame, sizes);
-                if tx.send((frame.clone(), t.elapsed().as_secs_f64(), images)).is_err() {
-                    break;
-                }
-            }
+            let once = StreamOptions::default();
+            stream::reader(ds, sizes, &Default::default(), &once, tx, progress)
         });
         for (frame, read_s, images) in rx {
             let mut t = BTreeMap::new();

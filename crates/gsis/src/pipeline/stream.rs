@@ -9,7 +9,7 @@
 //! processed, and only each frame's figures (no arrays) are kept for the summary.
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, SyncSender};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -74,31 +74,27 @@ pub struct StreamReport {
 /// Frames already completed in `out_dir` by an earlier streaming run.
 fn done_rows(out_dir: &Path) -> Result<Vec<FrameRow>> {
     let path = out_dir.join(FRAMES_FILE);
-    let file = match std::fs::File::open(&path) {
-        Ok(f) => f,
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(Error::io(&path, e)),
     };
+    let last = text.lines().count();
     let mut rows = Vec::new();
-    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|e| Error::io(&path, e))?;
+    for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
         }
-        match serde_json::from_str::<FrameRow>(&line) {
+        match serde_json::from_str::<FrameRow>(line) {
             // A row counts only if its folder is there too (the row is written after the rename).
             Ok(r) if out_dir.join(&r.figures.frame).is_dir() => rows.push(r),
             Ok(_) => {}
             // A torn last line (killed while appending) is dropped; anything else is an error.
-            Err(_) if i + 1 == count_lines(&path) => {}
+            Err(_) if i + 1 == last => {}
             Err(e) => return Err(Error::dataset(&path, format!("line {}: {e}", i + 1))),
         }
     }
     Ok(rows)
-}
-
-fn count_lines(path: &Path) -> usize {
-    std::fs::read_to_string(path).map(|s| s.lines().count()).unwrap_or(0)
 }
 
 /// Prepares OUT for streaming: created if absent; an earlier streaming output is resumed;
@@ -137,11 +133,12 @@ fn signature(ds: &Dataset, frame: &str) -> Signature {
         .collect()
 }
 
-type Delivery = (String, f64, Result<Vec<Array2<f32>>>);
+/// A frame's name, the seconds its decoding took, and its images (one per camera).
+pub(super) type Delivery = (String, f64, Result<Vec<Array2<f32>>>);
 
-/// The reader: sends every frame's decoded images in order, one ahead; in follow mode it
-/// looks at the dataset again until `idle_exit_s` pass without a new frame.
-fn reader(
+/// The reader: sends every frame's decoded images in order, one ahead, leaving out `skip`; in
+/// follow mode it looks at the dataset again until `idle_exit_s` pass without a new frame.
+pub(super) fn reader(
     ds: &Dataset,
     sizes: &[(usize, usize)],
     skip: &BTreeSet<String>,
@@ -206,18 +203,17 @@ fn append_row(path: &Path, row: &FrameRow) -> Result<()> {
     f.sync_data().map_err(|e| Error::io(path, e))
 }
 
-/// Streams the frames of the dataset at `root` into `out_dir` (see the module text). A frame
+/// Streams the frames of `ds` into `out_dir` (see the module text). A frame
 /// that fails (unreadable image, wrong size, a stage error) is reported in
 /// [`StreamReport::failed`] and in the summary's warnings, and the stream goes on; errors of
 /// the dataset itself (rig.toml, references, OUT) stop it.
 pub fn run_stream(
-    root: &Path,
+    ds: &Dataset,
     out_dir: &Path,
     opts: &RunOptions,
     stream: &StreamOptions,
     progress: &dyn Progress,
 ) -> Result<StreamReport> {
-    let ds = open_dataset(root)?;
     if ds.frames.is_empty() && !stream.follow {
         return Err(Error::dataset(&ds.root, "no frame is present in every camera"));
     }
@@ -225,7 +221,7 @@ pub fn run_stream(
     let rows_path = out_dir.join(FRAMES_FILE);
     let earlier = done_rows(out_dir)?;
     let skip: BTreeSet<String> = earlier.iter().map(|r| r.figures.frame.clone()).collect();
-    let mut runner = Runner::new(&ds, opts, progress)?;
+    let mut runner = Runner::new(ds, opts, progress)?;
     let resumed = earlier.len();
     runner.adopt_frames(earlier.into_iter().map(|r| r.figures).collect());
     if resumed > 0 {
@@ -237,7 +233,7 @@ pub fn run_stream(
     let t_frames = Instant::now();
     std::thread::scope(|scope| -> Result<()> {
         let (tx, rx) = sync_channel::<Delivery>(1);
-        let (ds, sizes, skip) = (&ds, &sizes, &skip);
+        let (sizes, skip) = (&sizes, &skip);
         scope.spawn(move || reader(ds, sizes, skip, stream, tx, progress));
         for (frame, read_s, images) in rx {
             let t0 = Instant::now();
