@@ -37,6 +37,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    keep_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => cmd::run::run(a),
@@ -54,5 +55,18 @@ fn main() -> ExitCode {
             eprintln!("gsis: error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Every frame allocates image-sized planes (1–10 MB). glibc serves each from a fresh `mmap`
+/// and unmaps it on free, so the kernel faults in and zeroes the same memory again and again:
+/// 15 % of a `gsis run` on `lab-pipe` went to page faults. Serving them from the heap and
+/// never trimming it keeps freed planes for the next frame; peak memory is unchanged.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters; called before any thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
     }
 }
