@@ -59,6 +59,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Ok(s) = std::env::var("CGIT") {
         rp.cg_iterations = s.parse()?;
     }
+    if let Ok(s) = std::env::var("PRIOR") {
+        rp.prior = match s.as_str() {
+            "charbonnier" => gsis::flow::refine::PriorShape::Charbonnier,
+            _ => gsis::flow::refine::PriorShape::Cauchy,
+        };
+    }
+    if let Ok(s) = std::env::var("ZW") {
+        rp.zero_weight = s.parse()?;
+    }
+    if let Ok(s) = std::env::var("ZS") {
+        rp.zero_scale_px = s.parse()?;
+    }
     let ds = open_dataset(&root)?;
     let rig = &ds.rig.rig;
     let frame = ds.frames.first().ok_or("no frame")?.clone();
@@ -138,10 +150,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 read_npy(&Path::new(&d).join(format!("{frame}/{}/line_integral.npy", rig.cameras[k].name)))?
                     .into_dimensionality::<Ix2>()?
             }
-            Err(_) => line_integral(w_ray.view(), c, &Default::default())?,
+            Err(_) => {
+                // BC=drows: ρ* = 0 on the first and last rows (measured flux on the columns); BC=flux:
+                // measured flux everywhere; default: the stage's default (Auto).
+                let mut pp = gsis::poisson::PoissonParams::default();
+                match std::env::var("BC").as_deref() {
+                    Ok("drows") => pp.boundary = gsis::poisson::BoundaryMode::DirichletRowsMeasuredColumns,
+                    Ok("flux") => pp.boundary = gsis::poisson::BoundaryMode::MeasuredFlux,
+                    _ => {}
+                }
+                line_integral(w_ray.view(), c, &pp)?
+            }
         };
         let tr: Array2<f32> =
             truth(&root, k, "line_integral.npy").ok_or("no truth ρ*")?.into_dimensionality::<Ix2>()?;
+        if let Ok(d) = std::env::var("MAPDIR") {
+            // Error maps for inspection: ρ*, its truth and the w_ray estimate.
+            let d = Path::new(&d);
+            std::fs::create_dir_all(d)?;
+            gsis::io::npy::write_npy(&d.join(format!("cam{k}_rho.npy")), &rho)?;
+            gsis::io::npy::write_npy(&d.join(format!("cam{k}_truth.npy")), &tr)?;
+            gsis::io::npy::write_npy(&d.join(format!("cam{k}_wray.npy")), &w_ray)?;
+        }
         let (h, w) = tr.dim();
         // Peak row of the truth.
         let (mut pv, mut pu, mut pk) = (0, 0, 0.0f32);

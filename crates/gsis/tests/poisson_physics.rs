@@ -207,3 +207,54 @@ fn independent_lab_pipe_truth_is_reproduced() {
         assert!((peak / tpeak - 1.0).abs() < 0.02, "{boundary:?}: peak {peak} vs {tpeak}");
     }
 }
+
+/// Deterministic zero-mean noise (xorshift, uniform ±√3·σ) on `w`.
+fn add_noise(w: &mut Array3<f32>, sigma_px: f64) {
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    for x in w.iter_mut() {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let r = (state >> 11) as f64 / (1u64 << 53) as f64;
+        *x += ((2.0 * r - 1.0) * 3f64.sqrt() * sigma_px) as f32;
+    }
+}
+
+#[test]
+fn auto_boundary_pins_plume_free_rows_and_keeps_flux_where_the_plume_reaches_them() {
+    // Noise on w integrates to a drifting ρ*; with plume-free first and last rows the default
+    // (Auto) pins them and the error against the exact ρ* drops below the flux-only solve's.
+    let (mut w, truth) = sample(&side_jet, &|_, _| C);
+    add_noise(&mut w, 0.05);
+    let solve = |boundary| {
+        let rho = line_integral(w.view(), C, &PoissonParams { boundary, ..Default::default() }).unwrap();
+        peak_normalised_rms(rho.view(), truth.view())
+    };
+    let (auto, flux, rows) = (
+        solve(BoundaryMode::Auto),
+        solve(BoundaryMode::MeasuredFlux),
+        solve(BoundaryMode::DirichletRowsMeasuredColumns),
+    );
+    eprintln!("noisy side jet: auto {auto:.2e}, measured flux {flux:.2e}, Dirichlet rows {rows:.2e}");
+    assert_eq!(auto, rows, "plume-free rows: Auto is the Dirichlet-rows solve");
+    assert!(auto < 0.8 * flux, "auto {auto} vs flux {flux}");
+    // A puff centred on the first row: Dirichlet rows would be wrong there; Auto keeps the
+    // measured flux and its exactness.
+    let top_puff = |u: f64, v: f64| gaussian_puff(u, v + 125.0);
+    let (w, truth) = sample(&top_puff, &|_, _| C);
+    let rho = line_integral(w.view(), C, &PoissonParams::default()).unwrap();
+    let flux = line_integral(
+        w.view(),
+        C,
+        &PoissonParams {
+            boundary: BoundaryMode::MeasuredFlux,
+            zero_level: gsis::poisson::ZeroLevel::EdgeRows(2),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(rho, flux, "a plume on the first row keeps the measured flux");
+    let dirichlet = err(&top_puff, BoundaryMode::DirichletRowsMeasuredColumns);
+    eprintln!("puff on the first row: Dirichlet rows {dirichlet:.2e}");
+    assert!(dirichlet > 0.05, "Dirichlet rows should fail here: {dirichlet}");
+}

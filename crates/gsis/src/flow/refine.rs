@@ -55,6 +55,30 @@ pub struct RefineParams {
     /// content near the sampling limit that no interpolator reproduces (the source of
     /// pixel-locking bias).
     pub presmooth_px: f64,
+    /// Shape of the relaxed curvature prior (see [`PriorShape`]).
+    pub prior: PriorShape,
+    /// Weight (relative to the mean squared texture gradient) of a robust penalty on `|w_ray|`
+    /// itself, `Σ s²·ln(1 + |∇φ|²/s²)` with `s` = [`Self::zero_scale_px`]: outside the plume
+    /// `w_ray = 0` exactly and sensor noise is all the fit sees there; the penalty shrinks that
+    /// noise (whose integral is most of the ρ* error of a weak plume) and lets a displacement
+    /// well above `s` through almost untouched. 0: off.
+    pub zero_weight: f64,
+    /// Scale (px) of [`Self::zero_weight`]'s penalty: displacements below it are shrunk.
+    pub zero_scale_px: f64,
+}
+
+/// Shape of the curvature prior's weight `ψ(Δφ)` in the iteratively reweighted fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PriorShape {
+    /// Charbonnier, weight `1/√(1 + (Δφ/s)²)`: grows like `|Δφ|` (total variation of
+    /// `div w_ray`), which shrinks the divergence spike at a sharp plume edge and so loses a few
+    /// per cent of the ρ* step across it.
+    Charbonnier,
+    /// Cauchy (Lorentzian), weight `1/(1 + (Δφ/s)²)`: grows like `ln|Δφ|`, so a spike far above
+    /// `s` is not shrunk; the edge's ρ* step is kept (measured: lab-pipe mean bias −1.1 % →
+    /// about 0) while the noise of a smooth field is damped as before.
+    #[default]
+    Cauchy,
 }
 
 impl Default for RefineParams {
@@ -63,10 +87,13 @@ impl Default for RefineParams {
             steps: 3,
             cg_iterations: 8,
             cg_tolerance: 1e-3,
-            smoothness: 1.0,
-            edge_scale: 0.02,
+            smoothness: 16.0,
+            edge_scale: 0.0025,
             spline_degree: 5,
             presmooth_px: 0.0,
+            prior: PriorShape::default(),
+            zero_weight: 0.0,
+            zero_scale_px: 0.005,
         }
     }
 }
@@ -87,6 +114,12 @@ impl RefineParams {
         }
         if !(self.presmooth_px.is_finite() && self.presmooth_px >= 0.0) {
             return Err(Error::param("presmooth_px", format!("{} is not ≥ 0", self.presmooth_px)));
+        }
+        if !(self.zero_weight.is_finite() && self.zero_weight >= 0.0) {
+            return Err(Error::param("zero_weight", format!("{} is not ≥ 0", self.zero_weight)));
+        }
+        if !(self.zero_scale_px.is_finite() && self.zero_scale_px > 0.0) {
+            return Err(Error::param("zero_scale_px", format!("{} is not positive", self.zero_scale_px)));
         }
         Ok(())
     }
@@ -294,17 +327,33 @@ fn gauss_newton<const N: usize>(
                 sample_row::<N>(&row, [g00, g01, g11], ru, rv)
             })
             .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
-        let (sig_u, sig_v) = (gsum_u / n as f64, gsum_v / n as f64);
+        let (mut sig_u, mut sig_v) = (gsum_u / n as f64, gsum_v / n as f64);
         let sigma2 = 0.5 * (sig_u + sig_v);
         let lambda = p.smoothness * sigma2;
+        if p.zero_weight > 0.0 {
+            // The |w_ray| penalty enters like an isotropic texture tensor μ·c(p): reweighted
+            // from the current ∇φ, its gradient −μ c ∇φ joins the data's g·r.
+            let mu = p.zero_weight * sigma2;
+            let c_mean =
+                zero_penalty(phi, &mut ws.gg, &mut ws.apply.au, &mut ws.apply.av, w, h, mu, p.zero_scale_px);
+            sig_u += mu * c_mean;
+            sig_v += mu * c_mean;
+        }
         ops::grad_t(&ws.apply.au, &ws.apply.av, &mut ws.b, w, h);
         // Prior weight from Δφ, and the prior's gradient λ L W L φ.
         let lap = &mut ws.lap;
         laplacian(phi, lap, w, h);
         let es = p.edge_scale;
         let mut wsum = 0.0f64;
+        let cauchy = p.prior == PriorShape::Cauchy;
         for (wt, l) in ws.weight.iter_mut().zip(lap.iter_mut()) {
-            let c = if es > 0.0 { 1.0 / (1.0 + (*l / es).powi(2)).sqrt() } else { 1.0 };
+            let c = if es <= 0.0 {
+                1.0
+            } else if cauchy {
+                1.0 / (1.0 + (*l / es).powi(2))
+            } else {
+                1.0 / (1.0 + (*l / es).powi(2)).sqrt()
+            };
             *wt = c as f32;
             *l *= c as f32 as f64;
             wsum += c as f32 as f64;
@@ -322,6 +371,48 @@ fn gauss_newton<const N: usize>(
         conjugate_gradients(w, h, lambda, ws, b_norm, p);
         phi.iter_mut().zip(&ws.x).for_each(|(a, &d)| *a += d as f64);
     }
+}
+
+/// Adds the reweighted `|w_ray|` penalty `μ·c(p)·|∇φ + ∇δφ|²`, `c = 1/(1 + |∇φ|²/s²)`, to the
+/// texture tensor planes `gg` (diagonal) and its gradient `−μ c ∇φ` to `(au, av)`; returns
+/// the mean of `c`.
+#[allow(clippy::too_many_arguments)]
+fn zero_penalty(
+    phi: &[f64],
+    gg: &mut [f32],
+    au: &mut [f32],
+    av: &mut [f32],
+    w: usize,
+    h: usize,
+    mu: f64,
+    s: f64,
+) -> f64 {
+    let n = w * h;
+    let (g00, rest) = gg.split_at_mut(n);
+    let g11 = &mut rest[n..];
+    let inv_s2 = 1.0 / (s * s);
+    let sum: f64 = g00
+        .par_chunks_mut(w)
+        .zip(g11.par_chunks_mut(w))
+        .zip(au.par_chunks_mut(w).zip(av.par_chunks_mut(w)))
+        .enumerate()
+        .with_min_len(8)
+        .map(|(v, ((g00, g11), (au, av)))| {
+            let mut acc = 0.0f64;
+            for u in 0..w {
+                let (du, dv) = grad_at(phi, w, h, v, u);
+                let c = 1.0 / (1.0 + (du * du + dv * dv) * inv_s2);
+                let m = mu * c;
+                g00[u] += m as f32;
+                g11[u] += m as f32;
+                au[u] -= (m * du) as f32;
+                av[u] -= (m * dv) as f32;
+                acc += c;
+            }
+            acc
+        })
+        .sum();
+    sum / n as f64
 }
 
 /// One row of the sampling pass: the reference at the warped points of row `v`.

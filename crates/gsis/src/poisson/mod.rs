@@ -9,9 +9,11 @@
 //! (the paper's per-pixel `Z_CM`, `Z_MB`) changes only the data `g`, not the operator, so it
 //! takes the fast path ([`line_integral_varying_c`]).
 //!
-//! Boundary data ([`BoundaryMode`]): the default integrates the measured flux on all four edges,
-//! which is exact wherever the plume leaves the image; the paper's choice (ρ* = 0 on the first
-//! and last rows, zero flux on the side columns) is kept for comparison.
+//! Boundary data ([`BoundaryMode`]): the measured flux on all four edges is exact wherever the
+//! plume leaves the image; the default ([`BoundaryMode::Auto`]) adds ρ* = 0 on the first and
+//! last rows when the measured-flux solution finds them plume-free, which ties down the drift
+//! of integrated noise; the paper's choice (ρ* = 0 on the first and last rows, zero flux on the
+//! side columns) is kept for comparison.
 //!
 //! Constant of integration: with Neumann data everywhere ρ* is fixed only up to a constant. It
 //! is chosen physically: ρ* = 0 where there is no plume, taken as the median of the first and
@@ -36,9 +38,18 @@ pub use rhs::EdgeData;
 /// Boundary data of the solve.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BoundaryMode {
+    /// [`BoundaryMode::DirichletRowsMeasuredColumns`] where the first and last rows hold no
+    /// plume, [`BoundaryMode::MeasuredFlux`] otherwise. The rows are judged on the
+    /// measured-flux solution: plume-free when no pixel of the [`ZeroLevel`] rows (two rows
+    /// unless set) exceeds [`AUTO_ROW_FRACTION`] of the image's peak |ρ*|. Why: with flux data
+    /// alone ρ* is the integral of the displacement's noise, a random walk that drifts over the
+    /// image (measured: most of the ρ* error of the simulated scenes, and of the weak jet's in
+    /// particular, is at scales of tens to hundreds of pixels); pinning ρ* = 0 on both plume-free
+    /// rows ties every column down at its two ends.
+    #[default]
+    Auto,
     /// Measured flux `∂ρ*/∂n = −c·(w_ray·n)` on all four edges (least-squares integration);
     /// the constant from [`PoissonParams::zero_level`]. Exact for a jet leaving at the side.
-    #[default]
     MeasuredFlux,
     /// ρ* = 0 on the first and last rows, measured flux on the first and last columns.
     DirichletRowsMeasuredColumns,
@@ -47,15 +58,21 @@ pub enum BoundaryMode {
 }
 
 impl BoundaryMode {
-    /// Edge data of (rows, columns).
+    /// Edge data of (rows, columns) ([`BoundaryMode::Auto`] is resolved before).
     fn edges(self) -> (EdgeData, EdgeData) {
         match self {
-            BoundaryMode::MeasuredFlux => (EdgeData::MeasuredFlux, EdgeData::MeasuredFlux),
+            BoundaryMode::MeasuredFlux | BoundaryMode::Auto => {
+                (EdgeData::MeasuredFlux, EdgeData::MeasuredFlux)
+            }
             BoundaryMode::DirichletRowsMeasuredColumns => (EdgeData::Dirichlet, EdgeData::MeasuredFlux),
             BoundaryMode::Paper => (EdgeData::Dirichlet, EdgeData::ZeroFlux),
         }
     }
 }
+
+/// [`BoundaryMode::Auto`] takes the first and last rows as plume-free when no pixel of them
+/// exceeds this fraction of the image's peak |ρ*| (measured-flux solution).
+pub const AUTO_ROW_FRACTION: f64 = 0.1;
 
 /// Where ρ* is set to zero when the boundary data fix it only up to a constant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,7 +94,7 @@ impl Default for ZeroLevel {
 /// Parameters of [`line_integral`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoissonParams {
-    /// Boundary data (default: measured flux everywhere).
+    /// Boundary data (default: [`BoundaryMode::Auto`]).
     pub boundary: BoundaryMode,
     /// Constant of integration for [`BoundaryMode::MeasuredFlux`] (default: edge rows).
     pub zero_level: ZeroLevel,
@@ -119,6 +136,9 @@ impl Default for PoissonParams {
 pub fn line_integral(w_ray: ArrayView3<f32>, c_kg_m2: f64, params: &PoissonParams) -> Result<Array2<f32>> {
     if !(c_kg_m2.is_finite() && c_kg_m2 > 0.0) {
         return Err(Error::param("c_kg_m2", format!("{c_kg_m2} is not a positive Poisson constant")));
+    }
+    if params.boundary == BoundaryMode::Auto {
+        return auto(params, |p| line_integral(w_ray, c_kg_m2, p));
     }
     let (h, w, k) = w_ray.dim();
     // Fast path: nothing masked, no binning: the divergence straight from w.
@@ -176,6 +196,9 @@ pub fn line_integral_varying_c(
     c_kg_m2: ArrayView2<f64>,
     params: &PoissonParams,
 ) -> Result<Array2<f32>> {
+    if params.boundary == BoundaryMode::Auto {
+        return auto(params, |p| line_integral_varying_c(w_ray, c_kg_m2, p));
+    }
     let (h, w, k) = w_ray.dim();
     if k != 2 {
         return Err(Error::Shape {
@@ -252,6 +275,85 @@ pub fn line_integral_varying_c(
         return Ok(resample::upsample(&rho, b, h, w).mapv(|x| x as f32));
     }
     Ok(finish(rho, rows, cols, params))
+}
+
+/// [`BoundaryMode::Auto`]: the measured-flux solution, re-solved with ρ* = 0 on the first and
+/// last rows when those rows of it are plume-free.
+fn auto(
+    params: &PoissonParams,
+    solve: impl Fn(&PoissonParams) -> Result<Array2<f32>>,
+) -> Result<Array2<f32>> {
+    let mut p = params.clone();
+    p.boundary = BoundaryMode::MeasuredFlux;
+    let rho = solve(&p)?;
+    let (h, _) = rho.dim();
+    let n = match params.zero_level {
+        ZeroLevel::EdgeRows(n) => n,
+        ZeroLevel::Border | ZeroLevel::Mean => 2,
+    }
+    .clamp(1, h / 2);
+    let peak = rho.iter().fold(0.0f32, |m, x| m.max(x.abs())) as f64;
+    let rows = rho.slice(ndarray::s![..n, ..]).into_iter().chain(rho.slice(ndarray::s![h - n.., ..]));
+    let edge = rows.fold(0.0f32, |m, x| m.max(x.abs())) as f64;
+    if !(peak > 0.0) || edge > AUTO_ROW_FRACTION * peak {
+        return Ok(rho);
+    }
+    p.boundary = BoundaryMode::DirichletRowsMeasuredColumns;
+    let mut rho = solve(&p)?;
+    // A plume-free side column is pinned too (a jet leaves through the other one): the
+    // discrete harmonic correction that takes its values to zero, keeps ρ* = 0 on the rows and
+    // leaves the other column's measured flux.
+    let w = rho.dim().1;
+    for left in [true, false] {
+        let col = if left { 0 } else { w - 1 };
+        let side = rho.column(col).iter().fold(0.0f32, |m, x| m.max(x.abs())) as f64;
+        if side <= AUTO_ROW_FRACTION * peak {
+            pin_column(&mut rho, left);
+        }
+    }
+    Ok(rho)
+}
+
+/// Subtracts from `rho` the discrete harmonic function (5-point stencil) that equals `rho` on
+/// its first (`left`) or last column, is zero beyond the first and last rows (the ghost rows of
+/// the Dirichlet-rows solve) and has zero flux through the opposite column: by sine modes in v,
+/// each decaying along u as `cosh(μ(W − ½ − x))/cosh(μ(W − ½))`, `2 cosh μ − 2` the mode's
+/// eigenvalue. Mode terms below 1e-7 of their value at the column are skipped.
+fn pin_column(rho: &mut Array2<f32>, left: bool) {
+    let (h, w) = rho.dim();
+    let col = if left { 0 } else { w - 1 };
+    let hp1 = (h + 1) as f64;
+    // Sine basis table, row k−1 holds mode k at v = 0..h.
+    let basis: Vec<f64> = (1..=h)
+        .flat_map(|k| (0..h).map(move |v| (std::f64::consts::PI * k as f64 * (v + 1) as f64 / hp1).sin()))
+        .collect();
+    let e: Vec<f64> = rho.column(col).iter().map(|&x| x as f64).collect();
+    let span = w as f64 - 0.5;
+    // Correction by distance x from the pinned column, (w, h) with v contiguous.
+    let mut corr = vec![0.0f64; w * h];
+    for k in 1..=h {
+        let b = &basis[(k - 1) * h..k * h];
+        let a: f64 = 2.0 / hp1 * b.iter().zip(&e).map(|(p, q)| p * q).sum::<f64>();
+        let lam = 4.0 * (std::f64::consts::PI * k as f64 / (2.0 * hp1)).sin().powi(2);
+        let mu = (1.0 + 0.5 * lam).acosh();
+        for x in 0..w {
+            // cosh(μ(span − x))/cosh(μ·span) with decaying exponentials.
+            let xf = x as f64;
+            let prof =
+                ((-mu * xf).exp() + (-mu * (2.0 * span - xf)).exp()) / (1.0 + (-2.0 * mu * span).exp());
+            if prof < 1e-7 {
+                break;
+            }
+            let c = a * prof;
+            corr[x * h..(x + 1) * h].iter_mut().zip(b).for_each(|(o, p)| *o += c * p);
+        }
+    }
+    for x in 0..w {
+        let u = if left { x } else { w - 1 - x };
+        for v in 0..h {
+            rho[[v, u]] -= corr[x * h + v] as f32;
+        }
+    }
 }
 
 /// Boundary condition of the operator for an edge-data kind.
