@@ -24,6 +24,7 @@ mod dct_pair;
 pub mod fast;
 pub mod masked;
 pub mod neumann32;
+mod pin;
 mod resample;
 pub mod rhs;
 
@@ -283,8 +284,7 @@ fn auto(
     params: &PoissonParams,
     solve: impl Fn(&PoissonParams) -> Result<Array2<f32>>,
 ) -> Result<Array2<f32>> {
-    let mut p = params.clone();
-    p.boundary = BoundaryMode::MeasuredFlux;
+    let p = PoissonParams { boundary: BoundaryMode::MeasuredFlux, ..params.clone() };
     let rho = solve(&p)?;
     let (h, _) = rho.dim();
     let n = match params.zero_level {
@@ -298,62 +298,27 @@ fn auto(
     if !(peak > 0.0) || edge > AUTO_ROW_FRACTION * peak {
         return Ok(rho);
     }
-    p.boundary = BoundaryMode::DirichletRowsMeasuredColumns;
-    let mut rho = solve(&p)?;
-    // A plume-free side column is pinned too (a jet leaves through the other one): the
-    // discrete harmonic correction that takes its values to zero, keeps ρ* = 0 on the rows and
-    // leaves the other column's measured flux.
+    // ρ* = 0 on the rows by the harmonic correction (the Dirichlet-rows solve's result, at a
+    // fraction of its cost); a plume-free side column is pinned too (a jet leaves through the
+    // other one), keeping ρ* = 0 on the rows and the other column's measured flux.
+    let mut rho = rho;
+    pin::pin_rows(&mut rho);
     let w = rho.dim().1;
-    for left in [true, false] {
-        let col = if left { 0 } else { w - 1 };
-        let side = rho.column(col).iter().fold(0.0f32, |m, x| m.max(x.abs())) as f64;
-        if side <= AUTO_ROW_FRACTION * peak {
-            pin_column(&mut rho, left);
+    let free: Vec<bool> = [0, w - 1]
+        .iter()
+        .map(|&c| rho.column(c).iter().fold(0.0f32, |m, x| m.max(x.abs())) as f64 <= AUTO_ROW_FRACTION * peak)
+        .collect();
+    // With both columns free each pin disturbs the other column by its far-side remainder
+    // (≤ 1/cosh(μ₁W), a few per cent): a few alternations settle it.
+    let passes = if free[0] && free[1] { 4 } else { 1 };
+    for _ in 0..passes {
+        for (left, &f) in [true, false].iter().zip(&free) {
+            if f {
+                pin::pin_column(&mut rho, *left);
+            }
         }
     }
     Ok(rho)
-}
-
-/// Subtracts from `rho` the discrete harmonic function (5-point stencil) that equals `rho` on
-/// its first (`left`) or last column, is zero beyond the first and last rows (the ghost rows of
-/// the Dirichlet-rows solve) and has zero flux through the opposite column: by sine modes in v,
-/// each decaying along u as `cosh(μ(W − ½ − x))/cosh(μ(W − ½))`, `2 cosh μ − 2` the mode's
-/// eigenvalue. Mode terms below 1e-7 of their value at the column are skipped.
-fn pin_column(rho: &mut Array2<f32>, left: bool) {
-    let (h, w) = rho.dim();
-    let col = if left { 0 } else { w - 1 };
-    let hp1 = (h + 1) as f64;
-    // Sine basis table, row k−1 holds mode k at v = 0..h.
-    let basis: Vec<f64> = (1..=h)
-        .flat_map(|k| (0..h).map(move |v| (std::f64::consts::PI * k as f64 * (v + 1) as f64 / hp1).sin()))
-        .collect();
-    let e: Vec<f64> = rho.column(col).iter().map(|&x| x as f64).collect();
-    let span = w as f64 - 0.5;
-    // Correction by distance x from the pinned column, (w, h) with v contiguous.
-    let mut corr = vec![0.0f64; w * h];
-    for k in 1..=h {
-        let b = &basis[(k - 1) * h..k * h];
-        let a: f64 = 2.0 / hp1 * b.iter().zip(&e).map(|(p, q)| p * q).sum::<f64>();
-        let lam = 4.0 * (std::f64::consts::PI * k as f64 / (2.0 * hp1)).sin().powi(2);
-        let mu = (1.0 + 0.5 * lam).acosh();
-        for x in 0..w {
-            // cosh(μ(span − x))/cosh(μ·span) with decaying exponentials.
-            let xf = x as f64;
-            let prof =
-                ((-mu * xf).exp() + (-mu * (2.0 * span - xf)).exp()) / (1.0 + (-2.0 * mu * span).exp());
-            if prof < 1e-7 {
-                break;
-            }
-            let c = a * prof;
-            corr[x * h..(x + 1) * h].iter_mut().zip(b).for_each(|(o, p)| *o += c * p);
-        }
-    }
-    for x in 0..w {
-        let u = if left { x } else { w - 1 - x };
-        for v in 0..h {
-            rho[[v, u]] -= corr[x * h + v] as f32;
-        }
-    }
 }
 
 /// Boundary condition of the operator for an edge-data kind.
