@@ -44,9 +44,9 @@ pub struct RefineParams {
     /// (per component): small, so that a one-pixel spike of `w_ray` survives, yet enough to fix
     /// the checkerboard that central differences do not see.
     pub smoothness: f64,
-    /// Scale (px/px) of `|Δφ| = |div w_ray|` above which the prior relaxes (Charbonnier,
-    /// weight `1/√(1 + (Δφ/scale)²)` refreshed every step): the prior can then be strong on
-    /// the noise of a smooth field yet let a sharp edge's divergence spike through. 0: quadratic.
+    /// Scale (px/px) of `|Δφ| = |div w_ray|` above which the prior relaxes (weight of
+    /// [`Self::prior`]'s shape, refreshed every step): the prior can then be strong on the
+    /// noise of a smooth field yet let a sharp edge's divergence spike through. 0: quadratic.
     pub edge_scale: f64,
     /// Degree of the B-spline that interpolates the reference, 3 or 5: the quintic's smaller
     /// phase error lowers the texture-dependent sub-pixel bias that the fit inherits.
