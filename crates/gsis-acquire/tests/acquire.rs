@@ -213,11 +213,12 @@ async fn six_sim_nodes_hundred_frames_into_a_dataset_gsis_runs() {
         own.median, own.p95, own.max
     );
     assert_eq!(s.count, 100);
-    // The median over the 100 frames: on a CPU shared with other work (6 nodes and the
-    // coordinator on 2 cores here) a thread is sometimes descheduled for tens of ms, which
-    // delays every node's trigger on that frame; the maximum is reported, not asserted.
-    assert!(s.median < 5.0, "trigger spread {s:?}");
+    // Nine frames in ten under 5 ms. The rest are the machine's, not the nodes': on a shared
+    // VM even six bare FIFO threads waiting for the same instants (examples/wake_floor.rs,
+    // bench/acquire/run.sh) see stalls of 17-26 ms, so the maximum is reported, not asserted.
     let per_frame: Vec<f64> = r.frames.iter().map(|f| f.trigger_spread_ms).collect();
+    let within = per_frame.iter().filter(|&&ms| ms < 5.0).count();
+    assert!(s.median < 5.0 && within >= 90, "{within} of 100 frames under 5 ms: {s:?}");
     assert_eq!(gsis_acquire::summary::Stats::of(&per_frame), *s);
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(ds.join("capture.json")).unwrap()).unwrap();
