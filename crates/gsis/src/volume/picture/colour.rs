@@ -42,6 +42,12 @@ impl ColourMap {
         }
     }
 
+    /// `steps` (≥ 2) colours at `t = k / (steps − 1)`, for pictures that colour many pixels.
+    pub fn table(self, steps: usize) -> Vec<[u8; 3]> {
+        let last = steps.max(2) - 1;
+        (0..=last).map(|k| self.at(k as f64 / last as f64)).collect()
+    }
+
     /// The value range shown for data in `lo..hi`: symmetric about 0 for the diverging map,
     /// and never empty.
     pub fn range(self, lo: f64, hi: f64) -> (f64, f64) {
@@ -71,5 +77,11 @@ mod tests {
         assert_eq!(ColourMap::Sequential.range(0.0, 0.0), (-1.0, 1.0));
         let (lo, hi) = ColourMap::Sequential.range(2.0, 2.0);
         assert!(lo < 2.0 && hi > 2.0);
+        let t = ColourMap::Diverging.table(5);
+        assert_eq!(t.len(), 5);
+        assert_eq!(
+            (t[0], t[2], t[4]),
+            (ColourMap::Diverging.at(0.0), [247, 247, 247], ColourMap::Diverging.at(1.0))
+        );
     }
 }

@@ -52,6 +52,9 @@ impl Default for FieldPlot {
     }
 }
 
+/// Colours in the look-up table of a field picture.
+const LUT_STEPS: usize = 4096;
+
 /// Renders `field` `[row, col]` as a PNG with axes in the units of `plot` and a colour bar.
 /// Non-finite values are drawn grey. Atomic.
 pub fn write_field_png(path: &Path, field: ArrayView2<f32>, plot: &FieldPlot) -> Result<()> {
@@ -133,14 +136,25 @@ pub fn write_field_png(path: &Path, field: ArrayView2<f32>, plot: &FieldPlot) ->
     let (left, right) = (ex0.min(ex1), ex0.max(ex1));
     let index =
         |c: f64, c0: f64, step: f64, n: usize| ((c - c0) / step).round().clamp(0.0, (n - 1) as f64) as usize;
+    // A picture is ~10⁵ screen pixels: the colour of each comes from a table of LUT_STEPS
+    // colours (steps of 1/4095 of the range, below what 8-bit colour shows) and each
+    // column's sample index is found once.
+    let lut = plot.colours.table(LUT_STEPS);
+    let scale = (LUT_STEPS - 1) as f64 / (vhi - vlo);
+    let columns: Vec<usize> = ax
+        .clone()
+        .map(|px| index(left + ((px - ax.start) as f64 + 0.5) / aw * (right - left), x0, hx, cols))
+        .collect();
     for py in ay.clone() {
         let y = top + ((py - ay.start) as f64 + 0.5) / ah * (bottom - top);
-        let row = index(y, y0, hy, rows);
-        for px in ax.clone() {
-            let x = left + ((px - ax.start) as f64 + 0.5) / aw * (right - left);
-            let v = field[[row, index(x, x0, hx, cols)]];
-            let c =
-                if v.is_finite() { plot.colours.at((v as f64 - vlo) / (vhi - vlo)) } else { [160, 160, 160] };
+        let samples = field.row(index(y, y0, hy, rows));
+        for (px, &col) in ax.clone().zip(&columns) {
+            let v = samples[col];
+            let c = if v.is_finite() {
+                lut[((v as f64 - vlo) * scale).round().clamp(0.0, (LUT_STEPS - 1) as f64) as usize]
+            } else {
+                [160, 160, 160]
+            };
             put(&mut buf, px, py, c);
         }
     }
