@@ -155,7 +155,10 @@ fn tv_slice(
     let n = proj.geometry().n;
     let mut out = Array2::zeros((n, n));
     let slice = out.as_slice_mut().expect("own");
-    tv_slice_into(proj, ext, sino, p, init, slice, &mut pdhg::Work::default())?;
+    // The report is not returned: its residual (one more forward projection) is not computed.
+    let mut work = pdhg::Work::default();
+    work.skip_residual = true;
+    tv_slice_into(proj, ext, sino, p, init, slice, &mut work)?;
     Ok(out)
 }
 

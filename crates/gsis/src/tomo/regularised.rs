@@ -130,6 +130,39 @@ pub fn noise_estimate(b: ArrayView2<f32>) -> f64 {
     1.4826 * *m / 6f64.sqrt()
 }
 
+/// Margin (in bins) around an end of a kept interval within which [`visual_hull`] tests voxels
+/// one by one: far above the rounding of the interval ends, far below a voxel.
+const HULL_EPS_BINS: f64 = 1e-7;
+
+/// The intervals of fractional bin position `f` where a view keeps voxels: off the detector
+/// (`f < 0`, `f > bins − 1`) and where the linearly interpolated profile exceeds `threshold`;
+/// sorted, disjoint, ends up to rounding (the hull tests voxels near them exactly).
+fn kept_intervals(prof: &[f32], threshold: f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    let mut cur = (f64::NEG_INFINITY, 0.0);
+    let mut push = |lo: f64, hi: f64, cur: &mut (f64, f64)| {
+        if lo <= cur.1 {
+            cur.1 = cur.1.max(hi);
+        } else {
+            out.push(*cur);
+            *cur = (lo, hi);
+        }
+    };
+    for (i, pair) in prof.windows(2).enumerate() {
+        let (a, b, fi) = (pair[0] as f64, pair[1] as f64, i as f64);
+        match (a > threshold, b > threshold) {
+            (true, true) => push(fi, fi + 1.0, &mut cur),
+            (true, false) => push(fi, fi + (a - threshold) / (a - b), &mut cur),
+            (false, true) => push(fi + (threshold - a) / (b - a), fi + 1.0, &mut cur),
+            (false, false) => {}
+        }
+    }
+    let top = prof.len().saturating_sub(1) as f64;
+    push(top, f64::INFINITY, &mut cur);
+    out.push(cur);
+    out
+}
+
 /// Visual hull ∩ disc: voxels where every view's projection (interpolated at the voxel's `t`)
 /// exceeds `threshold`, grown by `margin` voxels. Views that do not cover a voxel's `t` leave
 /// it in.
@@ -169,6 +202,9 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
     let xs: Vec<f64> = trig.iter().flat_map(|&(s, _)| (0..n).map(move |ix| -g.coord_mm(ix) * s)).collect();
     let (mid, top) = ((bins as f64 - 1.0) / 2.0, (bins - 1) as f64);
     let mut keep = vec![false; n];
+    let mut view_keep = vec![false; n];
+    let intervals: Vec<Vec<(f64, f64)>> =
+        (0..views).map(|k| kept_intervals(&bs[k * bins..][..bins], threshold)).collect();
     let (mut r0, mut r1, mut c0, mut c1) = (n, 0, n, 0);
     for &(iy, a, e) in proj.disc().runs() {
         let (mut lo, mut hi) = (a as f64, e as f64 - 1.0);
@@ -200,20 +236,59 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
         let keep = &mut keep[ca..cb];
         keep.fill(true);
         // View by view over the row: a voxel stays where every view's interpolated projection
-        // exceeds the threshold (views that do not cover its t leave it in).
-        for (k, &(_, c)) in trig.iter().enumerate() {
+        // exceeds the threshold (views that do not cover its t leave it in). Along a row the
+        // fractional bin is linear in ix, f = α + β·ix, so each kept interval of the profile
+        // is a run of columns; only the voxels within reach of an interval's ends are tested
+        // one by one, with the exact arithmetic of the per-voxel test.
+        for (k, &(s, c)) in trig.iter().enumerate() {
             let yc = y * c;
             let prof = &bs[k * bins..][..bins];
-            let xk = &xs[k * n + ca..k * n + cb];
-            // Without branches: every voxel is evaluated, clamped onto the detector.
-            for (kp, &xv) in keep.iter_mut().zip(xk) {
-                let f = (xv + yc) / g.pixel_mm + mid;
+            let xk = &xs[k * n..k * n + n];
+            let exact = |ix: usize| -> bool {
+                let f = (xk[ix] + yc) / g.pixel_mm + mid;
                 let covered = (f >= 0.0) & (f <= top);
                 let fc = f.clamp(0.0, top);
                 let i = (fc as usize).min(bins - 2);
                 let w = fc - i as f64;
                 let v = (1.0 - w) * prof[i] as f64 + w * prof[i + 1] as f64;
-                *kp &= !covered | (v > threshold);
+                !covered | (v > threshold)
+            };
+            let tmp = &mut view_keep[ca..cb];
+            let alpha = (-g.coord_mm(0) * s + yc) / g.pixel_mm + mid;
+            let beta = -g.voxel_mm * s / g.pixel_mm;
+            if beta == 0.0 {
+                for (ix, kp) in (ca..cb).zip(tmp.iter_mut()) {
+                    *kp = exact(ix);
+                }
+            } else {
+                tmp.fill(false);
+                // Real column of fractional bin f, and an integer column range clamped to the row.
+                let col = |f: f64| (f - alpha) / beta;
+                let clamp_range = |u: f64, v: f64| -> Option<(usize, usize)> {
+                    let (lo, hi) = (u.min(v).max(ca as f64), v.max(u).min(cb as f64 - 1.0));
+                    (lo <= hi).then(|| (lo as usize, hi as usize))
+                };
+                for &(e1, e2) in &intervals[k] {
+                    let (u1, u2) = (col(e1 + HULL_EPS_BINS), col(e2 - HULL_EPS_BINS));
+                    if let Some((lo, hi)) = clamp_range(u1.min(u2).ceil() + 1.0, u1.max(u2).floor() - 1.0) {
+                        tmp[lo - ca..=hi - ca].fill(true);
+                    }
+                    for e in [e1, e2] {
+                        if !e.is_finite() {
+                            continue;
+                        }
+                        let (v1, v2) = (col(e - HULL_EPS_BINS), col(e + HULL_EPS_BINS));
+                        if let Some((lo, hi)) = clamp_range(v1.min(v2).floor() - 1.0, v1.max(v2).ceil() + 1.0)
+                        {
+                            for ix in lo..=hi {
+                                tmp[ix - ca] = exact(ix);
+                            }
+                        }
+                    }
+                }
+            }
+            for (kp, &t) in keep.iter_mut().zip(tmp.iter()) {
+                *kp &= t;
             }
         }
         let row = iy as usize * n;

@@ -335,15 +335,20 @@ fn weight_is_automatic_and_scale_free() {
 #[test]
 fn visual_hull_matches_brute_force() {
     // The strip-bounded hull equals testing every disc voxel against every view: detectors
-    // wider than the disc (strip bounds used), as wide, and narrower (plume cut off).
-    for (bins, ph) in [
-        (100, Phantom::two_blobs()),
-        (100, Phantom::pipe()),
-        (96, Phantom::two_blobs()),
-        (40, Phantom::jet()),
+    // wider than the disc (strip bounds used), as wide, and narrower (plume cut off); the six
+    // views, and views along the axes (0°, 90°, 180°: a row parallel to the rays) with the
+    // wedge-filling ones.
+    let six = vec![40.0, 60.0, 80.0, 100.0, 120.0, 140.0];
+    let axes = vec![0.0, 40.0, 90.0, 140.0, 160.0, 180.0, 200.0];
+    for (bins, ph, angles) in [
+        (100, Phantom::two_blobs(), &six),
+        (100, Phantom::pipe(), &six),
+        (96, Phantom::two_blobs(), &six),
+        (40, Phantom::jet(), &six),
+        (96, Phantom::jet(), &axes),
+        (100, Phantom::two_blobs(), &axes),
     ] {
-        let g =
-            Geometry::new(vec![40.0, 60.0, 80.0, 100.0, 120.0, 140.0], bins, 1.25, 96, 1.25, 120.0).unwrap();
+        let g = Geometry::new(angles.clone(), bins, 1.25, 96, 1.25, 120.0).unwrap();
         let proj = Projector::new(&g);
         let b = ph.sinogram_kg_m2(&g).mapv(|v| v * 1e3);
         let thr = 0.01 * b.iter().cloned().fold(0.0, f32::max) as f64;
