@@ -218,6 +218,41 @@ fn auto(n: usize) {
     }
 }
 
+/// The projector pair alone: forward and adjoint over a 25 mm-radius support (the size of the
+/// jet's hull) with the nine views of the wedge-filled geometry; thread-CPU ns per voxel·view.
+fn proj(n: usize, repeats: usize) {
+    let g = geometry(n);
+    let ge = tomo::wedge::fill_geometry(&g, 20.0).expect("fill").expect("views added");
+    let p = Projector::new(&ge);
+    let support = tomo::Support::from_fn(n, |iy, ix| {
+        let (x, y) = (g.coord_mm(ix) + 8.0, g.coord_mm(iy) - 6.0);
+        x * x + y * y <= 25.0 * 25.0
+    });
+    let x = Phantom::jet().sample(&g, 1);
+    let xs = x.as_slice().expect("standard");
+    let mut sino = vec![0.0f32; ge.views() * ge.bins];
+    let mut back = vec![0.0f32; n * n];
+    let mut scratch = vec![0.0f64; p.scratch_len()];
+    let ops = (support.len() * ge.views() * repeats) as f64;
+    let c0 = thread_cpu_ns();
+    for _ in 0..repeats {
+        p.forward(xs, &support, &mut sino, &mut scratch);
+    }
+    let c1 = thread_cpu_ns();
+    for _ in 0..repeats {
+        p.adjoint(&sino, &support, &mut back, &mut scratch);
+    }
+    let c2 = thread_cpu_ns();
+    let check: f64 = back.iter().map(|&v| v as f64).sum();
+    println!(
+        "N={n} support {} voxels x {} views: forward {:.2} ns, adjoint {:.2} ns per voxel-view (thread CPU, {repeats} runs); checksum {check:.6e}",
+        support.len(),
+        ge.views(),
+        (c1 - c0) as f64 / ops,
+        (c2 - c1) as f64 / ops
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let mode = args.get(1).map(String::as_str).unwrap_or("slice");
@@ -226,6 +261,7 @@ fn main() {
         "slice" => slice(arg(2, 320), arg(3, 7)),
         "volume" => volume(arg(2, 640), arg(3, 5)),
         "auto" => auto(arg(2, 160)),
+        "proj" => proj(arg(2, 320), arg(3, 200)),
         other => eprintln!("unknown mode {other:?}: slice [N] [REPEATS] | volume [NZ] [REPEATS]"),
     }
 }
