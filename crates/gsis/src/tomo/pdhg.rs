@@ -256,7 +256,6 @@ pub(crate) fn pdhg(
             break;
         }
     }
-    if std::env::var_os("TOMO_TRACE").is_some() { eprintln!("pdhg n={n} views={} support={} it={it}", g.views(), support.len()); }
     (it, lambda)
 }
 

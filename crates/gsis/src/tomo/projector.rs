@@ -239,7 +239,8 @@ impl Projector {
 
     /// Length of the scratch buffer that [`Projector::forward`] and [`Projector::adjoint`] need.
     pub fn scratch_len(&self) -> usize {
-        self.buf_len * self.views.len()
+        // Two buffers per view (lower and upper bin shares) and a row of accumulators.
+        2 * self.buf_len * self.views.len() + self.geom.n
     }
 
     /// Sub-sample offsets along one voxel side, in voxel units.
@@ -269,24 +270,32 @@ impl Projector {
         let nv = views.len();
         debug_assert_eq!(x.len(), n * n);
         debug_assert_eq!(sino.len(), nv * bins);
-        let buf = &mut scratch[..nv * len];
-        buf.fill(0.0);
         if self.sub == 1 {
-            // Voxels no wider than bins: groups of three views per pass over the voxels.
-            for (vg, bg) in views.chunks(GROUP).zip(buf.chunks_mut(GROUP * len)) {
+            // Voxels no wider than bins: groups of three views per pass over the voxels, the
+            // shares of the lower and upper bins in two buffers.
+            let (lo, hi) = scratch[..2 * nv * len].split_at_mut(nv * len);
+            lo.fill(0.0);
+            hi.fill(0.0);
+            for ((vg, lg), hg) in
+                views.chunks(GROUP).zip(lo.chunks_mut(GROUP * len)).zip(hi.chunks_mut(GROUP * len))
+            {
                 match vg.len() {
-                    3 => scatter_group::<3>(vg, bg, len, x, n, support),
-                    2 => scatter_group::<2>(vg, bg, len, x, n, support),
-                    _ => scatter_group::<1>(vg, bg, len, x, n, support),
+                    3 => scatter_group::<3>(vg, lg, hg, len, x, n, support),
+                    2 => scatter_group::<2>(vg, lg, hg, len, x, n, support),
+                    _ => scatter_group::<1>(vg, lg, hg, len, x, n, support),
                 }
             }
+            let o = self.offset;
             for k in 0..nv {
-                for (s, &bv) in sino[k * bins..][..bins].iter_mut().zip(&buf[k * len + self.offset..]) {
-                    *s = (bv * self.weight) as f32;
+                let (l, h) = (&lo[k * len + o..][..bins], &hi[k * len + o - 1..][..bins]);
+                for ((s, &a), &b) in sino[k * bins..][..bins].iter_mut().zip(l).zip(h) {
+                    *s = ((a + b) * self.weight) as f32;
                 }
             }
             return;
         }
+        let buf = &mut scratch[..nv * len];
+        buf.fill(0.0);
         // Each voxel is read once and scattered to every view (independent bins, so the adds
         // of different views overlap in the pipeline).
         let mut fr = vec![0.0f64; nv];
@@ -338,25 +347,22 @@ impl Projector {
         let views = &self.views[range];
         let nv = views.len();
         debug_assert_eq!(x.len(), n * n);
-        let buf = &mut scratch[..nv * len];
-        buf.fill(0.0);
-        for k in 0..nv {
-            for (b, &s) in buf[k * len + self.offset..].iter_mut().zip(&sino[k * bins..][..bins]) {
-                *b = s as f64 * self.weight;
-            }
-        }
-        let buf = &*buf;
-        support.for_each(|p| x[p] = 0.0);
-        if self.sub == 1 {
-            for (vg, bg) in views.chunks(GROUP).zip(buf.chunks(GROUP * len)) {
-                match vg.len() {
-                    3 => gather_group::<3>(vg, bg, len, x, n, support),
-                    2 => gather_group::<2>(vg, bg, len, x, n, support),
-                    _ => gather_group::<1>(vg, bg, len, x, n, support),
+        {
+            let buf = &mut scratch[..nv * len];
+            buf.fill(0.0);
+            for k in 0..nv {
+                for (b, &s) in buf[k * len + self.offset..].iter_mut().zip(&sino[k * bins..][..bins]) {
+                    *b = s as f64 * self.weight;
                 }
             }
+        }
+        support.for_each(|p| x[p] = 0.0);
+        if self.sub == 1 {
+            let (buf, acc) = scratch.split_at_mut(nv * len);
+            gather_dispatch(views, buf, len, x, n, support, &mut acc[..n]);
             return;
         }
+        let buf = &scratch[..nv * len];
         let mut fr = vec![0.0f64; nv];
         for oy in self.sub_offsets() {
             for ox in self.sub_offsets() {
@@ -425,17 +431,34 @@ fn row_start<const G: usize>(views: &[View], iy: u32) -> ([f64; G], [f64; G]) {
     )
 }
 
-/// Forward projection of `G` views into their buffers (`bufs`: `G` runs of `len`).
+/// Bin position of a voxel: integer part and fraction of `f` (`f` is at least 2 and below
+/// `last`: the work buffer covers every voxel of the disc with a margin of two bins).
+#[inline(always)]
+fn split(f: f64, last: usize) -> (usize, f64) {
+    debug_assert!(f >= 0.0 && f < last as f64 + 1.0, "f = {f}");
+    // SAFETY: f is finite and within [0, last + 1) (buffer set-up, `Projector::new`), so it
+    // fits an i32; the min keeps every index in bounds even so.
+    let i = (unsafe { f.to_int_unchecked::<i32>() } as usize).min(last);
+    (i, f - i as f64)
+}
+
+/// Forward projection of `G` views: a voxel's share of bin `i` goes to `lo[i]`, that of bin
+/// `i + 1` to `hi[i]` (summed as `lo[j] + hi[j − 1]` afterwards). Two neighbouring voxels of a
+/// row often meet the same bin; with one buffer the 16-byte add into `[i, i + 1]` after a
+/// store to `[i − 1, i]` cannot be forwarded and stalls, with two the loads match the stores.
 fn scatter_group<const G: usize>(
     views: &[View],
-    bufs: &mut [f64],
+    lo: &mut [f64],
+    hi: &mut [f64],
     len: usize,
     x: &[f32],
     n: usize,
     support: &Support,
 ) {
-    let mut it = bufs.chunks_exact_mut(len);
-    let b: [&mut [f64]; G] = std::array::from_fn(|_| it.next().expect("G buffers"));
+    let mut il = lo.chunks_exact_mut(len);
+    let mut ih = hi.chunks_exact_mut(len);
+    let bl: [&mut [f64]; G] = std::array::from_fn(|_| il.next().expect("G buffers"));
+    let bh: [&mut [f64]; G] = std::array::from_fn(|_| ih.next().expect("G buffers"));
     let last = len - 2;
     for &(iy, a, e) in support.runs() {
         let row = &x[iy as usize * n..][..n];
@@ -444,45 +467,126 @@ fn scatter_group<const G: usize>(
             let m = val as f64;
             let xf = ix as f64;
             for g in 0..G {
-                let f = f0[g] + xf * df[g];
-                let i = (f as i32 as usize).min(last);
-                let c1 = (f - i as f64) * m;
-                let pair = &mut b[g][i..i + 2];
-                pair[0] += m - c1;
-                pair[1] += c1;
+                let (i, w1) = split(f0[g] + xf * df[g], last);
+                let c1 = w1 * m;
+                bl[g][i] += m - c1;
+                bh[g][i] += c1;
             }
         }
     }
 }
 
-/// Adds the back projection of `G` views (`bufs`: `G` runs of `len`) into the support of `x`.
-fn gather_group<const G: usize>(
+/// Back projection of one view (`buf`: its `len` values) along the voxels `a..e` of a row,
+/// added into `acc` (indexed by column): one independent gather per voxel, which vectorises.
+#[inline(always)]
+fn gather_row(buf: &[f64], f0: f64, df: f64, a: usize, e: usize, acc: &mut [f64]) {
+    let last = buf.len() - 2;
+    let acc = &mut acc[a..e];
+    for (j, out) in acc.iter_mut().enumerate() {
+        let (i, w1) = split(f0 + (a + j) as f64 * df, last);
+        let (p0, p1) = (buf[i], buf[i + 1]);
+        *out += p0 + w1 * (p1 - p0);
+    }
+}
+
+/// Adds the back projection of `views` (`bufs`: one run of `len` per view) into the support of
+/// `x`, row by row (`acc`: a row of f64 accumulators, at least `n` long).
+#[inline(always)]
+fn gather_rows(
     views: &[View],
     bufs: &[f64],
     len: usize,
     x: &mut [f32],
     n: usize,
     support: &Support,
+    acc: &mut [f64],
 ) {
-    let mut it = bufs.chunks_exact(len);
-    let b: [&[f64]; G] = std::array::from_fn(|_| it.next().expect("G buffers"));
-    let last = len - 2;
     for &(iy, a, e) in support.runs() {
+        let (a, e) = (a as usize, e as usize);
+        acc[a..e].fill(0.0);
+        for (v, buf) in views.iter().zip(bufs.chunks_exact(len)) {
+            let (f0, df) = row_start::<1>(std::slice::from_ref(v), iy);
+            gather_row(buf, f0[0], df[0], a, e, acc);
+        }
         let row = &mut x[iy as usize * n..][..n];
-        let (f0, df) = row_start::<G>(views, iy);
-        for (ix, out) in row.iter_mut().enumerate().take(e as usize).skip(a as usize) {
-            let xf = ix as f64;
-            let mut acc = 0.0f64;
-            for g in 0..G {
-                let f = f0[g] + xf * df[g];
-                let i = (f as i32 as usize).min(last);
-                let w1 = f - i as f64;
-                let pair = &b[g][i..i + 2];
-                acc += pair[0] + w1 * (pair[1] - pair[0]);
-            }
-            *out += acc as f32;
+        for (o, &s) in row[a..e].iter_mut().zip(&acc[a..e]) {
+            *o += s as f32;
         }
     }
+}
+
+/// [`gather_row`] with AVX2 gathers, four voxels at a time: the same arithmetic in the same
+/// order (a product then a sum, truncation to the bin), so the same result to the last bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_row_avx2(buf: &[f64], f0: f64, df: f64, a: usize, e: usize, acc: &mut [f64]) {
+    use std::arch::x86_64::*;
+    debug_assert!(e <= acc.len() && buf.len() >= 2 && buf.len() < i32::MAX as usize);
+    let last = buf.len() - 2;
+    let (vf0, vdf) = (_mm256_set1_pd(f0), _mm256_set1_pd(df));
+    let step = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+    let vlast = _mm_set1_epi32(last as i32);
+    let mut j = a;
+    while j + 4 <= e {
+        let xf = _mm256_add_pd(_mm256_set1_pd(j as f64), step);
+        let f = _mm256_add_pd(vf0, _mm256_mul_pd(xf, vdf));
+        // f ≥ 0 (buffer set-up): truncation is the floor of `split`.
+        let i = _mm_min_epi32(_mm256_cvttpd_epi32(f), vlast);
+        let w1 = _mm256_sub_pd(f, _mm256_cvtepi32_pd(i));
+        // SAFETY: 0 ≤ i ≤ last, so i and i + 1 index `buf`; j + 3 < e ≤ acc.len().
+        let p0 = _mm256_i32gather_pd::<8>(buf.as_ptr(), i);
+        let p1 = _mm256_i32gather_pd::<8>(buf.as_ptr().add(1), i);
+        let v = _mm256_add_pd(p0, _mm256_mul_pd(w1, _mm256_sub_pd(p1, p0)));
+        let o = acc.as_mut_ptr().add(j);
+        _mm256_storeu_pd(o, _mm256_add_pd(_mm256_loadu_pd(o), v));
+        j += 4;
+    }
+    gather_row(buf, f0, df, j, e, acc);
+}
+
+/// [`gather_rows`] with [`gather_row_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_rows_avx2(
+    views: &[View],
+    bufs: &[f64],
+    len: usize,
+    x: &mut [f32],
+    n: usize,
+    support: &Support,
+    acc: &mut [f64],
+) {
+    for &(iy, a, e) in support.runs() {
+        let (a, e) = (a as usize, e as usize);
+        acc[a..e].fill(0.0);
+        for (v, buf) in views.iter().zip(bufs.chunks_exact(len)) {
+            let (f0, df) = row_start::<1>(std::slice::from_ref(v), iy);
+            // SAFETY: AVX2 is enabled on this function, which only runs where it was detected.
+            unsafe { gather_row_avx2(buf, f0[0], df[0], a, e, acc) };
+        }
+        let row = &mut x[iy as usize * n..][..n];
+        for (o, &s) in row[a..e].iter_mut().zip(&acc[a..e]) {
+            *o += s as f32;
+        }
+    }
+}
+
+/// [`gather_rows`] on the best instruction set this processor has.
+fn gather_dispatch(
+    views: &[View],
+    bufs: &[f64],
+    len: usize,
+    x: &mut [f32],
+    n: usize,
+    support: &Support,
+    acc: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the features were detected on this processor.
+        return unsafe { gather_rows_avx2(views, bufs, len, x, n, support, acc) };
+    }
+    gather_rows(views, bufs, len, x, n, support, acc)
 }
 
 #[cfg(test)]

@@ -266,7 +266,7 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
                 let col = |f: f64| (f - alpha) / beta;
                 let clamp_range = |u: f64, v: f64| -> Option<(usize, usize)> {
                     let (lo, hi) = (u.min(v).max(ca as f64), v.max(u).min(cb as f64 - 1.0));
-                    (lo <= hi).then(|| (lo as usize, hi as usize))
+                    (lo <= hi).then_some((lo as usize, hi as usize))
                 };
                 for &(e1, e2) in &intervals[k] {
                     let (u1, u2) = (col(e1 + HULL_EPS_BINS), col(e2 - HULL_EPS_BINS));
