@@ -22,6 +22,8 @@ pub(crate) struct Work {
     tau: Vec<f32>,
     sigma_y: Vec<f32>,
     ones: Vec<f32>,
+    /// A row of zeros (the dual field above the TV region's first row).
+    zeros: Vec<f32>,
     scratch: Vec<f64>,
     /// The data of the finest level (kg/m³·mm, plume positive) and its slice.
     pub(crate) b: Vec<f32>,
@@ -150,7 +152,7 @@ pub(crate) fn pdhg(
     let g = proj.geometry();
     let (n, bins) = (g.n, g.bins);
     let m = g.views() * bins;
-    let Work { xbar, y, zx, zy, ax, aty, tau, sigma_y, ones, scratch, .. } = work;
+    let Work { xbar, y, zx, zy, ax, aty, tau, sigma_y, ones, zeros, scratch, .. } = work;
     scratch.resize(proj.scratch_len().max(scratch.len()), 0.0);
     // Diagonal preconditioners (Pock & Chambolle 2011, α = 1): row and column sums of |K|;
     // the columns of A are the projector's, the rows depend on the support.
@@ -183,76 +185,110 @@ pub(crate) fn pdhg(
     reset(zy, n * n, 0.0);
     reset(ax, m, 0.0);
     reset(aty, n * n, 0.0);
+    reset(zeros, n, 0.0);
     let mut it = 0;
     while it < iterations {
         it += 1;
         proj.forward(xbar, support, ax, scratch);
+        // ‖A x̄ − b‖ over the measured views, only where the discrepancy rule reads it.
+        let adapt = disc.is_some() && it > 4 && it % 2 == 0;
         let mut r2 = 0.0f64;
         for (k, &w) in view_w.iter().enumerate() {
             let rows = k * bins..(k + 1) * bins;
             let (yk, sk) = (&mut y[rows.clone()], &sigma_y[rows.clone()]);
             let (axk, bk) = (&ax[rows.clone()], &b[rows]);
-            let fit = k < measured_views;
-            for j in 0..bins {
-                let r = axk[j] - bk[j];
-                if fit {
-                    r2 += (r as f64).powi(2);
+            if adapt && k < measured_views {
+                r2 += axk.iter().zip(bk).map(|(&a, &v)| ((a - v) as f64).powi(2)).sum::<f64>();
+            }
+            if w > 0.0 {
+                for (((yj, &sj), &aj), &bj) in yk.iter_mut().zip(sk).zip(axk).zip(bk) {
+                    *yj = (*yj + sj * (aj - bj)) / (1.0 + sj / w);
                 }
-                yk[j] = if w > 0.0 { (yk[j] + sk[j] * r) / (1.0 + sk[j] / w) } else { 0.0 };
+            } else {
+                yk.fill(0.0);
             }
         }
         if let Some(d) = disc {
             // ‖A x̄ − b‖ of this iterate against the noise, every other iteration once the
             // first have settled: λ moves by at most 25 % at a time.
-            if it > 4 && it % 2 == 0 && r2 > 0.0 {
+            if adapt && r2 > 0.0 {
                 let f = (target_r2 / r2).sqrt().clamp(0.8, 1.25) as f32;
                 lambda = (lambda * f).clamp(d.lambda_min, d.lambda_max);
                 bound = lambda / gamma;
             }
         }
+        // Dual TV step over the region; the gradient is 0 across its last column and row,
+        // so z stays 0 there (and outside the region, where it is never written).
+        let sg = sigma_z * gamma;
+        let shrink = |zxq: &mut f32, zyq: &mut f32, gx: f32, gy: f32| {
+            let ux = *zxq + sg * gx;
+            let uy = *zyq + sg * gy;
+            let norm = (ux * ux + uy * uy).sqrt();
+            let s = if norm > bound { bound / norm } else { 1.0 };
+            *zxq = ux * s;
+            *zyq = uy * s;
+        };
         for iy in r0..r1 {
-            for ix in c0..c1 {
-                let q = iy * n + ix;
-                let gx = if ix + 1 < c1 { xbar[q + 1] - xbar[q] } else { 0.0 };
-                let gy = if iy + 1 < r1 { xbar[q + n] - xbar[q] } else { 0.0 };
-                let ux = zx[q] + sigma_z * gamma * gx;
-                let uy = zy[q] + sigma_z * gamma * gy;
-                let norm = (ux * ux + uy * uy).sqrt();
-                let shrink = if norm > bound { bound / norm } else { 1.0 };
-                zx[q] = ux * shrink;
-                zy[q] = uy * shrink;
+            let row = iy * n;
+            let xr = &xbar[row + c0..row + c1];
+            let (zxr, zyr) = (&mut zx[row + c0..row + c1], &mut zy[row + c0..row + c1]);
+            if iy + 1 < r1 {
+                let xd = &xbar[row + n + c0..row + n + c1];
+                for j in 0..c1 - c0 - 1 {
+                    shrink(&mut zxr[j], &mut zyr[j], xr[j + 1] - xr[j], xd[j] - xr[j]);
+                }
+                let j = c1 - c0 - 1;
+                shrink(&mut zxr[j], &mut zyr[j], 0.0, xd[j] - xr[j]);
+            } else {
+                for j in 0..c1 - c0 - 1 {
+                    shrink(&mut zxr[j], &mut zyr[j], xr[j + 1] - xr[j], 0.0);
+                }
+                let j = c1 - c0 - 1;
+                shrink(&mut zxr[j], &mut zyr[j], 0.0, 0.0);
             }
         }
         proj.adjoint(y, support, aty, scratch);
-        let mut change = 0.0f64;
-        let mut norm = 0.0f64;
+        // Primal step on the support, with ∇ᵀz = −div z (z is 0 on and beyond the region's
+        // last column and row and outside it, so no boundary cases but the grid's own edge).
+        let check = it % 10 == 0;
+        let (mut change, mut norm) = (0.0f64, 0.0f64);
         for &(iy, a, bb) in support.runs() {
-            let iy = iy as usize;
-            for ix in a as usize..bb as usize {
-                let q = iy * n + ix;
-                // ∇ᵀz = −div z with the region's boundary terms.
-                let mut div = 0.0;
-                if ix + 1 < c1 {
-                    div += zx[q];
+            let (iy, a, bb) = (iy as usize, a as usize, bb as usize);
+            let row = iy * n;
+            let zup: &[f32] = if iy > r0 { &zy[row - n..row] } else { zeros };
+            let (zxr, zyr) = (&zx[row..row + n], &zy[row..row + n]);
+            let (xr, xbr) = (&mut x[row..row + n], &mut xbar[row..row + n]);
+            let (tr, ar) = (&tau[row..row + n], &aty[row..row + n]);
+            let step = |ix: usize, div: f32, xr: &mut [f32], xbr: &mut [f32]| {
+                let old = xr[ix];
+                let new = (old - tr[ix] * (ar[ix] - gamma * div)).max(0.0);
+                xr[ix] = new;
+                xbr[ix] = 2.0 * new - old;
+                (old, new)
+            };
+            let mut start = a;
+            if a == 0 {
+                // The grid's first column: no left neighbour.
+                let (old, new) = step(0, zxr[0] + zyr[0] - zup[0], xr, xbr);
+                if check {
+                    change += ((new - old) as f64).powi(2);
+                    norm += (new as f64).powi(2);
                 }
-                if ix > c0 {
-                    div -= zx[q - 1];
+                start = 1;
+            }
+            if check {
+                for ix in start..bb {
+                    let (old, new) = step(ix, zxr[ix] - zxr[ix - 1] + zyr[ix] - zup[ix], xr, xbr);
+                    change += ((new - old) as f64).powi(2);
+                    norm += (new as f64).powi(2);
                 }
-                if iy + 1 < r1 {
-                    div += zy[q];
+            } else {
+                for ix in start..bb {
+                    step(ix, zxr[ix] - zxr[ix - 1] + zyr[ix] - zup[ix], xr, xbr);
                 }
-                if iy > r0 {
-                    div -= zy[q - n];
-                }
-                let old = x[q];
-                let new = (old - tau[q] * (aty[q] - gamma * div)).max(0.0);
-                x[q] = new;
-                xbar[q] = 2.0 * new - old;
-                change += ((new - old) as f64).powi(2);
-                norm += (new as f64).powi(2);
             }
         }
-        if it % 10 == 0 && norm > 0.0 && (change / norm).sqrt() < p.tolerance {
+        if check && norm > 0.0 && (change / norm).sqrt() < p.tolerance {
             break;
         }
     }

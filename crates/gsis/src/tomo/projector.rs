@@ -422,7 +422,7 @@ impl Projector {
 const GROUP: usize = 3;
 
 /// Fractional buffer positions `f = f0 + ix·df_dx` of `G` views along row `iy` (no sub-samples):
-/// the same arithmetic in [`scatter_group`] and [`gather_group`], so `A` and `Aᵀ` share weights.
+/// the same arithmetic in [`scatter_group`] and [`gather_row`], so `A` and `Aᵀ` share weights.
 #[inline(always)]
 fn row_start<const G: usize>(views: &[View], iy: u32) -> ([f64; G], [f64; G]) {
     (
