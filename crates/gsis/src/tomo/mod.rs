@@ -155,10 +155,20 @@ fn tv_slice(
     let n = proj.geometry().n;
     let mut out = Array2::zeros((n, n));
     let slice = out.as_slice_mut().expect("own");
-    // The report is not returned: its residual (one more forward projection) is not computed.
-    let mut work = pdhg::Work::default();
-    work.skip_residual = true;
-    tv_slice_into(proj, ext, sino, p, init, slice, &mut work)?;
+    thread_local! {
+        // The solver's buffers of this thread, kept from call to call: slices reconstructed
+        // one by one then allocate (and fault in) nothing but their result.
+        static WORK: std::cell::RefCell<pdhg::Work> = std::cell::RefCell::new(pdhg::Work::default());
+    }
+    WORK.with(|w| {
+        // Taken out for the call (a nested call on this thread would find an empty one).
+        let mut work = w.take();
+        // The report is not returned: its residual (one more forward projection) is not computed.
+        work.skip_residual = true;
+        let r = tv_slice_into(proj, ext, sino, p, init, slice, &mut work);
+        w.replace(work);
+        r
+    })?;
     Ok(out)
 }
 

@@ -271,7 +271,7 @@ impl Projector {
         debug_assert_eq!(x.len(), n * n);
         debug_assert_eq!(sino.len(), nv * bins);
         if self.sub == 1 {
-            // Voxels no wider than bins: groups of three views per pass over the voxels, the
+            // Voxels no wider than bins: groups of up to five views per pass over the voxels, the
             // shares of the lower and upper bins in two buffers.
             let (lo, hi) = scratch[..2 * nv * len].split_at_mut(nv * len);
             lo.fill(0.0);
@@ -280,6 +280,8 @@ impl Projector {
                 views.chunks(GROUP).zip(lo.chunks_mut(GROUP * len)).zip(hi.chunks_mut(GROUP * len))
             {
                 match vg.len() {
+                    5 => scatter_group::<5>(vg, lg, hg, len, x, n, support),
+                    4 => scatter_group::<4>(vg, lg, hg, len, x, n, support),
                     3 => scatter_group::<3>(vg, lg, hg, len, x, n, support),
                     2 => scatter_group::<2>(vg, lg, hg, len, x, n, support),
                     _ => scatter_group::<1>(vg, lg, hg, len, x, n, support),
@@ -418,8 +420,9 @@ impl Projector {
 }
 
 /// Views handled together in one pass over the voxels: enough independent scatter chains to
-/// hide the latency of adding into a bin that the previous voxel has just written.
-const GROUP: usize = 3;
+/// hide the latency of adding into a bin that the previous voxel has just written (five: 10 %
+/// faster than three on the nine views of the wedge-filled geometry, `tomo_speed proj`).
+const GROUP: usize = 5;
 
 /// Fractional buffer positions `f = f0 + ix·df_dx` of `G` views along row `iy` (no sub-samples):
 /// the same arithmetic in [`scatter_group`] and [`gather_row`], so `A` and `Aᵀ` share weights.
