@@ -630,6 +630,23 @@ mod tests {
         }
     }
 
+    #[test]
+    fn vector_adjoint_equals_scalar_adjoint() {
+        // The AVX2 back projection (where the processor has it) and the portable loop give the
+        // same bits, on rows of every length (vector body and scalar tail).
+        let g = six_views(75, 75, 60.0);
+        let p = Projector::new(&g);
+        let len = p.buf_len;
+        let mut seed = 3;
+        let bufs: Vec<f64> = (0..g.views() * len).map(|_| lcg(&mut seed) as f64).collect();
+        let (mut a, mut b) = (vec![0.0f32; 75 * 75], vec![0.0f32; 75 * 75]);
+        let mut acc = vec![0.0f64; 75];
+        gather_rows(&p.views, &bufs, len, &mut a, 75, p.disc(), &mut acc);
+        gather_dispatch(&p.views, &bufs, len, &mut b, 75, p.disc(), &mut acc);
+        assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert!(a.iter().any(|&v| v != 0.0));
+    }
+
     fn rel_l2(a: &ndarray::Array2<f32>, b: &ndarray::Array2<f32>) -> f64 {
         let num: f64 = a.iter().zip(b).map(|(x, y)| (*x as f64 - *y as f64).powi(2)).sum();
         let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum();
