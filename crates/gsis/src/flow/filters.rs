@@ -3,8 +3,8 @@
 
 use rayon::prelude::*;
 
-/// Whether this CPU runs AVX2 with FMA: the hot loops are compiled twice, and the wide
-/// version is taken where it exists (the results differ only by FMA rounding).
+/// Whether this CPU runs AVX2 with FMA: the hot loops then take a 256-bit copy (same bits as
+/// the baseline's, see `dispatch`).
 #[inline]
 pub fn wide() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -17,8 +17,23 @@ pub fn wide() -> bool {
     }
 }
 
-/// Defines `$name` calling the `#[inline(always)]` body `$body` through an AVX2+FMA-enabled
-/// copy when [`wide`] says so, else through the baseline one.
+/// Whether this CPU runs AVX-512 (F, VL): the hot loops then take a third, 512-bit copy.
+#[inline]
+pub fn wider() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") && wide()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Defines `$name` calling the `#[inline(always)]` body `$body` through an AVX-512 or
+/// AVX2+FMA-enabled copy when [`wider`] or [`wide`] says so, else through the baseline one.
+/// The bodies never ask for fused multiply-adds (Rust does not contract `a * b + c`), so
+/// every copy computes the same bits: only the vector width differs.
 macro_rules! dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),*) => $body:ident) => {
         $(#[$m])*
@@ -26,9 +41,18 @@ macro_rules! dispatch {
         $vis fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             {
+                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+                unsafe fn wider_copy($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn wide_copy($($arg: $ty),*) {
                     $body($($arg),*)
+                }
+                if $crate::flow::filters::wider() {
+                    // SAFETY: the CPU was just checked to have AVX-512 F and VL.
+                    unsafe { wider_copy($($arg),*) };
+                    return;
                 }
                 if $crate::flow::filters::wide() {
                     // SAFETY: the CPU was just checked to have AVX2 and FMA.
@@ -95,33 +119,45 @@ fn row_symmetric_body(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32
     let r = k.len() - 1;
     let w = src.len();
     fill_padded(src, r, pad);
+    let dst = &mut dst[..w];
     // Blocks of B outputs accumulate every tap in registers (one store per output instead of
-    // one per tap); the taps are summed in the same order as the tail loop, so a pixel's
-    // value does not depend on which path computed it.
-    const B: usize = 16;
-    let full = w / B * B;
-    for (blk, out) in dst[..full].chunks_exact_mut(B).enumerate() {
-        let x0 = blk * B;
-        let mut acc = [0.0f32; B];
-        let c = &pad[r + x0..r + x0 + B];
-        for l in 0..B {
-            acc[l] = k[0] * c[l];
-        }
-        for (i, &ki) in k.iter().enumerate().skip(1) {
-            let (lo, hi) = (&pad[r + x0 - i..r + x0 - i + B], &pad[r + x0 + i..r + x0 + i + B]);
-            for l in 0..B {
-                acc[l] += ki * (lo[l] + hi[l]);
-            }
-        }
-        out.copy_from_slice(&acc);
+    // one per tap); every path sums a pixel's taps in the same order (centre, then ±1, ±2, …),
+    // so a pixel's value does not depend on which path computed it.
+    let mut x0 = 0;
+    while x0 + 64 <= w {
+        row_block::<64>(pad, r, x0, k, &mut dst[x0..x0 + 64]);
+        x0 += 64;
     }
-    for x in full..w {
+    while x0 + 8 <= w {
+        row_block::<8>(pad, r, x0, k, &mut dst[x0..x0 + 8]);
+        x0 += 8;
+    }
+    for x in x0..w {
         let mut acc = k[0] * pad[r + x];
         for (i, &ki) in k.iter().enumerate().skip(1) {
             acc += ki * (pad[r + x - i] + pad[r + x + i]);
         }
         dst[x] = acc;
     }
+}
+
+/// `B` outputs from `x0` of [`row_symmetric_body`] (`pad`: the row with `r` replicated values
+/// each side).
+#[inline(always)]
+fn row_block<const B: usize>(pad: &[f32], r: usize, x0: usize, k: &[f32], out: &mut [f32]) {
+    let c: &[f32; B] = pad[r + x0..r + x0 + B].try_into().expect("B taps");
+    let mut acc = [0.0f32; B];
+    for l in 0..B {
+        acc[l] = k[0] * c[l];
+    }
+    for (i, &ki) in k.iter().enumerate().skip(1) {
+        let lo: &[f32; B] = pad[r + x0 - i..r + x0 - i + B].try_into().expect("B taps");
+        let hi: &[f32; B] = pad[r + x0 + i..r + x0 + i + B].try_into().expect("B taps");
+        for l in 0..B {
+            acc[l] += ki * (lo[l] + hi[l]);
+        }
+    }
+    out.copy_from_slice(&acc);
 }
 
 /// Copies `src` into `pad` with `r` replicated values each side.
@@ -160,36 +196,67 @@ dispatch!(
 #[inline(always)]
 fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
     let (w, h) = (src.w, src.h);
+    let r = k.len() - 1;
+    let o = &mut o[..w];
     let row = |j: isize| {
         let j = j.clamp(0, h as isize - 1) as usize;
         &src.data[j * w..(j + 1) * w]
     };
     let vi = v as isize;
-    // Blocks of B columns accumulate all taps in registers (see `row_symmetric_body`).
-    const B: usize = 16;
-    let full = w / B * B;
-    let o = &mut o[..w];
-    for x0 in (0..full).step_by(B) {
-        let mut acc = [0.0f32; B];
-        let c = &row(vi)[x0..x0 + B];
-        for l in 0..B {
-            acc[l] = k[0] * c[l];
-        }
-        for (i, &ki) in k.iter().enumerate().skip(1) {
-            let (a, b) = (&row(vi - i as isize)[x0..x0 + B], &row(vi + i as isize)[x0..x0 + B]);
-            for l in 0..B {
-                acc[l] += ki * (a[l] + b[l]);
+    // The rows of the taps, resolved (clamped) once per output row rather than per block.
+    const MAX_R: usize = 48;
+    if r > MAX_R {
+        for x in 0..w {
+            let mut acc = k[0] * row(vi)[x];
+            for (i, &ki) in k.iter().enumerate().skip(1) {
+                acc += ki * (row(vi - i as isize)[x] + row(vi + i as isize)[x]);
             }
+            o[x] = acc;
         }
-        o[x0..x0 + B].copy_from_slice(&acc);
+        return;
     }
-    for x in full..w {
-        let mut acc = k[0] * row(vi)[x];
-        for (i, &ki) in k.iter().enumerate().skip(1) {
-            acc += ki * (row(vi - i as isize)[x] + row(vi + i as isize)[x]);
+    let empty: &[f32] = &[];
+    let (mut lo, mut hi) = ([empty; MAX_R + 1], [empty; MAX_R + 1]);
+    for i in 0..=r {
+        (lo[i], hi[i]) = (row(vi - i as isize), row(vi + i as isize));
+    }
+    let (lo, hi) = (&lo[..=r], &hi[..=r]);
+    // Blocks of B columns accumulate all taps in registers, in the order of the tail loop.
+    let mut x0 = 0;
+    while x0 + 64 <= w {
+        column_block::<64>(lo, hi, x0, k, &mut o[x0..x0 + 64]);
+        x0 += 64;
+    }
+    while x0 + 8 <= w {
+        column_block::<8>(lo, hi, x0, k, &mut o[x0..x0 + 8]);
+        x0 += 8;
+    }
+    for x in x0..w {
+        let mut acc = k[0] * lo[0][x];
+        for i in 1..=r {
+            acc += k[i] * (lo[i][x] + hi[i][x]);
         }
         o[x] = acc;
     }
+}
+
+/// `B` columns from `x0` of [`column_row_body`] (`lo[i]`, `hi[i]`: the rows at −i and +i).
+#[inline(always)]
+fn column_block<const B: usize>(lo: &[&[f32]], hi: &[&[f32]], x0: usize, k: &[f32], out: &mut [f32]) {
+    let c: &[f32; B] = lo[0][x0..x0 + B].try_into().expect("B columns");
+    let mut acc = [0.0f32; B];
+    for l in 0..B {
+        acc[l] = k[0] * c[l];
+    }
+    for (i, (a, b)) in lo.iter().zip(hi).enumerate().skip(1) {
+        let a: &[f32; B] = a[x0..x0 + B].try_into().expect("B columns");
+        let b: &[f32; B] = b[x0..x0 + B].try_into().expect("B columns");
+        let ki = k[i];
+        for l in 0..B {
+            acc[l] += ki * (a[l] + b[l]);
+        }
+    }
+    out.copy_from_slice(&acc);
 }
 
 /// Resamples `src` bilinearly to `w × h`, pixel centres aligned (`x_src = (x + ½)·W/w − ½`).
