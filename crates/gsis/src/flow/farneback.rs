@@ -192,14 +192,57 @@ pub struct FlowPlanes {
 /// The reference side of [`farneback`], the same for every flow image of a camera: the
 /// pyramid levels' sizes and the reference's polynomial expansion on each. Prepared once
 /// ([`ReferencePyramid::new`]) and reused, it takes the reference's share of the work (one
-/// pyramid and one expansion per level) out of every frame.
-#[derive(Debug, Clone)]
+/// pyramid and one expansion per level) out of every frame. It also keeps the working planes
+/// of the last call, so that the next frame reuses them instead of faulting in fresh pages.
+#[derive(Debug)]
 pub struct ReferencePyramid {
     params: FarnebackParams,
     w: usize,
     h: usize,
     /// Coarsest first: (scale, width, height, expansion of the reference).
     levels: Vec<(f64, usize, usize, Vec<Coeffs>)>,
+    /// Working planes per level (coarsest first), free for the next call; a call that finds
+    /// them taken (a concurrent call) allocates its own.
+    scratch: std::sync::Mutex<Vec<LevelScratch>>,
+}
+
+impl Clone for ReferencePyramid {
+    /// The prepared levels; the clone grows its own working planes.
+    fn clone(&self) -> Self {
+        ReferencePyramid {
+            params: self.params.clone(),
+            w: self.w,
+            h: self.h,
+            levels: self.levels.clone(),
+            scratch: Default::default(),
+        }
+    }
+}
+
+/// The working planes of one pyramid level, every one overwritten before it is read.
+#[derive(Debug)]
+struct LevelScratch {
+    /// The flow image's samples or B-spline coefficients (warping).
+    coef: Vec<[f32; 1]>,
+    /// The flow image's expansion.
+    rb: Vec<Coeffs>,
+    /// The warped flow image.
+    warped: Plane,
+    /// The expansion's pass-1 rows.
+    hz: Vec<f32>,
+    work: Work,
+}
+
+impl LevelScratch {
+    fn new(w: usize, h: usize) -> Self {
+        LevelScratch {
+            coef: vec![[0.0]; w * h],
+            rb: vec![[0.0; 5]; w * h],
+            warped: Plane::zeros(w, h),
+            hz: Vec::new(),
+            work: Work::new(w, h),
+        }
+    }
 }
 
 impl ReferencePyramid {
@@ -227,7 +270,7 @@ impl ReferencePyramid {
                 (s, w, h, basis.expand(&level_image(a, s, w, h)))
             })
             .collect();
-        Ok(ReferencePyramid { params: p.clone(), w: w0, h: h0, levels })
+        Ok(ReferencePyramid { params: p.clone(), w: w0, h: h0, levels, scratch: Default::default() })
     }
 
     /// The parameters the pyramid was built for.
@@ -267,40 +310,47 @@ pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>
         vec![1.0]
     };
     let mut flow: Option<FlowPlanes> = None;
-    let mut hz = Vec::new();
-    for (s, w, h, ra) in &r.levels {
+    // The last call's working planes if they are free (a poisoned lock only means a panic
+    // elsewhere mid-call: the planes are overwritten before use anyway).
+    let mut scratch = match r.scratch.try_lock() {
+        Ok(mut g) => std::mem::take(&mut *g),
+        Err(std::sync::TryLockError::Poisoned(mut g)) => std::mem::take(&mut **g.get_mut()),
+        Err(std::sync::TryLockError::WouldBlock) => Vec::new(),
+    };
+    if scratch.len() != r.levels.len() {
+        scratch = r.levels.iter().map(|&(_, w, h, _)| LevelScratch::new(w, h)).collect();
+    }
+    for ((s, w, h, ra), sc) in r.levels.iter().zip(scratch.iter_mut()) {
         let (s, w, h) = (*s, *w, *h);
         let lb = level_image(b, s, w, h);
+        let LevelScratch { coef: lb_coef, rb, warped, hz, work } = sc;
         // Without warping: the flow image's coefficients, looked up at displaced positions.
         // With warping: the flow image itself, resampled each iteration.
         let warp = p.warp;
-        let mut rb = if warp { vec![[0.0; 5]; w * h] } else { basis.expand(&lb) };
-        let mut lb_coef: Vec<[f32; 1]> = Vec::new();
         if warp {
-            lb_coef = lb.data.iter().map(|&x| [x]).collect();
+            lb_coef.iter_mut().zip(&lb.data).for_each(|(c, &x)| *c = [x]);
             if p.interp == Interp::Spline {
-                bspline_prefilter(&mut lb_coef, w, h);
+                bspline_prefilter(lb_coef, w, h);
             }
-        } else if p.interp == Interp::Spline {
-            bspline_prefilter(&mut rb, w, h);
+        } else {
+            basis.expand_into(&lb, hz, rb);
+            if p.interp == Interp::Spline {
+                bspline_prefilter(rb, w, h);
+            }
         }
-        let mut warped = Plane::zeros(w, h);
         let mut f = match (flow.take(), init) {
             (Some(prev), _) => resize_flow(&prev, w, h),
             (None, Some(i)) => resize_flow(i, w, h),
             (None, None) => FlowPlanes { u: Plane::zeros(w, h), v: Plane::zeros(w, h) },
         };
-        let mut work = Work::new(w, h);
         for _ in 0..p.iterations {
             if warp {
-                warp_image(&lb_coef, &f, p.interp, &mut warped);
-                basis.expand_into(&warped, &mut hz, &mut rb);
+                warp_image(lb_coef, &f, p.interp, warped);
+                basis.expand_into(warped, hz, rb);
             }
-            update_matrices(ra, &rb, &f, p.poly_n, p.interp, warp, &mut work);
+            update_matrices(ra, rb, &f, p.poly_n, p.interp, warp, work);
             for c in 0..5 {
-                let src = std::mem::replace(&mut work.m[c], Plane::zeros(0, 0));
-                smooth(&src, &mut work.blurred[c], &window, &window, &mut work.tmp);
-                work.m[c] = src;
+                smooth(&work.m[c], &mut work.blurred[c], &window, &window, &mut work.tmp);
             }
             if warp && p.flow_smooth_px > 0.0 {
                 smooth_flow(&mut f, &dog, &mut work.tmp, &mut work.scratch);
@@ -312,6 +362,9 @@ pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>
             }
         }
         flow = Some(f);
+    }
+    if let Ok(mut g) = r.scratch.try_lock() {
+        *g = scratch;
     }
     let mut f = flow.expect("at least the original level");
     if p.final_smooth_px > 0.0 {
@@ -412,6 +465,7 @@ fn smooth_coarse(pl: &Plane, sigma_px: f64, order: usize, s: f64, wc: usize, hc:
 }
 
 /// Scratch planes of one level: the five matrix fields before and after the window.
+#[derive(Debug)]
 struct Work {
     m: Vec<Plane>,
     blurred: Vec<Plane>,
@@ -648,37 +702,77 @@ fn warp_row_body(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o:
     let (w, h) = (f.u.w, f.u.h);
     let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
     let row = v * w..(v + 1) * w;
-    for (u, (px, (&du, &dv))) in
-        o.iter_mut().zip(f.u.data[row.clone()].iter().zip(&f.v.data[row])).enumerate()
-    {
-        let (x, y) = ((u as f32 + du).clamp(0.0, wm), (v as f32 + dv).clamp(0.0, hm));
-        *px = if interp == Interp::Spline {
-            bspline_at(coef, w, h, x, y)
-        } else {
-            sample(coef, w, h, x, y, interp)[0]
-        };
+    let (fu, fv, o) = (&f.u.data[row.clone()], &f.v.data[row], &mut o[..w]);
+    if interp != Interp::Spline {
+        for (u, (px, (&du, &dv))) in o.iter_mut().zip(fu.iter().zip(fv)).enumerate() {
+            let (x, y) = ((u as f32 + du).clamp(0.0, wm), (v as f32 + dv).clamp(0.0, hm));
+            *px = sample(coef, w, h, x, y, interp)[0];
+        }
+        return;
+    }
+    // Blocks of B pixels: positions and weights first (loops that vectorise), then the 4×4
+    // taps of each pixel; the arithmetic per pixel is that of `bspline_at`.
+    const B: usize = 16;
+    let coef: &[f32] = coef.as_flattened();
+    let mut u0 = 0;
+    while u0 < w {
+        let n = B.min(w - u0);
+        let (mut xs, mut ys) = ([0.0f32; B], [0.0f32; B]);
+        for l in 0..n {
+            xs[l] = ((u0 + l) as f32 + fu[u0 + l]).clamp(0.0, wm);
+            ys[l] = (v as f32 + fv[u0 + l]).clamp(0.0, hm);
+        }
+        let (mut ix, mut iy) = ([0usize; B], [0usize; B]);
+        let (mut cx, mut cy) = ([[0.0f32; 4]; B], [[0.0f32; 4]; B]);
+        for l in 0..B {
+            (ix[l], iy[l]) = (xs[l] as usize, ys[l] as usize);
+            cx[l] = bspline_taps(xs[l] - ix[l] as f32);
+            cy[l] = bspline_taps(ys[l] - iy[l] as f32);
+        }
+        for l in 0..n {
+            let (ix, iy) = (ix[l], iy[l]);
+            o[u0 + l] = if ix >= 1 && iy >= 1 && ix + 3 <= w && iy + 3 <= h {
+                let base = (iy - 1) * w + ix - 1;
+                let (cx, cy) = (&cx[l], &cy[l]);
+                let mut out = 0.0;
+                for (j, &wy) in cy.iter().enumerate() {
+                    let r: &[f32; 4] = coef[base + j * w..base + j * w + 4].try_into().expect("4 taps");
+                    out += wy * (cx[0] * r[0] + cx[1] * r[1] + cx[2] * r[2] + cx[3] * r[3]);
+                }
+                out
+            } else {
+                bspline_at(coef_rows(coef), w, h, xs[l], ys[l])
+            };
+        }
+        u0 += n;
     }
 }
 
+/// The flat coefficients as one-channel pixels again.
+#[inline(always)]
+fn coef_rows(c: &[f32]) -> &[[f32; 1]] {
+    // SAFETY: `[f32; 1]` has the layout of `f32`.
+    unsafe { std::slice::from_raw_parts(c.as_ptr().cast::<[f32; 1]>(), c.len()) }
+}
+
+/// Cubic B-spline weights of the taps at −1, 0, 1, 2 around `t ∈ [0, 1)` (multiplications
+/// only: this runs once per pixel and warp).
+#[inline(always)]
+fn bspline_taps(t: f32) -> [f32; 4] {
+    const S: f32 = 1.0 / 6.0;
+    let s = 1.0 - t;
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [S * s * s * s, S * (3.0 * t3 - 6.0 * t2 + 4.0), S * (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0), S * t3]
+}
+
 /// The cubic B-spline with coefficients `coef` at `(x, y)` (inside the image, so `≥ 0`: the
-/// cast truncates as `floor` would; multiplications only, this runs once per pixel and warp).
+/// cast truncates as `floor` would).
 #[inline(always)]
 fn bspline_at(coef: &[[f32; 1]], w: usize, h: usize, x: f32, y: f32) -> f32 {
     let (ix, iy) = (x as usize, y as usize);
     if ix >= 1 && iy >= 1 && ix + 3 <= w && iy + 3 <= h {
-        let weights = |t: f32| {
-            const S: f32 = 1.0 / 6.0;
-            let s = 1.0 - t;
-            let t2 = t * t;
-            let t3 = t2 * t;
-            [
-                S * s * s * s,
-                S * (3.0 * t3 - 6.0 * t2 + 4.0),
-                S * (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0),
-                S * t3,
-            ]
-        };
-        let (cx, cy) = (weights(x - ix as f32), weights(y - iy as f32));
+        let (cx, cy) = (bspline_taps(x - ix as f32), bspline_taps(y - iy as f32));
         let base = (iy - 1) * w + ix - 1;
         let mut out = 0.0;
         for (j, &wy) in cy.iter().enumerate() {
