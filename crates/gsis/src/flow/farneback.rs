@@ -385,15 +385,23 @@ fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
     // however much of the frame a plume covers); the test's noise is a fixed multiple of it,
     // set by the estimator's noise spectrum (measured on noisy 8-bit translations with the
     // default window: 3.9 and 7.9 for the two steps).
-    let fine = fine_noise(f);
+    // The two components (and the noise estimate) are independent: they run side by side,
+    // which keeps both cores busy on the small coarse planes.
+    let mut fine = None;
     for (scale, c, gain) in [(0.5, 2usize, 3.9f32), (1.0, 4, 7.9)] {
         let sigma = scale * p.final_smooth_px;
         let (wc, hc) = (w.div_ceil(c).max(1), h.div_ceil(c).max(1));
         let s = wc as f64 / w as f64;
-        let (lu, lv) = (
-            smooth_coarse(&f.u, sigma, p.final_order, s, wc, hc),
-            smooth_coarse(&f.v, sigma, p.final_order, s, wc, hc),
+        let (noise, (lu, lv)) = rayon::join(
+            || if fine.is_none() { Some(fine_noise(f)) } else { None },
+            || {
+                rayon::join(
+                    || smooth_coarse(&f.u, sigma, p.final_order, s, wc, hc),
+                    || smooth_coarse(&f.v, sigma, p.final_order, s, wc, hc),
+                )
+            },
         );
+        let fine = *fine.get_or_insert_with(|| noise.unwrap_or(0.0));
         if p.final_gate <= 0.0 {
             (f.u, f.v) = (lu, lv);
             continue;
@@ -405,9 +413,9 @@ fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
             h,
             data: l.data.iter().zip(&x.data).map(|(a, b)| a - b).collect(),
         };
-        let (tu, tv) = (
-            smooth_coarse(&diff(&lu, &f.u), p.final_test_px, 1, s, wc, hc),
-            smooth_coarse(&diff(&lv, &f.v), p.final_test_px, 1, s, wc, hc),
+        let (tu, tv) = rayon::join(
+            || smooth_coarse(&diff(&lu, &f.u), p.final_test_px, 1, s, wc, hc),
+            || smooth_coarse(&diff(&lv, &f.v), p.final_test_px, 1, s, wc, hc),
         );
         let sd = (gain * fine).max(p.final_floor_px as f32);
         let inv = 1.0 / (p.final_gate as f32 * sd * std::f32::consts::SQRT_2).max(1e-12);
@@ -800,24 +808,36 @@ fn solve(m: &[Plane], f: &mut FlowPlanes, increment: bool) -> f64 {
             .par_chunks_mut(w)
             .zip(f.v.data.par_chunks_mut(w))
             .enumerate()
-            .map(|(v, (fu, fv))| {
-                let mut sq = 0.0f32;
-                for u in 0..w {
-                    let i = v * w + u;
-                    let (g11, g12, g22) = (m[0].data[i] + lambda, m[1].data[i], m[2].data[i] + lambda);
-                    let inv = 1.0 / (g11 * g22 - g12 * g12);
-                    let (nu, nv) = if increment {
-                        let (h1, h2) = (m[3].data[i], m[4].data[i]);
-                        (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
-                    } else {
-                        let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
-                        ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
-                    };
-                    sq += (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
-                    (fu[u], fv[u]) = (nu, nv);
-                }
-                sq as f64
-            })
+            .map_init(
+                || vec![0.0f32; w],
+                |d2, (v, (fu, fv))| {
+                    let row = v * w..(v + 1) * w;
+                    let (m0, m1, m2) =
+                        (&m[0].data[row.clone()], &m[1].data[row.clone()], &m[2].data[row.clone()]);
+                    let (m3, m4) = (&m[3].data[row.clone()], &m[4].data[row]);
+                    let (fu, fv, d2) = (&mut fu[..w], &mut fv[..w], &mut d2[..w]);
+                    // Per pixel first (a loop that vectorises), then the squared changes summed in
+                    // pixel order as before.
+                    for u in 0..w {
+                        let (g11, g12, g22) = (m0[u] + lambda, m1[u], m2[u] + lambda);
+                        let inv = 1.0 / (g11 * g22 - g12 * g12);
+                        let (nu, nv) = if increment {
+                            let (h1, h2) = (m3[u], m4[u]);
+                            (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
+                        } else {
+                            let (h1, h2) = (m3[u] + lambda * fu[u], m4[u] + lambda * fv[u]);
+                            ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
+                        };
+                        d2[u] = (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
+                        (fu[u], fv[u]) = (nu, nv);
+                    }
+                    let mut sq = 0.0f32;
+                    for &x in d2.iter() {
+                        sq += x;
+                    }
+                    sq as f64
+                },
+            )
             .sum();
     (sq / f.u.data.len() as f64).sqrt()
 }

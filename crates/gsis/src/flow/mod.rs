@@ -189,21 +189,26 @@ pub fn ray_displacement(
 /// `w_ray` from a measured `w` (both `(H, W, 2)`): `w_ray(p) = w(p − w_ray(p))`, `w` sampled
 /// bilinearly (edges clamped); converges where |∇w| < 1, i.e. wherever the images are one-to-one.
 pub fn ray_from_measured(w: &Array3<f32>) -> Array3<f32> {
+    use rayon::prelude::*;
     let (h, wd, _) = w.dim();
-    let mut out = w.clone();
+    let w = w.as_standard_layout();
+    let src = w.as_slice().expect("standard layout");
     let sample = |x: f32, y: f32, c: usize| {
         let x = x.clamp(0.0, (wd - 1) as f32);
         let y = y.clamp(0.0, (h - 1) as f32);
         let (x0, y0) = ((x as usize).min(wd.saturating_sub(2)), (y as usize).min(h.saturating_sub(2)));
         let (x1, y1) = ((x0 + 1).min(wd - 1), (y0 + 1).min(h - 1));
         let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let a = w[[y0, x0, c]] * (1.0 - fx) + w[[y0, x1, c]] * fx;
-        let b = w[[y1, x0, c]] * (1.0 - fx) + w[[y1, x1, c]] * fx;
+        let at = |v: usize, u: usize| src[(v * wd + u) * 2 + c];
+        let a = at(y0, x0) * (1.0 - fx) + at(y0, x1) * fx;
+        let b = at(y1, x0) * (1.0 - fx) + at(y1, x1) * fx;
         a * (1.0 - fy) + b * fy
     };
-    for v in 0..h {
-        for u in 0..wd {
-            let (mut ru, mut rv) = (w[[v, u, 0]], w[[v, u, 1]]);
+    let mut out = Array3::<f32>::zeros((h, wd, 2));
+    // Rows are independent fixed-point problems: they run in parallel.
+    out.as_slice_mut().expect("contiguous").par_chunks_mut(2 * wd).enumerate().for_each(|(v, row)| {
+        for (u, px) in row.chunks_exact_mut(2).enumerate() {
+            let (mut ru, mut rv) = (src[(v * wd + u) * 2], src[(v * wd + u) * 2 + 1]);
             for _ in 0..30 {
                 let (x, y) = (u as f32 - ru, v as f32 - rv);
                 let (nu, nv) = (sample(x, y, 0), sample(x, y, 1));
@@ -213,10 +218,9 @@ pub fn ray_from_measured(w: &Array3<f32>) -> Array3<f32> {
                     break;
                 }
             }
-            out[[v, u, 0]] = ru;
-            out[[v, u, 1]] = rv;
+            (px[0], px[1]) = (ru, rv);
         }
-    }
+    });
     out
 }
 
