@@ -67,9 +67,7 @@ impl PolyBasis {
             .for_each_init(Vec::new, |pad: &mut Vec<f32>, (o, row)| expand_row_u(row, o, g, pad));
         // Pass 2 along v: the six moments, then the closed-form least-squares solution.
         let hz = &hz[..];
-        out.par_chunks_mut(w)
-            .enumerate()
-            .for_each_init(|| vec![0.0f32; 6 * w], |acc, (v, o)| expand_row_v(self, hz, w, h, v, o, acc));
+        out.par_chunks_mut(w).enumerate().for_each(|(v, o)| expand_row_v(self, hz, w, h, v, o));
     }
 }
 
@@ -109,66 +107,89 @@ fn expand_row_u_body(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) 
 }
 
 super::filters::dispatch!(
-    /// Pass 2 of the expansion: output row `v` from the pass-1 rows `hz` (`acc`: 6·w scratch).
-    fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs], acc: &mut [f32]) => expand_row_v_body
+    /// Pass 2 of the expansion: output row `v` from the pass-1 rows `hz`.
+    fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs]) => expand_row_v_body
 );
 
 #[inline(always)]
-fn expand_row_v_body(
+fn expand_row_v_body(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs]) {
+    let n = basis.g.len() - 1;
+    // Where the pass-1 rows at v − k and v + k start (edges replicated), resolved once per row.
+    const MAX_N: usize = 16;
+    let start = |j: isize| 3 * w * j.clamp(0, h as isize - 1) as usize;
+    let (mut lo, mut hi) = ([0usize; MAX_N], [0usize; MAX_N]);
+    let (mut lo_big, mut hi_big) = (Vec::new(), Vec::new());
+    let (lo, hi) = if n < MAX_N {
+        (&mut lo[..=n], &mut hi[..=n])
+    } else {
+        // Wider than any validated poly_n: the offsets on the heap.
+        (lo_big, hi_big) = (vec![0; n + 1], vec![0; n + 1]);
+        (&mut lo_big[..], &mut hi_big[..])
+    };
+    for k in 0..=n {
+        (lo[k], hi[k]) = (start(v as isize - k as isize), start(v as isize + k as isize));
+    }
+    let (lo, hi) = (&*lo, &*hi);
+    let o = &mut o[..w];
+    // Blocks of B columns keep the six moments in registers over all taps.
+    let mut x0 = 0;
+    while x0 + 16 <= w {
+        expand_block::<16>(basis, hz, w, lo, hi, x0, &mut o[x0..x0 + 16]);
+        x0 += 16;
+    }
+    while x0 < w {
+        expand_block::<1>(basis, hz, w, lo, hi, x0, &mut o[x0..x0 + 1]);
+        x0 += 1;
+    }
+}
+
+/// `B` columns from `x0` of [`expand_row_v_body`]: the six moments `Σg`, `Σxg`, `Σx²g`,
+/// `Σyg`, `Σy²g`, `Σxyg`, then the closed-form least-squares solution.
+#[inline(always)]
+fn expand_block<const B: usize>(
     basis: &PolyBasis,
     hz: &[f32],
     w: usize,
-    h: usize,
-    v: usize,
+    lo: &[usize],
+    hi: &[usize],
+    x0: usize,
     o: &mut [Coeffs],
-    acc: &mut [f32],
 ) {
     let g = &basis.g[..];
-    let n = g.len() - 1;
-    let plane = |j: isize, c: usize| {
-        let j = j.clamp(0, h as isize - 1) as usize;
-        &hz[3 * w * j + c * w..3 * w * j + (c + 1) * w]
+    let at = |start: usize, c: usize| -> &[f32; B] {
+        hz[start + c * w + x0..start + c * w + x0 + B].try_into().expect("B columns")
     };
-    let (m0, rest) = acc.split_at_mut(w);
-    let (mx, rest) = rest.split_at_mut(w);
-    let (mxx, rest) = rest.split_at_mut(w);
-    let (my, rest) = rest.split_at_mut(w);
-    let (myy, mxy) = rest.split_at_mut(w);
-    let mxy = &mut mxy[..w];
-    let vi = v as isize;
-    let (c0, c1, c2) = (plane(vi, 0), plane(vi, 1), plane(vi, 2));
-    for u in 0..w {
-        m0[u] = g[0] * c0[u];
-        mx[u] = g[0] * c1[u];
-        mxx[u] = g[0] * c2[u];
-        my[u] = 0.0;
-        myy[u] = 0.0;
-        mxy[u] = 0.0;
+    let (c0, c1, c2) = (at(lo[0], 0), at(lo[0], 1), at(lo[0], 2));
+    let (mut m0, mut mx, mut mxx) = ([0.0f32; B], [0.0f32; B], [0.0f32; B]);
+    let (mut my, mut myy, mut mxy) = ([0.0f32; B], [0.0f32; B], [0.0f32; B]);
+    for l in 0..B {
+        m0[l] = g[0] * c0[l];
+        mx[l] = g[0] * c1[l];
+        mxx[l] = g[0] * c2[l];
     }
-    for k in 1..=n {
+    for k in 1..lo.len() {
         let (gk, yg, yyg) = (g[k], k as f32 * g[k], (k * k) as f32 * g[k]);
-        let ki = k as isize;
-        let (a0, b0) = (plane(vi - ki, 0), plane(vi + ki, 0));
-        let (a1, b1) = (plane(vi - ki, 1), plane(vi + ki, 1));
-        let (a2, b2) = (plane(vi - ki, 2), plane(vi + ki, 2));
-        for u in 0..w {
-            let (s0, d0) = (b0[u] + a0[u], b0[u] - a0[u]);
-            m0[u] += gk * s0;
-            my[u] += yg * d0;
-            myy[u] += yyg * s0;
-            mx[u] += gk * (b1[u] + a1[u]);
-            mxy[u] += yg * (b1[u] - a1[u]);
-            mxx[u] += gk * (b2[u] + a2[u]);
+        let (a0, b0) = (at(lo[k], 0), at(hi[k], 0));
+        let (a1, b1) = (at(lo[k], 1), at(hi[k], 1));
+        let (a2, b2) = (at(lo[k], 2), at(hi[k], 2));
+        for l in 0..B {
+            let (s0, d0) = (b0[l] + a0[l], b0[l] - a0[l]);
+            m0[l] += gk * s0;
+            my[l] += yg * d0;
+            myy[l] += yyg * s0;
+            mx[l] += gk * (b1[l] + a1[l]);
+            mxy[l] += yg * (b1[l] - a1[l]);
+            mxx[l] += gk * (b2[l] + a2[l]);
         }
     }
     let (i02, r20, id, i22) = (basis.inv_s0s2, basis.s2_over_s0, basis.inv_d, basis.inv_s2s2);
-    for u in 0..w {
-        o[u] = [
-            mx[u] * i02,
-            my[u] * i02,
-            (mxx[u] - r20 * m0[u]) * id,
-            (myy[u] - r20 * m0[u]) * id,
-            0.5 * mxy[u] * i22,
+    for l in 0..B {
+        o[l] = [
+            mx[l] * i02,
+            my[l] * i02,
+            (mxx[l] - r20 * m0[l]) * id,
+            (myy[l] - r20 * m0[l]) * id,
+            0.5 * mxy[l] * i22,
         ];
     }
 }
