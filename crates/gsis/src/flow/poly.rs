@@ -118,7 +118,7 @@ fn expand_row_v_body(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize
     const MAX_N: usize = 16;
     let start = |j: isize| 3 * w * j.clamp(0, h as isize - 1) as usize;
     let (mut lo, mut hi) = ([0usize; MAX_N], [0usize; MAX_N]);
-    let (mut lo_big, mut hi_big) = (Vec::new(), Vec::new());
+    let (mut lo_big, mut hi_big): (Vec<usize>, Vec<usize>);
     let (lo, hi) = if n < MAX_N {
         (&mut lo[..=n], &mut hi[..=n])
     } else {
