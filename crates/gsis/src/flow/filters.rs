@@ -449,6 +449,43 @@ mod tests {
     }
 
     #[test]
+    fn blocked_smoothing_equals_the_direct_sum() {
+        // Widths and heights that exercise the 64- and 8-wide blocks, the scalar tail and the
+        // replicated edges: every pixel equals the direct sum Σ k_|i| I(clamped), taps in the
+        // same order (centre, then ±1, ±2, …), to the bit.
+        for (w, h, r) in [(150, 40, 5), (13, 9, 7), (64, 70, 15)] {
+            let mut p = Plane::zeros(w, h);
+            for (i, x) in p.data.iter_mut().enumerate() {
+                *x = ((i * 7919) % 1013) as f32 / 101.0 - 4.0;
+            }
+            let k = gaussian_half(0.4 * r as f64, r);
+            let (mut out, mut tmp) = (Plane::zeros(w, h), Plane::zeros(w, h));
+            smooth(&p, &mut out, &k, &k, &mut tmp);
+            let mut rows = Plane::zeros(w, h);
+            for v in 0..h {
+                for u in 0..w {
+                    let at = |du: isize| p.at_clamped(u as isize + du, v as isize);
+                    let mut acc = k[0] * at(0);
+                    for i in 1..=r {
+                        acc += k[i] * (at(-(i as isize)) + at(i as isize));
+                    }
+                    rows.data[v * w + u] = acc;
+                }
+            }
+            for v in 0..h {
+                for u in 0..w {
+                    let at = |dv: isize| rows.at_clamped(u as isize, v as isize + dv);
+                    let mut acc = k[0] * at(0);
+                    for i in 1..=r {
+                        acc += k[i] * (at(-(i as isize)) + at(i as isize));
+                    }
+                    assert_eq!(out.data[v * w + u].to_bits(), acc.to_bits(), "({u}, {v}) of {w}×{h}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn cubic_is_exact_on_quadratics() {
         let f = |x: f32| 1.0 + 0.3 * x - 0.07 * x * x;
         let vals: Vec<f32> = (0..10).map(|i| f(i as f32)).collect();

@@ -166,3 +166,22 @@ fn tiny_and_odd_sizes_run() {
         assert!(matches!(d, Err(Error::Param { .. })) || h >= 64);
     }
 }
+
+#[test]
+fn prepared_reference_reuses_its_planes_without_changing_results() {
+    // The prepared reference keeps working planes between calls: alternating flow images,
+    // a clone, and a flow image after a larger one give the bits a fresh call gives.
+    let a = pair(Field::Translation { du_px: 0.7, dv_px: -0.4 }, &DotPattern::default(), 31);
+    let b = pair(Field::Jet { peak_px: 1.5, sigma_px: 12.0 }, &DotPattern::default(), 31);
+    let m = Method::default();
+    let r = Reference::new(a.reference.view(), &m).expect("reference");
+    let (fa, fb) = (run(&a, &m), displacement(a.reference.view(), b.flow.view(), &m).expect("flow"));
+    for _ in 0..2 {
+        assert_eq!(r.displacement(a.flow.view()).expect("flow"), fa);
+        assert_eq!(r.displacement(b.flow.view()).expect("flow"), fb);
+    }
+    assert_eq!(r.clone().displacement(b.flow.view()).expect("flow"), fb);
+    // Concurrent calls on one reference (one finds the planes taken and grows its own).
+    let (x, y) = rayon::join(|| r.displacement(a.flow.view()), || r.displacement(b.flow.view()));
+    assert_eq!((x.expect("flow"), y.expect("flow")), (fa, fb));
+}
