@@ -192,30 +192,45 @@ pub struct FlowPlanes {
 /// The reference side of [`farneback`], the same for every flow image of a camera: the
 /// pyramid levels' sizes and the reference's polynomial expansion on each. Prepared once
 /// ([`ReferencePyramid::new`]) and reused, it takes the reference's share of the work (one
-/// pyramid and one expansion per level) out of every frame. It also keeps the working planes
-/// of the last call, so that the next frame reuses them instead of faulting in fresh pages.
-#[derive(Debug)]
+/// pyramid and one expansion per level) out of every frame.
+#[derive(Debug, Clone)]
 pub struct ReferencePyramid {
     params: FarnebackParams,
     w: usize,
     h: usize,
     /// Coarsest first: (scale, width, height, expansion of the reference).
     levels: Vec<(f64, usize, usize, Vec<Coeffs>)>,
-    /// Working planes per level (coarsest first), free for the next call; a call that finds
-    /// them taken (a concurrent call) allocates its own.
-    scratch: std::sync::Mutex<Vec<LevelScratch>>,
 }
 
-impl Clone for ReferencePyramid {
-    /// The prepared levels; the clone grows its own working planes.
-    fn clone(&self) -> Self {
-        ReferencePyramid {
-            params: self.params.clone(),
-            w: self.w,
-            h: self.h,
-            levels: self.levels.clone(),
-            scratch: Default::default(),
+/// Working planes of finished calls, one set (every level) per entry, for the next call of
+/// the same sizes: frames reuse them instead of faulting in fresh pages, and memory stays
+/// bounded by the number of concurrent calls (cameras run side by side), not of references.
+static SCRATCH_POOL: std::sync::Mutex<Vec<Vec<LevelScratch>>> = std::sync::Mutex::new(Vec::new());
+
+/// At most this many sets are kept (the rest are freed).
+const POOL_SETS: usize = 4;
+
+/// A set of working planes for levels of sizes `sizes`, from the pool if one fits.
+fn take_scratch(sizes: &[(usize, usize)]) -> Vec<LevelScratch> {
+    let fits =
+        |set: &Vec<LevelScratch>| set.iter().map(|l| (l.warped.w, l.warped.h)).eq(sizes.iter().copied());
+    // A poisoned lock only means a panic elsewhere mid-call: the planes are overwritten
+    // before use anyway.
+    let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    match pool.iter().position(fits) {
+        Some(i) => pool.swap_remove(i),
+        None => {
+            drop(pool);
+            sizes.iter().map(|&(w, h)| LevelScratch::new(w, h)).collect()
         }
+    }
+}
+
+/// Returns a set to the pool (or frees it when the pool is full).
+fn give_scratch(set: Vec<LevelScratch>) {
+    let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    if pool.len() < POOL_SETS {
+        pool.push(set);
     }
 }
 
@@ -270,7 +285,7 @@ impl ReferencePyramid {
                 (s, w, h, basis.expand(&level_image(a, s, w, h)))
             })
             .collect();
-        Ok(ReferencePyramid { params: p.clone(), w: w0, h: h0, levels, scratch: Default::default() })
+        Ok(ReferencePyramid { params: p.clone(), w: w0, h: h0, levels })
     }
 
     /// The parameters the pyramid was built for.
@@ -310,16 +325,8 @@ pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>
         vec![1.0]
     };
     let mut flow: Option<FlowPlanes> = None;
-    // The last call's working planes if they are free (a poisoned lock only means a panic
-    // elsewhere mid-call: the planes are overwritten before use anyway).
-    let mut scratch = match r.scratch.try_lock() {
-        Ok(mut g) => std::mem::take(&mut *g),
-        Err(std::sync::TryLockError::Poisoned(mut g)) => std::mem::take(&mut **g.get_mut()),
-        Err(std::sync::TryLockError::WouldBlock) => Vec::new(),
-    };
-    if scratch.len() != r.levels.len() {
-        scratch = r.levels.iter().map(|&(_, w, h, _)| LevelScratch::new(w, h)).collect();
-    }
+    let sizes: Vec<(usize, usize)> = r.levels.iter().map(|&(_, w, h, _)| (w, h)).collect();
+    let mut scratch = take_scratch(&sizes);
     for ((s, w, h, ra), sc) in r.levels.iter().zip(scratch.iter_mut()) {
         let (s, w, h) = (*s, *w, *h);
         let lb = level_image(b, s, w, h);
@@ -363,9 +370,7 @@ pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>
         }
         flow = Some(f);
     }
-    if let Ok(mut g) = r.scratch.try_lock() {
-        *g = scratch;
-    }
+    give_scratch(scratch);
     let mut f = flow.expect("at least the original level");
     if p.final_smooth_px > 0.0 {
         final_smoothing(&mut f, p);

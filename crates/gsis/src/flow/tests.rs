@@ -168,9 +168,10 @@ fn tiny_and_odd_sizes_run() {
 }
 
 #[test]
-fn prepared_reference_reuses_its_planes_without_changing_results() {
-    // The prepared reference keeps working planes between calls: alternating flow images,
-    // a clone, and a flow image after a larger one give the bits a fresh call gives.
+fn reused_working_planes_do_not_change_results() {
+    // Calls reuse the working planes of earlier ones (a pool): alternating flow images, a
+    // clone of the prepared reference, other sizes in between and concurrent calls give the
+    // bits a fresh call gives.
     let a = pair(Field::Translation { du_px: 0.7, dv_px: -0.4 }, &DotPattern::default(), 31);
     let b = pair(Field::Jet { peak_px: 1.5, sigma_px: 12.0 }, &DotPattern::default(), 31);
     let m = Method::default();
@@ -181,6 +182,10 @@ fn prepared_reference_reuses_its_planes_without_changing_results() {
         assert_eq!(r.displacement(b.flow.view()).expect("flow"), fb);
     }
     assert_eq!(r.clone().displacement(b.flow.view()).expect("flow"), fb);
+    let small =
+        render_pair(Field::Translation { du_px: 0.3, dv_px: 0.2 }, 70, 50, &DotPattern::default(), 32);
+    run(&small, &m);
+    assert_eq!(r.displacement(a.flow.view()).expect("flow"), fa);
     // Concurrent calls on one reference (one finds the planes taken and grows its own).
     let (x, y) = rayon::join(|| r.displacement(a.flow.view()), || r.displacement(b.flow.view()));
     assert_eq!((x.expect("flow"), y.expect("flow")), (fa, fb));
