@@ -166,3 +166,27 @@ fn tiny_and_odd_sizes_run() {
         assert!(matches!(d, Err(Error::Param { .. })) || h >= 64);
     }
 }
+
+#[test]
+fn reused_working_planes_do_not_change_results() {
+    // Calls reuse the working planes of earlier ones (a pool): alternating flow images, a
+    // clone of the prepared reference, other sizes in between and concurrent calls give the
+    // bits a fresh call gives.
+    let a = pair(Field::Translation { du_px: 0.7, dv_px: -0.4 }, &DotPattern::default(), 31);
+    let b = pair(Field::Jet { peak_px: 1.5, sigma_px: 12.0 }, &DotPattern::default(), 31);
+    let m = Method::default();
+    let r = Reference::new(a.reference.view(), &m).expect("reference");
+    let (fa, fb) = (run(&a, &m), displacement(a.reference.view(), b.flow.view(), &m).expect("flow"));
+    for _ in 0..2 {
+        assert_eq!(r.displacement(a.flow.view()).expect("flow"), fa);
+        assert_eq!(r.displacement(b.flow.view()).expect("flow"), fb);
+    }
+    assert_eq!(r.clone().displacement(b.flow.view()).expect("flow"), fb);
+    let small =
+        render_pair(Field::Translation { du_px: 0.3, dv_px: 0.2 }, 70, 50, &DotPattern::default(), 32);
+    run(&small, &m);
+    assert_eq!(r.displacement(a.flow.view()).expect("flow"), fa);
+    // Concurrent calls on one reference (one finds the planes taken and grows its own).
+    let (x, y) = rayon::join(|| r.displacement(a.flow.view()), || r.displacement(b.flow.view()));
+    assert_eq!((x.expect("flow"), y.expect("flow")), (fa, fb));
+}
