@@ -202,6 +202,64 @@ pub struct ReferencePyramid {
     levels: Vec<(f64, usize, usize, Vec<Coeffs>)>,
 }
 
+/// Working planes of finished calls, one set (every level) per entry, for the next call of
+/// the same sizes: frames reuse them instead of faulting in fresh pages, and memory stays
+/// bounded by the number of concurrent calls (cameras run side by side), not of references.
+static SCRATCH_POOL: std::sync::Mutex<Vec<Vec<LevelScratch>>> = std::sync::Mutex::new(Vec::new());
+
+/// At most this many sets are kept (the rest are freed).
+const POOL_SETS: usize = 4;
+
+/// A set of working planes for levels of sizes `sizes`, from the pool if one fits.
+fn take_scratch(sizes: &[(usize, usize)]) -> Vec<LevelScratch> {
+    let fits =
+        |set: &Vec<LevelScratch>| set.iter().map(|l| (l.warped.w, l.warped.h)).eq(sizes.iter().copied());
+    // A poisoned lock only means a panic elsewhere mid-call: the planes are overwritten
+    // before use anyway.
+    let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    match pool.iter().position(fits) {
+        Some(i) => pool.swap_remove(i),
+        None => {
+            drop(pool);
+            sizes.iter().map(|&(w, h)| LevelScratch::new(w, h)).collect()
+        }
+    }
+}
+
+/// Returns a set to the pool (or frees it when the pool is full).
+fn give_scratch(set: Vec<LevelScratch>) {
+    let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    if pool.len() < POOL_SETS {
+        pool.push(set);
+    }
+}
+
+/// The working planes of one pyramid level, every one overwritten before it is read.
+#[derive(Debug)]
+struct LevelScratch {
+    /// The flow image's samples or B-spline coefficients (warping).
+    coef: Vec<[f32; 1]>,
+    /// The flow image's expansion.
+    rb: Vec<Coeffs>,
+    /// The warped flow image.
+    warped: Plane,
+    /// The expansion's pass-1 rows.
+    hz: Vec<f32>,
+    work: Work,
+}
+
+impl LevelScratch {
+    fn new(w: usize, h: usize) -> Self {
+        LevelScratch {
+            coef: vec![[0.0]; w * h],
+            rb: vec![[0.0; 5]; w * h],
+            warped: Plane::zeros(w, h),
+            hz: Vec::new(),
+            work: Work::new(w, h),
+        }
+    }
+}
+
 impl ReferencePyramid {
     /// Builds the levels of the normalised reference `a` for the parameters `p` (checked).
     pub fn new(a: &Plane, p: &FarnebackParams) -> Result<Self> {
@@ -267,40 +325,39 @@ pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>
         vec![1.0]
     };
     let mut flow: Option<FlowPlanes> = None;
-    let mut hz = Vec::new();
-    for (s, w, h, ra) in &r.levels {
+    let sizes: Vec<(usize, usize)> = r.levels.iter().map(|&(_, w, h, _)| (w, h)).collect();
+    let mut scratch = take_scratch(&sizes);
+    for ((s, w, h, ra), sc) in r.levels.iter().zip(scratch.iter_mut()) {
         let (s, w, h) = (*s, *w, *h);
         let lb = level_image(b, s, w, h);
+        let LevelScratch { coef: lb_coef, rb, warped, hz, work } = sc;
         // Without warping: the flow image's coefficients, looked up at displaced positions.
         // With warping: the flow image itself, resampled each iteration.
         let warp = p.warp;
-        let mut rb = if warp { vec![[0.0; 5]; w * h] } else { basis.expand(&lb) };
-        let mut lb_coef: Vec<[f32; 1]> = Vec::new();
         if warp {
-            lb_coef = lb.data.iter().map(|&x| [x]).collect();
+            lb_coef.iter_mut().zip(&lb.data).for_each(|(c, &x)| *c = [x]);
             if p.interp == Interp::Spline {
-                bspline_prefilter(&mut lb_coef, w, h);
+                bspline_prefilter(lb_coef, w, h);
             }
-        } else if p.interp == Interp::Spline {
-            bspline_prefilter(&mut rb, w, h);
+        } else {
+            basis.expand_into(&lb, hz, rb);
+            if p.interp == Interp::Spline {
+                bspline_prefilter(rb, w, h);
+            }
         }
-        let mut warped = Plane::zeros(w, h);
         let mut f = match (flow.take(), init) {
             (Some(prev), _) => resize_flow(&prev, w, h),
             (None, Some(i)) => resize_flow(i, w, h),
             (None, None) => FlowPlanes { u: Plane::zeros(w, h), v: Plane::zeros(w, h) },
         };
-        let mut work = Work::new(w, h);
         for _ in 0..p.iterations {
             if warp {
-                warp_image(&lb_coef, &f, p.interp, &mut warped);
-                basis.expand_into(&warped, &mut hz, &mut rb);
+                warp_image(lb_coef, &f, p.interp, warped);
+                basis.expand_into(warped, hz, rb);
             }
-            update_matrices(ra, &rb, &f, p.poly_n, p.interp, warp, &mut work);
+            update_matrices(ra, rb, &f, p.poly_n, p.interp, warp, work);
             for c in 0..5 {
-                let src = std::mem::replace(&mut work.m[c], Plane::zeros(0, 0));
-                smooth(&src, &mut work.blurred[c], &window, &window, &mut work.tmp);
-                work.m[c] = src;
+                smooth(&work.m[c], &mut work.blurred[c], &window, &window, &mut work.tmp);
             }
             if warp && p.flow_smooth_px > 0.0 {
                 smooth_flow(&mut f, &dog, &mut work.tmp, &mut work.scratch);
@@ -313,6 +370,7 @@ pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>
         }
         flow = Some(f);
     }
+    give_scratch(scratch);
     let mut f = flow.expect("at least the original level");
     if p.final_smooth_px > 0.0 {
         final_smoothing(&mut f, p);
@@ -332,15 +390,23 @@ fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
     // however much of the frame a plume covers); the test's noise is a fixed multiple of it,
     // set by the estimator's noise spectrum (measured on noisy 8-bit translations with the
     // default window: 3.9 and 7.9 for the two steps).
-    let fine = fine_noise(f);
+    // The two components (and the noise estimate) are independent: they run side by side,
+    // which keeps both cores busy on the small coarse planes.
+    let mut fine = None;
     for (scale, c, gain) in [(0.5, 2usize, 3.9f32), (1.0, 4, 7.9)] {
         let sigma = scale * p.final_smooth_px;
         let (wc, hc) = (w.div_ceil(c).max(1), h.div_ceil(c).max(1));
         let s = wc as f64 / w as f64;
-        let (lu, lv) = (
-            smooth_coarse(&f.u, sigma, p.final_order, s, wc, hc),
-            smooth_coarse(&f.v, sigma, p.final_order, s, wc, hc),
+        let (noise, (lu, lv)) = rayon::join(
+            || if fine.is_none() { Some(fine_noise(f)) } else { None },
+            || {
+                rayon::join(
+                    || smooth_coarse(&f.u, sigma, p.final_order, s, wc, hc),
+                    || smooth_coarse(&f.v, sigma, p.final_order, s, wc, hc),
+                )
+            },
         );
+        let fine = *fine.get_or_insert_with(|| noise.unwrap_or(0.0));
         if p.final_gate <= 0.0 {
             (f.u, f.v) = (lu, lv);
             continue;
@@ -352,9 +418,9 @@ fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
             h,
             data: l.data.iter().zip(&x.data).map(|(a, b)| a - b).collect(),
         };
-        let (tu, tv) = (
-            smooth_coarse(&diff(&lu, &f.u), p.final_test_px, 1, s, wc, hc),
-            smooth_coarse(&diff(&lv, &f.v), p.final_test_px, 1, s, wc, hc),
+        let (tu, tv) = rayon::join(
+            || smooth_coarse(&diff(&lu, &f.u), p.final_test_px, 1, s, wc, hc),
+            || smooth_coarse(&diff(&lv, &f.v), p.final_test_px, 1, s, wc, hc),
         );
         let sd = (gain * fine).max(p.final_floor_px as f32);
         let inv = 1.0 / (p.final_gate as f32 * sd * std::f32::consts::SQRT_2).max(1e-12);
@@ -412,6 +478,7 @@ fn smooth_coarse(pl: &Plane, sigma_px: f64, order: usize, s: f64, wc: usize, hc:
 }
 
 /// Scratch planes of one level: the five matrix fields before and after the window.
+#[derive(Debug)]
 struct Work {
     m: Vec<Plane>,
     blurred: Vec<Plane>,
@@ -648,37 +715,77 @@ fn warp_row_body(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o:
     let (w, h) = (f.u.w, f.u.h);
     let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
     let row = v * w..(v + 1) * w;
-    for (u, (px, (&du, &dv))) in
-        o.iter_mut().zip(f.u.data[row.clone()].iter().zip(&f.v.data[row])).enumerate()
-    {
-        let (x, y) = ((u as f32 + du).clamp(0.0, wm), (v as f32 + dv).clamp(0.0, hm));
-        *px = if interp == Interp::Spline {
-            bspline_at(coef, w, h, x, y)
-        } else {
-            sample(coef, w, h, x, y, interp)[0]
-        };
+    let (fu, fv, o) = (&f.u.data[row.clone()], &f.v.data[row], &mut o[..w]);
+    if interp != Interp::Spline {
+        for (u, (px, (&du, &dv))) in o.iter_mut().zip(fu.iter().zip(fv)).enumerate() {
+            let (x, y) = ((u as f32 + du).clamp(0.0, wm), (v as f32 + dv).clamp(0.0, hm));
+            *px = sample(coef, w, h, x, y, interp)[0];
+        }
+        return;
+    }
+    // Blocks of B pixels: positions and weights first (loops that vectorise), then the 4×4
+    // taps of each pixel; the arithmetic per pixel is that of `bspline_at`.
+    const B: usize = 16;
+    let coef: &[f32] = coef.as_flattened();
+    let mut u0 = 0;
+    while u0 < w {
+        let n = B.min(w - u0);
+        let (mut xs, mut ys) = ([0.0f32; B], [0.0f32; B]);
+        for l in 0..n {
+            xs[l] = ((u0 + l) as f32 + fu[u0 + l]).clamp(0.0, wm);
+            ys[l] = (v as f32 + fv[u0 + l]).clamp(0.0, hm);
+        }
+        let (mut ix, mut iy) = ([0usize; B], [0usize; B]);
+        let (mut cx, mut cy) = ([[0.0f32; 4]; B], [[0.0f32; 4]; B]);
+        for l in 0..B {
+            (ix[l], iy[l]) = (xs[l] as usize, ys[l] as usize);
+            cx[l] = bspline_taps(xs[l] - ix[l] as f32);
+            cy[l] = bspline_taps(ys[l] - iy[l] as f32);
+        }
+        for l in 0..n {
+            let (ix, iy) = (ix[l], iy[l]);
+            o[u0 + l] = if ix >= 1 && iy >= 1 && ix + 3 <= w && iy + 3 <= h {
+                let base = (iy - 1) * w + ix - 1;
+                let (cx, cy) = (&cx[l], &cy[l]);
+                let mut out = 0.0;
+                for (j, &wy) in cy.iter().enumerate() {
+                    let r: &[f32; 4] = coef[base + j * w..base + j * w + 4].try_into().expect("4 taps");
+                    out += wy * (cx[0] * r[0] + cx[1] * r[1] + cx[2] * r[2] + cx[3] * r[3]);
+                }
+                out
+            } else {
+                bspline_at(coef_rows(coef), w, h, xs[l], ys[l])
+            };
+        }
+        u0 += n;
     }
 }
 
+/// The flat coefficients as one-channel pixels again.
+#[inline(always)]
+fn coef_rows(c: &[f32]) -> &[[f32; 1]] {
+    // SAFETY: `[f32; 1]` has the layout of `f32`.
+    unsafe { std::slice::from_raw_parts(c.as_ptr().cast::<[f32; 1]>(), c.len()) }
+}
+
+/// Cubic B-spline weights of the taps at −1, 0, 1, 2 around `t ∈ [0, 1)` (multiplications
+/// only: this runs once per pixel and warp).
+#[inline(always)]
+fn bspline_taps(t: f32) -> [f32; 4] {
+    const S: f32 = 1.0 / 6.0;
+    let s = 1.0 - t;
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [S * s * s * s, S * (3.0 * t3 - 6.0 * t2 + 4.0), S * (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0), S * t3]
+}
+
 /// The cubic B-spline with coefficients `coef` at `(x, y)` (inside the image, so `≥ 0`: the
-/// cast truncates as `floor` would; multiplications only, this runs once per pixel and warp).
+/// cast truncates as `floor` would).
 #[inline(always)]
 fn bspline_at(coef: &[[f32; 1]], w: usize, h: usize, x: f32, y: f32) -> f32 {
     let (ix, iy) = (x as usize, y as usize);
     if ix >= 1 && iy >= 1 && ix + 3 <= w && iy + 3 <= h {
-        let weights = |t: f32| {
-            const S: f32 = 1.0 / 6.0;
-            let s = 1.0 - t;
-            let t2 = t * t;
-            let t3 = t2 * t;
-            [
-                S * s * s * s,
-                S * (3.0 * t3 - 6.0 * t2 + 4.0),
-                S * (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0),
-                S * t3,
-            ]
-        };
-        let (cx, cy) = (weights(x - ix as f32), weights(y - iy as f32));
+        let (cx, cy) = (bspline_taps(x - ix as f32), bspline_taps(y - iy as f32));
         let base = (iy - 1) * w + ix - 1;
         let mut out = 0.0;
         for (j, &wy) in cy.iter().enumerate() {
@@ -706,24 +813,36 @@ fn solve(m: &[Plane], f: &mut FlowPlanes, increment: bool) -> f64 {
             .par_chunks_mut(w)
             .zip(f.v.data.par_chunks_mut(w))
             .enumerate()
-            .map(|(v, (fu, fv))| {
-                let mut sq = 0.0f32;
-                for u in 0..w {
-                    let i = v * w + u;
-                    let (g11, g12, g22) = (m[0].data[i] + lambda, m[1].data[i], m[2].data[i] + lambda);
-                    let inv = 1.0 / (g11 * g22 - g12 * g12);
-                    let (nu, nv) = if increment {
-                        let (h1, h2) = (m[3].data[i], m[4].data[i]);
-                        (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
-                    } else {
-                        let (h1, h2) = (m[3].data[i] + lambda * fu[u], m[4].data[i] + lambda * fv[u]);
-                        ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
-                    };
-                    sq += (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
-                    (fu[u], fv[u]) = (nu, nv);
-                }
-                sq as f64
-            })
+            .map_init(
+                || vec![0.0f32; w],
+                |d2, (v, (fu, fv))| {
+                    let row = v * w..(v + 1) * w;
+                    let (m0, m1, m2) =
+                        (&m[0].data[row.clone()], &m[1].data[row.clone()], &m[2].data[row.clone()]);
+                    let (m3, m4) = (&m[3].data[row.clone()], &m[4].data[row]);
+                    let (fu, fv, d2) = (&mut fu[..w], &mut fv[..w], &mut d2[..w]);
+                    // Per pixel first (a loop that vectorises), then the squared changes summed in
+                    // pixel order as before.
+                    for u in 0..w {
+                        let (g11, g12, g22) = (m0[u] + lambda, m1[u], m2[u] + lambda);
+                        let inv = 1.0 / (g11 * g22 - g12 * g12);
+                        let (nu, nv) = if increment {
+                            let (h1, h2) = (m3[u], m4[u]);
+                            (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
+                        } else {
+                            let (h1, h2) = (m3[u] + lambda * fu[u], m4[u] + lambda * fv[u]);
+                            ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
+                        };
+                        d2[u] = (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
+                        (fu[u], fv[u]) = (nu, nv);
+                    }
+                    let mut sq = 0.0f32;
+                    for &x in d2.iter() {
+                        sq += x;
+                    }
+                    sq as f64
+                },
+            )
             .sum();
     (sq / f.u.data.len() as f64).sqrt()
 }
