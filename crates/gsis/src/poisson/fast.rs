@@ -1,5 +1,6 @@
 //! Exact O(N log N) solver of the 5-point Poisson problem (eq. (2)/(B10) of the paper) by
-//! DCT-II (cell-centred Neumann axes) and DST-I (Dirichlet axes), in f64.
+//! DCT-II (cell-centred Neumann axes) and DST-I (Dirichlet axes; Dirichlet rows solved directly
+//! along v after the u transform), in f64.
 //!
 //! The discrete problem, per axis of length `N`:
 //! - [`AxisBc::Neumann`]: `(L ρ)[n] = ρ[n−1] − 2ρ[n] + ρ[n+1]` with mirror ghosts `ρ[−1] = ρ[0]`,
@@ -143,6 +144,8 @@ pub struct FastPoisson {
     v: AxisPlan,
     /// Transposed work buffer `(W, H)`.
     transposed: Vec<f64>,
+    /// Reciprocal pivots of the Dirichlet-rows sweeps, planned on first use.
+    pivots: Vec<f64>,
 }
 
 impl FastPoisson {
@@ -160,7 +163,16 @@ impl FastPoisson {
         let mut fft = FftPlanner::new();
         let u = AxisPlan::new(&mut planner, &mut fft, width, cols);
         let v = AxisPlan::new(&mut planner, &mut fft, height, rows);
-        Ok(FastPoisson { height, width, rows, cols, u, v, transposed: vec![0.0; width * height] })
+        Ok(FastPoisson {
+            height,
+            width,
+            rows,
+            cols,
+            u,
+            v,
+            transposed: vec![0.0; width * height],
+            pivots: Vec::new(),
+        })
     }
 
     /// `(height, width)` of the planned grid.
@@ -198,6 +210,10 @@ impl FastPoisson {
     /// [`Self::solve`] on a row-major `(H, W)` slice (length checked by the caller: panics on a
     /// wrong length, which is a programming error).
     pub fn solve_slice(&mut self, data: &mut [f64]) {
+        if self.rows == AxisBc::Dirichlet {
+            self.solve_dirichlet_rows(data);
+            return;
+        }
         let (u, v) = (&self.u, &self.v);
         let norm = u.norm * v.norm;
         // Non-modes (Dirichlet end nodes) and the null mode get an infinite or zero sum and
@@ -213,6 +229,50 @@ impl FastPoisson {
                 *x = if denom != 0.0 { *x * norm / denom } else { 0.0 };
             }
         });
+    }
+
+    /// Dirichlet rows: transform along u only; each u-mode `ku` is then the tridiagonal system
+    /// `x[j−1] + (e_u − 2) x[j] + x[j+1] = f̂[j]` along v with `x = 0` on the first and last
+    /// row, solved directly (Thomas; diagonally dominant since e_u ≤ 0). This is the same
+    /// discrete solution as the DST-I route, without its transform: for 480 rows that is a
+    /// length-958 = 2·479 FFT (479 is prime), four times the cost of the whole DCT solve.
+    /// The sweeps run down the rows with all modes of a row side by side (contiguous, no
+    /// transpose); the reciprocal pivots depend only on the grid and are planned once.
+    fn solve_dirichlet_rows(&mut self, data: &mut [f64]) {
+        let (h, w) = (self.height, self.width);
+        assert_eq!(data.len(), h * w, "poisson grid {w}×{h}");
+        let u = &self.u;
+        if self.pivots.is_empty() {
+            self.pivots = thomas_pivots(u, h);
+        }
+        rows_apply(data, u, AxisPlan::forward);
+        let inv = &self.pivots;
+        let norm = u.norm;
+        data[..w].fill(0.0);
+        data[(h - 1) * w..].fill(0.0);
+        for (x, &p) in data[w..2 * w].iter_mut().zip(&inv[w..2 * w]) {
+            *x *= norm * p;
+        }
+        for j in 2..h - 1 {
+            let (done, rest) = data.split_at_mut(j * w);
+            let prev = &done[(j - 1) * w..];
+            for ((x, &p), &y) in rest[..w].iter_mut().zip(&inv[j * w..(j + 1) * w]).zip(prev) {
+                *x = (*x * norm - y) * p;
+            }
+        }
+        for j in (1..h - 2).rev() {
+            let (head, next) = data.split_at_mut((j + 1) * w);
+            let row = &mut head[j * w..];
+            for ((x, &p), &y) in row.iter_mut().zip(&inv[j * w..(j + 1) * w]).zip(&next[..w]) {
+                *x -= p * y;
+            }
+        }
+        for ku in (0..w).filter(|&ku| !u.is_mode(ku)) {
+            for j in 0..h {
+                data[j * w + ku] = 0.0;
+            }
+        }
+        rows_apply(data, u, AxisPlan::inverse);
     }
 
     /// Eigenvalues of `L` per spectral index along u (length W) and v (length H): a function of
@@ -276,6 +336,23 @@ impl FastPoisson {
         transpose(t, data, w, h);
         rows_apply(data, u, AxisPlan::inverse);
     }
+}
+
+/// Reciprocal Thomas pivots `1/(d − 1/previous)` with `d = e_u − 2`, row-major `(H, W)`, for
+/// the Dirichlet-rows sweeps (rows 0 and H−1 unused).
+fn thomas_pivots(u: &AxisPlan, h: usize) -> Vec<f64> {
+    let w = u.n;
+    let mut inv = vec![0.0; h * w];
+    for ku in 0..w {
+        let d = u.eig[ku] - 2.0;
+        let mut p = 1.0 / d;
+        inv[w + ku] = p;
+        for j in 2..h - 1 {
+            p = 1.0 / (d - p);
+            inv[j * w + ku] = p;
+        }
+    }
+    inv
 }
 
 /// Applies the pair transform `op` of `axis` to every contiguous line of `data`, two at a time,
