@@ -50,6 +50,28 @@ fn flow_writes_w_and_w_ray_of_a_translation() {
 }
 
 #[test]
+fn ray_out_is_the_refined_estimate_of_a_plume() {
+    // A BOS jet: w_ray is a gradient field, which the pixel-scale refinement that `gsis run`
+    // integrates recovers more closely than the inverted windowed flow.
+    let dir = tempfile::tempdir().unwrap();
+    let pair = write_pair(dir.path(), Field::Jet { peak_px: 2.0, sigma_px: 14.0 });
+    let run = |extra: &[&str], out: &str| {
+        let o = gsis()
+            .current_dir(dir.path())
+            .args(["flow", "ref.png", "flow.png", "--out", "w.npy", "--ray-out", out])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        errors(read3(&dir.path().join(out)).view(), pair.w_ray.view(), 24, 0.1).rms_epe_px
+    };
+    let refined = run(&[], "refined.npy");
+    let inverted = run(&["--no-refine"], "inverted.npy");
+    eprintln!("jet w_ray RMS endpoint error: refined {refined:.4} px, inverted {inverted:.4} px");
+    assert!(refined < 0.02 && refined < inverted, "refined {refined}, inverted {inverted}");
+}
+
+#[test]
 fn flow_dic_method_runs() {
     let dir = tempfile::tempdir().unwrap();
     let pair = write_pair(dir.path(), Field::Translation { du_px: 1.4, dv_px: 0.6 });

@@ -20,9 +20,14 @@ pub struct Args {
     /// Estimator: farneback (default, tuned for BOS) or dic (multi-pass correlation).
     #[arg(long, value_enum, default_value_t = MethodName::Farneback)]
     pub method: MethodName,
-    /// Also write the ray displacement w_ray (I_flow(p) = I_ref(p − w_ray(p))), same layout.
+    /// Also write the ray displacement w_ray (I_flow(p) = I_ref(p − w_ray(p))), same layout:
+    /// the estimate `gsis run` integrates (w inverted, then refined at pixel scale on the
+    /// image equation; see --no-refine).
     #[arg(long, value_name = "W_RAY.npy")]
     pub ray_out: Option<PathBuf>,
+    /// With --ray-out: write w inverted only, without the pixel-scale refinement.
+    #[arg(long)]
+    pub no_refine: bool,
     /// Write a picture of |w| in pixels with a colour bar (PNG).
     #[arg(long, value_name = "W.png")]
     pub preview: Option<PathBuf>,
@@ -113,7 +118,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .with_context(|| format!("displacement from {} to {}", a.reference.display(), a.flow.display()))?;
     gsis::io::npy::write_npy(&a.out, &w)?;
     if let Some(path) = &a.ray_out {
-        gsis::io::npy::write_npy(path, &gsis::flow::ray_from_measured(&w))?;
+        let inverted = gsis::flow::ray_from_measured(&w);
+        let w_ray = if a.no_refine {
+            inverted
+        } else {
+            gsis::flow::refine_ray(reference.view(), flow.view(), inverted.view(), &Default::default())
+                .with_context(|| format!("refining w_ray of {}", a.flow.display()))?
+        };
+        gsis::io::npy::write_npy(path, &w_ray)?;
     }
     if let Some(path) = &a.preview {
         let (h, wd, _) = w.dim();
