@@ -8,7 +8,7 @@
 use std::time::Duration;
 
 use gsis_acquire::clock::now_unix_ns;
-use gsis_acquire::trigger::Trigger;
+use gsis_acquire::trigger::{RealtimeGuard, Trigger};
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -18,7 +18,8 @@ fn main() {
     let threads: Vec<_> = (0..6)
         .map(|_| {
             std::thread::spawn(move || {
-                let fifo = realtime();
+                let realtime = RealtimeGuard::enter();
+                let fifo = realtime.is_ok();
                 let fired: Vec<i64> = (0..frames)
                     .map(|i| Trigger::Schedule.wait(first + i as i64 * period_ns, 0, Duration::ZERO).unwrap())
                     .collect();
@@ -44,17 +45,4 @@ fn main() {
         at(0.95),
         at(1.0)
     );
-}
-
-/// The FIFO policy for the calling thread, as the node's trigger thread takes it.
-fn realtime() -> bool {
-    #[cfg(target_os = "linux")]
-    // SAFETY: reads only the struct passed by pointer, for the calling thread.
-    unsafe {
-        let mut p: libc::sched_param = std::mem::zeroed();
-        p.sched_priority = 10;
-        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0
-    }
-    #[cfg(not(target_os = "linux"))]
-    false
 }

@@ -23,7 +23,7 @@ use crate::backend::Backend;
 use crate::body::{parse_range, Reply};
 use crate::clock::now_unix_ns;
 use crate::store::Store;
-use crate::trigger::Trigger;
+use crate::trigger::{RealtimeGuard, Trigger};
 use crate::wire::{
     valid_name, Ack, AckReply, CaptureReply, CaptureRequest, FrameMeta, Status, MAX_REQUEST_BYTES,
 };
@@ -400,7 +400,15 @@ fn burst(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMet
             Ok(metas)
         });
         let mut trigger_error = None;
-        let _realtime = RealtimeGuard::enter(n);
+        let _realtime = RealtimeGuard::enter().map_err(|e| {
+            static WARNED: std::sync::Once = std::sync::Once::new();
+            WARNED.call_once(|| {
+                n.log(&format!(
+                    "trigger thread at normal priority (real-time FIFO refused: {e}); \
+                     grant CAP_SYS_NICE or an rtprio limit for the tightest trigger"
+                ))
+            });
+        });
         for i in 0..req.frames.len() {
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 break;
@@ -425,66 +433,6 @@ fn burst(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMet
             (Ok(m), None) => Ok(m),
         }
     })
-}
-
-/// While alive, the calling thread (the one that waits for each trigger instant) runs under
-/// the real-time FIFO policy where the node may use it (root, `CAP_SYS_NICE` or an
-/// `RLIMIT_RTPRIO` grant): the scheduler then wakes it ahead of any normal thread, so the
-/// readout, storage and transfers of this node and of other programs cannot delay a trigger.
-/// The thread only sleeps between instants, so it cannot starve the machine. Without the
-/// permission it stays at normal priority and the node says so once.
-struct RealtimeGuard {
-    #[cfg(target_os = "linux")]
-    previous: Option<(libc::c_int, libc::sched_param)>,
-}
-
-impl RealtimeGuard {
-    fn enter(n: &Node) -> RealtimeGuard {
-        #[cfg(target_os = "linux")]
-        // SAFETY: the pthread scheduling calls read and write only the plain structs passed
-        // by pointer, for the calling thread.
-        unsafe {
-            let me = libc::pthread_self();
-            let mut policy = 0;
-            let mut old: libc::sched_param = std::mem::zeroed();
-            if libc::pthread_getschedparam(me, &mut policy, &mut old) != 0 {
-                return RealtimeGuard { previous: None };
-            }
-            let mut fifo: libc::sched_param = std::mem::zeroed();
-            fifo.sched_priority = 10;
-            let rc = libc::pthread_setschedparam(me, libc::SCHED_FIFO, &fifo);
-            if rc != 0 {
-                static WARNED: std::sync::Once = std::sync::Once::new();
-                WARNED.call_once(|| {
-                    n.log(&format!(
-                        "trigger thread at normal priority (real-time FIFO refused: {}); \
-                         grant CAP_SYS_NICE or an rtprio limit for the tightest trigger",
-                        std::io::Error::from_raw_os_error(rc)
-                    ))
-                });
-                return RealtimeGuard { previous: None };
-            }
-            RealtimeGuard { previous: Some((policy, old)) }
-        }
-        #[cfg(not(target_os = "linux"))]
-        {
-            let _ = n;
-            RealtimeGuard {}
-        }
-    }
-}
-
-impl Drop for RealtimeGuard {
-    /// Gives the thread back to the blocking pool at the priority it had.
-    fn drop(&mut self) {
-        #[cfg(target_os = "linux")]
-        if let Some((policy, old)) = self.previous {
-            // SAFETY: as in `enter`.
-            unsafe {
-                libc::pthread_setschedparam(libc::pthread_self(), policy, &old);
-            }
-        }
-    }
 }
 
 /// Lowers the calling thread's priority (Linux: nice +10 for this thread only).

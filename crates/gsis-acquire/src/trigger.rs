@@ -100,6 +100,54 @@ impl Trigger {
     }
 }
 
+/// While alive, the calling thread (the one that waits for each trigger instant) runs under
+/// the real-time FIFO policy: the scheduler then wakes it ahead of any normal thread, so the
+/// readout, storage and transfers of the node and of other programs cannot delay a trigger.
+/// Such a thread only sleeps between instants, so it cannot starve the machine. Dropping it
+/// gives the thread back the policy it had.
+pub struct RealtimeGuard {
+    #[cfg(target_os = "linux")]
+    previous: (libc::c_int, libc::sched_param),
+}
+
+impl RealtimeGuard {
+    /// Enters the FIFO policy; refused (the OS error) without root, `CAP_SYS_NICE` or an
+    /// `RLIMIT_RTPRIO` grant, and on systems other than Linux.
+    pub fn enter() -> std::io::Result<RealtimeGuard> {
+        #[cfg(target_os = "linux")]
+        // SAFETY: the pthread scheduling calls read and write only the plain structs passed
+        // by pointer, for the calling thread.
+        unsafe {
+            let me = libc::pthread_self();
+            let mut policy = 0;
+            let mut old: libc::sched_param = std::mem::zeroed();
+            let rc = libc::pthread_getschedparam(me, &mut policy, &mut old);
+            if rc != 0 {
+                return Err(std::io::Error::from_raw_os_error(rc));
+            }
+            let mut fifo: libc::sched_param = std::mem::zeroed();
+            fifo.sched_priority = 10;
+            let rc = libc::pthread_setschedparam(me, libc::SCHED_FIFO, &fifo);
+            if rc != 0 {
+                return Err(std::io::Error::from_raw_os_error(rc));
+            }
+            Ok(RealtimeGuard { previous: (policy, old) })
+        }
+        #[cfg(not(target_os = "linux"))]
+        Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "real-time policy on Linux only"))
+    }
+}
+
+impl Drop for RealtimeGuard {
+    fn drop(&mut self) {
+        #[cfg(target_os = "linux")]
+        // SAFETY: as in `enter`.
+        unsafe {
+            libc::pthread_setschedparam(libc::pthread_self(), self.previous.0, &self.previous.1);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use gsis::tomo::phantom::{Blob, Phantom};
+use gsis::tomo::phantom::{add_white_noise, Blob, Phantom};
 use gsis::tomo::{self, Geometry, Method, Params, Projector};
 use ndarray::{Array2, Array3, Axis};
 
@@ -92,20 +92,6 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Adds white noise of `frac` of the peak projection (deterministic generator).
-fn add_noise(s: &mut Array2<f32>, frac: f64, seed: u64) {
-    let mut state = seed;
-    let peak = s.iter().fold(0.0f32, |a, &b| a.max(b.abs())) as f64;
-    s.mapv_inplace(|v| {
-        let mut acc = 0.0;
-        for _ in 0..12 {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            acc += (state >> 11) as f64 / (1u64 << 53) as f64;
-        }
-        v + (frac * peak * (acc - 6.0)) as f32
-    });
-}
-
 fn slice(n: usize, repeats: usize) {
     let g = geometry(n);
     let proj = Projector::new(&g);
@@ -116,7 +102,7 @@ fn slice(n: usize, repeats: usize) {
         let truth = ph.sample(&g, 4);
         let mut sino = ph.sinogram_kg_m2(&g);
         if noise > 0.0 {
-            add_noise(&mut sino, noise, 5);
+            add_white_noise(&mut sino, noise, 5);
         }
         let mut wall = Vec::new();
         let mut rec = None;
@@ -198,7 +184,7 @@ fn auto(n: usize) {
         {
             let mut sino = ph.sinogram_kg_m2(&g);
             if noise > 0.0 {
-                add_noise(&mut sino, noise, 5);
+                add_white_noise(&mut sino, noise, 5);
             }
             let filled = tomo::wedge::fill_sinogram(sino.view(), &g.angles_deg, p.tv.fill_gap_deg);
             let (rec, rep) =

@@ -120,44 +120,23 @@ fn row_symmetric_body(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32
     let w = src.len();
     fill_padded(src, r, pad);
     let dst = &mut dst[..w];
-    // Blocks of B outputs accumulate every tap in registers (one store per output instead of
-    // one per tap); every path sums a pixel's taps in the same order (centre, then ±1, ±2, …),
-    // so a pixel's value does not depend on which path computed it.
-    let mut x0 = 0;
-    while x0 + 64 <= w {
-        row_block::<64>(pad, r, x0, k, &mut dst[x0..x0 + 64]);
-        x0 += 64;
-    }
-    while x0 + 8 <= w {
-        row_block::<8>(pad, r, x0, k, &mut dst[x0..x0 + 8]);
-        x0 += 8;
-    }
-    for x in x0..w {
-        let mut acc = k[0] * pad[r + x];
-        for (i, &ki) in k.iter().enumerate().skip(1) {
-            acc += ki * (pad[r + x - i] + pad[r + x + i]);
+    if r > MAX_TAPS {
+        for x in 0..w {
+            let mut acc = k[0] * pad[r + x];
+            for (i, &ki) in k.iter().enumerate().skip(1) {
+                acc += ki * (pad[r + x - i] + pad[r + x + i]);
+            }
+            dst[x] = acc;
         }
-        dst[x] = acc;
+        return;
     }
-}
-
-/// `B` outputs from `x0` of [`row_symmetric_body`] (`pad`: the row with `r` replicated values
-/// each side).
-#[inline(always)]
-fn row_block<const B: usize>(pad: &[f32], r: usize, x0: usize, k: &[f32], out: &mut [f32]) {
-    let c: &[f32; B] = pad[r + x0..r + x0 + B].try_into().expect("B taps");
-    let mut acc = [0.0f32; B];
-    for l in 0..B {
-        acc[l] = k[0] * c[l];
+    // The taps at −i and +i of output x are entries x of the row shifted by ∓i.
+    let empty: &[f32] = &[];
+    let (mut lo, mut hi) = ([empty; MAX_TAPS + 1], [empty; MAX_TAPS + 1]);
+    for i in 0..=r {
+        (lo[i], hi[i]) = (&pad[r - i..r - i + w], &pad[r + i..r + i + w]);
     }
-    for (i, &ki) in k.iter().enumerate().skip(1) {
-        let lo: &[f32; B] = pad[r + x0 - i..r + x0 - i + B].try_into().expect("B taps");
-        let hi: &[f32; B] = pad[r + x0 + i..r + x0 + i + B].try_into().expect("B taps");
-        for l in 0..B {
-            acc[l] += ki * (lo[l] + hi[l]);
-        }
-    }
-    out.copy_from_slice(&acc);
+    symmetric_taps(&lo[..=r], &hi[..=r], k, dst);
 }
 
 /// Copies `src` into `pad` with `r` replicated values each side.
@@ -204,8 +183,7 @@ fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
     };
     let vi = v as isize;
     // The rows of the taps, resolved (clamped) once per output row rather than per block.
-    const MAX_R: usize = 48;
-    if r > MAX_R {
+    if r > MAX_TAPS {
         for x in 0..w {
             let mut acc = k[0] * row(vi)[x];
             for (i, &ki) in k.iter().enumerate().skip(1) {
@@ -216,19 +194,31 @@ fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
         return;
     }
     let empty: &[f32] = &[];
-    let (mut lo, mut hi) = ([empty; MAX_R + 1], [empty; MAX_R + 1]);
+    let (mut lo, mut hi) = ([empty; MAX_TAPS + 1], [empty; MAX_TAPS + 1]);
     for i in 0..=r {
         (lo[i], hi[i]) = (row(vi - i as isize), row(vi + i as isize));
     }
-    let (lo, hi) = (&lo[..=r], &hi[..=r]);
-    // Blocks of B columns accumulate all taps in registers, in the order of the tail loop.
+    symmetric_taps(&lo[..=r], &hi[..=r], k, o);
+}
+
+/// Largest half-kernel radius with its tap lines resolved once per output line.
+const MAX_TAPS: usize = 48;
+
+/// `out[x] = k[0]·lo[0][x] + Σᵢ k[i]·(lo[i][x] + hi[i][x])` (`lo[i]`, `hi[i]`: the lines at −i
+/// and +i). Blocks of B outputs accumulate every tap in registers (one store per output instead
+/// of one per tap); every path sums a pixel's taps in the same order (centre, then ±1, ±2, …),
+/// so a pixel's value does not depend on which path computed it.
+#[inline(always)]
+fn symmetric_taps(lo: &[&[f32]], hi: &[&[f32]], k: &[f32], out: &mut [f32]) {
+    let w = out.len();
+    let r = k.len() - 1;
     let mut x0 = 0;
     while x0 + 64 <= w {
-        column_block::<64>(lo, hi, x0, k, &mut o[x0..x0 + 64]);
+        tap_block::<64>(lo, hi, x0, k, &mut out[x0..x0 + 64]);
         x0 += 64;
     }
     while x0 + 8 <= w {
-        column_block::<8>(lo, hi, x0, k, &mut o[x0..x0 + 8]);
+        tap_block::<8>(lo, hi, x0, k, &mut out[x0..x0 + 8]);
         x0 += 8;
     }
     for x in x0..w {
@@ -236,13 +226,13 @@ fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
         for i in 1..=r {
             acc += k[i] * (lo[i][x] + hi[i][x]);
         }
-        o[x] = acc;
+        out[x] = acc;
     }
 }
 
-/// `B` columns from `x0` of [`column_row_body`] (`lo[i]`, `hi[i]`: the rows at −i and +i).
+/// `B` outputs from `x0` of [`symmetric_taps`].
 #[inline(always)]
-fn column_block<const B: usize>(lo: &[&[f32]], hi: &[&[f32]], x0: usize, k: &[f32], out: &mut [f32]) {
+fn tap_block<const B: usize>(lo: &[&[f32]], hi: &[&[f32]], x0: usize, k: &[f32], out: &mut [f32]) {
     let c: &[f32; B] = lo[0][x0..x0 + B].try_into().expect("B columns");
     let mut acc = [0.0f32; B];
     for l in 0..B {

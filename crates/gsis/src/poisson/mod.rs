@@ -298,9 +298,10 @@ fn auto(
     if !(peak > 0.0) || edge > AUTO_ROW_FRACTION * peak {
         return Ok(rho);
     }
-    // ρ* = 0 on the rows by the harmonic correction (the Dirichlet-rows solve's result, at a
-    // fraction of its cost); a plume-free side column is pinned too (a jet leaves through the
-    // other one), keeping ρ* = 0 on the rows and the other column's measured flux.
+    // ρ* = 0 on the rows by the harmonic correction (the Dirichlet-rows solve's result, without
+    // a second solve, for every path of `solve`: masked, binned, per-pixel c); a plume-free
+    // side column is pinned too (a jet leaves through the other one), keeping ρ* = 0 on the
+    // rows and the other column's measured flux.
     let mut rho = rho;
     pin::pin_rows(&mut rho);
     let w = rho.dim().1;

@@ -163,3 +163,19 @@ impl Phantom {
         })
     }
 }
+
+/// Adds deterministic white noise of deviation `frac` of the largest |value| of `sino`, for
+/// noisy-data tests and benchmarks: each sample is the sum of 12 uniforms from a 64-bit LCG
+/// seeded with `seed`, minus 6 (Irwin–Hall, close to a unit Gaussian).
+pub fn add_white_noise(sino: &mut Array2<f32>, frac: f64, seed: u64) {
+    let mut state = seed;
+    let peak = sino.iter().fold(0.0f32, |a, &b| a.max(b.abs())) as f64;
+    sino.mapv_inplace(|v| {
+        let mut acc = 0.0;
+        for _ in 0..12 {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            acc += (state >> 11) as f64 / (1u64 << 53) as f64;
+        }
+        v + (frac * peak * (acc - 6.0)) as f32
+    });
+}

@@ -504,12 +504,28 @@ fn gather_rows(
     support: &Support,
     acc: &mut [f64],
 ) {
+    gather_rows_by(views, bufs, len, x, n, support, acc, gather_row)
+}
+
+/// [`gather_rows`] with the row kernel `row` (the portable or the AVX2 one).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gather_rows_by(
+    views: &[View],
+    bufs: &[f64],
+    len: usize,
+    x: &mut [f32],
+    n: usize,
+    support: &Support,
+    acc: &mut [f64],
+    row_kernel: impl Fn(&[f64], f64, f64, usize, usize, &mut [f64]),
+) {
     for &(iy, a, e) in support.runs() {
         let (a, e) = (a as usize, e as usize);
         acc[a..e].fill(0.0);
         for (v, buf) in views.iter().zip(bufs.chunks_exact(len)) {
             let (f0, df) = row_start::<1>(std::slice::from_ref(v), iy);
-            gather_row(buf, f0[0], df[0], a, e, acc);
+            row_kernel(buf, f0[0], df[0], a, e, acc);
         }
         let row = &mut x[iy as usize * n..][..n];
         for (o, &s) in row[a..e].iter_mut().zip(&acc[a..e]) {
@@ -559,19 +575,10 @@ unsafe fn gather_rows_avx2(
     support: &Support,
     acc: &mut [f64],
 ) {
-    for &(iy, a, e) in support.runs() {
-        let (a, e) = (a as usize, e as usize);
-        acc[a..e].fill(0.0);
-        for (v, buf) in views.iter().zip(bufs.chunks_exact(len)) {
-            let (f0, df) = row_start::<1>(std::slice::from_ref(v), iy);
-            // SAFETY: AVX2 is enabled on this function, which only runs where it was detected.
-            unsafe { gather_row_avx2(buf, f0[0], df[0], a, e, acc) };
-        }
-        let row = &mut x[iy as usize * n..][..n];
-        for (o, &s) in row[a..e].iter_mut().zip(&acc[a..e]) {
-            *o += s as f32;
-        }
-    }
+    gather_rows_by(views, bufs, len, x, n, support, acc, |buf, f0, df, a, e, acc| {
+        // SAFETY: AVX2 is enabled on this function, which only runs where it was detected.
+        unsafe { gather_row_avx2(buf, f0, df, a, e, acc) }
+    })
 }
 
 /// [`gather_rows`] on the best instruction set this processor has.

@@ -262,18 +262,11 @@ fn noisy_data_still_reconstructs() {
     }
 }
 
-/// `sino` plus white noise of deviation `frac` of its peak (deterministic generator).
+/// `sino` plus white noise of deviation `frac` of its peak.
 fn with_noise(sino: &Array2<f32>, frac: f64, seed: u64) -> Array2<f32> {
-    let mut state = seed;
-    let peak = sino.iter().fold(0.0f32, |a, &b| a.max(b.abs())) as f64;
-    sino.mapv(|v| {
-        let mut acc = 0.0;
-        for _ in 0..12 {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            acc += (state >> 11) as f64 / (1u64 << 53) as f64;
-        }
-        v + (frac * peak * (acc - 6.0)) as f32
-    })
+    let mut noisy = sino.clone();
+    super::phantom::add_white_noise(&mut noisy, frac, seed);
+    noisy
 }
 
 #[test]
