@@ -493,21 +493,8 @@ fn gather_row(buf: &[f64], f0: f64, df: f64, a: usize, e: usize, acc: &mut [f64]
 }
 
 /// Adds the back projection of `views` (`bufs`: one run of `len` per view) into the support of
-/// `x`, row by row (`acc`: a row of f64 accumulators, at least `n` long).
-#[inline(always)]
-fn gather_rows(
-    views: &[View],
-    bufs: &[f64],
-    len: usize,
-    x: &mut [f32],
-    n: usize,
-    support: &Support,
-    acc: &mut [f64],
-) {
-    gather_rows_by(views, bufs, len, x, n, support, acc, gather_row)
-}
-
-/// [`gather_rows`] with the row kernel `row` (the portable or the AVX2 one).
+/// `x`, row by row (`acc`: a row of f64 accumulators, at least `n` long), each view's row by
+/// `row_kernel` ([`gather_row`] or its AVX2 twin).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn gather_rows_by(
@@ -563,7 +550,7 @@ unsafe fn gather_row_avx2(buf: &[f64], f0: f64, df: f64, a: usize, e: usize, acc
     gather_row(buf, f0, df, j, e, acc);
 }
 
-/// [`gather_rows`] with [`gather_row_avx2`].
+/// [`gather_rows_by`] with [`gather_row_avx2`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn gather_rows_avx2(
@@ -581,7 +568,7 @@ unsafe fn gather_rows_avx2(
     })
 }
 
-/// [`gather_rows`] on the best instruction set this processor has.
+/// [`gather_rows_by`] on the best instruction set this processor has.
 fn gather_dispatch(
     views: &[View],
     bufs: &[f64],
@@ -596,7 +583,7 @@ fn gather_dispatch(
         // SAFETY: the features were detected on this processor.
         return unsafe { gather_rows_avx2(views, bufs, len, x, n, support, acc) };
     }
-    gather_rows(views, bufs, len, x, n, support, acc)
+    gather_rows_by(views, bufs, len, x, n, support, acc, gather_row)
 }
 
 #[cfg(test)]
@@ -648,7 +635,7 @@ mod tests {
         let bufs: Vec<f64> = (0..g.views() * len).map(|_| lcg(&mut seed) as f64).collect();
         let (mut a, mut b) = (vec![0.0f32; 75 * 75], vec![0.0f32; 75 * 75]);
         let mut acc = vec![0.0f64; 75];
-        gather_rows(&p.views, &bufs, len, &mut a, 75, p.disc(), &mut acc);
+        gather_rows_by(&p.views, &bufs, len, &mut a, 75, p.disc(), &mut acc, gather_row);
         gather_dispatch(&p.views, &bufs, len, &mut b, 75, p.disc(), &mut acc);
         assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
         assert!(a.iter().any(|&v| v != 0.0));
