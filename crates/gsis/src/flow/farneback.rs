@@ -2,6 +2,7 @@
 //! pyramid, displacement from the change of the linear coefficient `b` (`d = ½A⁻¹(b₁ − b₂)`),
 //! averaged over a box or Gaussian window and refined iteratively on warped coefficients.
 
+mod final_smooth;
 mod lookup;
 
 use rayon::prelude::*;
@@ -9,6 +10,7 @@ use rayon::prelude::*;
 use super::filters::{box_half, bspline_prefilter, gaussian_half, resize_bilinear, smooth, Plane};
 use super::poly::{Coeffs, PolyBasis};
 use crate::error::{Error, Result};
+use final_smooth::final_smoothing;
 use lookup::{sample, warp_image};
 
 /// How the flow image's expansion coefficients are looked up at sub-pixel positions.
@@ -77,13 +79,22 @@ pub struct FarnebackParams {
     /// Ours: least standard deviation the gate assumes, pixels: on clean pairs, a bias this
     /// small is accepted for the lower random error.
     pub final_floor_px: f64,
+    /// Ours: σ (pixels) of a further gated smoothing along one image axis at a time (u, then
+    /// v), after the isotropic steps (0: none). A plume's field varies slowly along its axis:
+    /// where the isotropic smoothing is refused (the field curves across the plume), the
+    /// smoothing along the axis it does not vary on still passes the gate.
+    pub final_axis_px: f64,
+    /// Ours: σ (pixels) of the local root-mean-square the gate takes of its test statistic
+    /// (0: the statistic itself, pointwise), so that a bias crossing zero does not pass.
+    pub final_test_rms_px: f64,
 }
 
 impl Default for FarnebackParams {
     /// Tuned for BOS (sub-pixel to few-pixel displacements of a random-dot background, plume
     /// gradients up to ~0.15 px/px): two coarser levels and three warped iterations suffice for
-    /// displacements of a few pixels; the gated final smoothing (σ 12 px, quadratic-passing)
-    /// takes the random error down where the field is smooth. See `bench/flow/RESULTS.md`.
+    /// displacements of a few pixels; the gated final smoothing (quadratic-passing, σ 12 px
+    /// isotropic, then σ 48 px along each axis, its test an RMS over 6 px) takes the random
+    /// error down where the field is smooth. See `bench/flow/RESULTS.md`.
     fn default() -> Self {
         FarnebackParams {
             pyr_scale: 0.5,
@@ -102,6 +113,8 @@ impl Default for FarnebackParams {
             final_gate: 2.5,
             final_test_px: 6.0,
             final_floor_px: 0.0005,
+            final_axis_px: 48.0,
+            final_test_rms_px: 6.0,
         }
     }
 }
@@ -126,6 +139,8 @@ impl FarnebackParams {
             final_gate: 2.5,
             final_test_px: 6.0,
             final_floor_px: 0.0,
+            final_axis_px: 0.0,
+            final_test_rms_px: 0.0,
         }
     }
 
@@ -162,6 +177,8 @@ impl FarnebackParams {
             ("final_gate", self.final_gate),
             ("final_test_px", self.final_test_px),
             ("final_floor_px", self.final_floor_px),
+            ("final_axis_px", self.final_axis_px),
+            ("final_test_rms_px", self.final_test_rms_px),
         ] {
             if !(x >= 0.0 && x.is_finite()) {
                 return Err(Error::param(name, format!("{x} is not a finite number ≥ 0")));
@@ -376,105 +393,6 @@ pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>
         final_smoothing(&mut f, p);
     }
     Ok(f)
-}
-
-/// The final smoothing, gated per pixel (a two-scale version of the intersection of
-/// confidence intervals): the flow smoothed at `final_smooth_px / 2`, then at
-/// `final_smooth_px`, each replaces the current estimate wherever the two agree within
-/// `final_gate` robust standard deviations of their locally averaged difference, i.e. where
-/// the difference is noise; where the field curves (a plume's core) it is bias, and the
-/// finer estimate stays.
-fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
-    let (w, h) = (f.u.w, f.u.h);
-    // The noise level of the flow, from its finest-scale content (which no smooth field has,
-    // however much of the frame a plume covers); the test's noise is a fixed multiple of it,
-    // set by the estimator's noise spectrum (measured on noisy 8-bit translations with the
-    // default window: 3.9 and 7.9 for the two steps).
-    // The two components (and the noise estimate) are independent: they run side by side,
-    // which keeps both cores busy on the small coarse planes.
-    let mut fine = None;
-    for (scale, c, gain) in [(0.5, 2usize, 3.9f32), (1.0, 4, 7.9)] {
-        let sigma = scale * p.final_smooth_px;
-        let (wc, hc) = (w.div_ceil(c).max(1), h.div_ceil(c).max(1));
-        let s = wc as f64 / w as f64;
-        let (noise, (lu, lv)) = rayon::join(
-            || if fine.is_none() { Some(fine_noise(f)) } else { None },
-            || {
-                rayon::join(
-                    || smooth_coarse(&f.u, sigma, p.final_order, s, wc, hc),
-                    || smooth_coarse(&f.v, sigma, p.final_order, s, wc, hc),
-                )
-            },
-        );
-        let fine = *fine.get_or_insert_with(|| noise.unwrap_or(0.0));
-        if p.final_gate <= 0.0 {
-            (f.u, f.v) = (lu, lv);
-            continue;
-        }
-        // The test statistic: the difference averaged over `final_test_px`, so that a smooth
-        // bias stands out of the (finer-grained) noise.
-        let diff = |l: &Plane, x: &Plane| Plane {
-            w,
-            h,
-            data: l.data.iter().zip(&x.data).map(|(a, b)| a - b).collect(),
-        };
-        let (tu, tv) = rayon::join(
-            || smooth_coarse(&diff(&lu, &f.u), p.final_test_px, 1, s, wc, hc),
-            || smooth_coarse(&diff(&lv, &f.v), p.final_test_px, 1, s, wc, hc),
-        );
-        let sd = (gain * fine).max(p.final_floor_px as f32);
-        let inv = 1.0 / (p.final_gate as f32 * sd * std::f32::consts::SQRT_2).max(1e-12);
-        f.u.data
-            .par_iter_mut()
-            .zip(f.v.data.par_iter_mut())
-            .zip(lu.data.par_iter().zip(&lv.data))
-            .zip(tu.data.par_iter().zip(&tv.data))
-            .for_each(|(((u, v), (&a, &b)), (&ta, &tb))| {
-                let r = ta.hypot(tb) * inv;
-                let alpha = (2.0 - r).clamp(0.0, 1.0);
-                *u += alpha * (a - *u);
-                *v += alpha * (b - *v);
-            });
-    }
-}
-
-/// Robust σ of the flow's finest-scale content `f − box₃(f)` (both components pooled), pixels:
-/// on any smooth field this is noise only.
-fn fine_noise(f: &FlowPlanes) -> f32 {
-    let (w, h) = (f.u.w, f.u.h);
-    let mut d = Vec::new();
-    for pl in [&f.u, &f.v] {
-        for y in (1..h.saturating_sub(1)).step_by(2) {
-            for x in (1..w.saturating_sub(1)).step_by(2) {
-                let mut m = 0.0;
-                for j in y - 1..=y + 1 {
-                    m += pl.data[j * w + x - 1] + pl.data[j * w + x] + pl.data[j * w + x + 1];
-                }
-                d.push((pl.data[y * w + x] - m / 9.0).abs());
-            }
-        }
-    }
-    if d.is_empty() {
-        return 0.0;
-    }
-    let mid = d.len() / 2;
-    1.4826 * *d.select_nth_unstable_by(mid, f32::total_cmp).1
-}
-
-/// `pl` smoothed by a Gaussian of σ `sigma_px` (order 2: `1 − (1 − G)²`, which passes
-/// quadratic fields) computed on the `wc × hc` grid at scale `s`, brought back bilinearly.
-fn smooth_coarse(pl: &Plane, sigma_px: f64, order: usize, s: f64, wc: usize, hc: usize) -> Plane {
-    let lo = level_image(pl, s, wc, hc);
-    let sc = sigma_px * s;
-    let k = gaussian_half(sc, (3.5 * sc).ceil() as usize);
-    let (mut tmp, mut a) = (Plane::zeros(wc, hc), Plane::zeros(wc, hc));
-    smooth(&lo, &mut a, &k, &k, &mut tmp);
-    if order >= 2 {
-        let mut b = Plane::zeros(wc, hc);
-        smooth(&a, &mut b, &k, &k, &mut tmp);
-        a.data.iter_mut().zip(&b.data).for_each(|(x, y)| *x = 2.0 * *x - y);
-    }
-    resize_bilinear(&a, pl.w, pl.h)
 }
 
 /// Scratch planes of one level: the five matrix fields before and after the window.

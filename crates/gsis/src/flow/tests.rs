@@ -46,17 +46,15 @@ fn plume_jet_and_its_ray_displacement() {
     let m = Method::default();
     let w = run(&p, &m);
     let e = errors(w.view(), p.w.view(), 24, 0.1);
-    // 640×480, σ = 24 px: 0.003–0.004 px. Here (192×144, the jet's band covers the frame)
-    // 0.0127 px: the gated final smoothing costs 0.003 px on this small frame (0.0096 without
-    // it); the bound was 0.01 before that smoothing came in.
-    assert!(e.rms_epe_px < 0.014, "w: {e:?}");
+    // 640×480, σ = 24 px: 0.003 px; here (192×144, the jet covers the frame) 0.0094 px.
+    assert!(e.rms_epe_px < 0.01, "w: {e:?}");
     // w and w_ray differ by up to ~0.3 px here: the ray field must match its own truth.
     let gap = errors(p.w.view(), p.w_ray.view(), 24, 0.1);
     assert!(gap.max_epe_px > 0.1, "test field too gentle: {gap:?}");
     let r = ray_from_measured(&w);
     let e = errors(r.view(), p.w_ray.view(), 24, 0.1);
-    // 0.0123 px (same cause as above; the bound was 0.01).
-    assert!(e.rms_epe_px < 0.014, "w_ray: {e:?}");
+    // 0.0095 px.
+    assert!(e.rms_epe_px < 0.01, "w_ray: {e:?}");
     let direct = ray_displacement(p.reference.view(), p.flow.view(), &m).unwrap();
     assert_eq!(direct, r);
 }
@@ -66,8 +64,20 @@ fn noisy_eight_bit_pair() {
     let pat = DotPattern { bits: 8, noise_rms_counts: 2.0, ..Default::default() };
     let p = pair(Field::Translation { du_px: 0.8, dv_px: 0.45 }, &pat, 15);
     let e = errors(run(&p, &Method::default()).view(), p.w.view(), 24, 0.1);
-    // 640×480 benchmark: 0.019 px.
-    assert!(e.rms_epe_px < 0.035, "{e:?}");
+    // 0.0034 px here (0.0022 px on the 640×480 benchmark's (1.3, −0.7) px pair); the issue's
+    // figure for noisy pairs is 0.008 px.
+    assert!(e.rms_epe_px < 0.008, "{e:?}");
+}
+
+/// Issue 3's figure at its own size: a 640×480 BOS jet (peak 2 px) on 8-bit images with 2 counts
+/// rms noise, RMS endpoint error ≤ 0.008 px (0.0062 px measured; 0.0111 px before the
+/// smoothing along the plume's axis and the RMS gate).
+#[test]
+fn noisy_jet_full_size() {
+    let pat = DotPattern { bits: 8, noise_rms_counts: 2.0, ..Default::default() };
+    let p = render_pair(Field::Jet { peak_px: 2.0, sigma_px: 24.0 }, 640, 480, &pat, 111);
+    let e = errors(run(&p, &Method::default()).view(), p.w.view(), 32, 0.1);
+    assert!(e.rms_epe_px <= 0.008, "{e:?}");
 }
 
 #[test]
