@@ -72,7 +72,8 @@ pub fn displacement(
     if reference.dim() != flow.dim() {
         return Err(flow_shape_error(reference.shape(), flow.shape()));
     }
-    Reference::new(reference, method)?.displacement(flow)
+    // On one worker of the pool throughout (see `Reference::displacement`).
+    rayon::scope(|_| Reference::new(reference, method)?.displacement(flow))
 }
 
 /// A reference image prepared once for [`Reference::displacement`] against any number of flow
@@ -114,6 +115,13 @@ impl Reference {
     /// `w` from this reference to `flow` (see [`displacement`]). Errors: a flow image of
     /// another size (`Shape`), flat or non-finite (`Param`).
     pub fn displacement(&self, flow: ArrayView2<f32>) -> Result<Array3<f32>> {
+        // The whole estimate on one worker of the pool: called from outside it (the command
+        // line, a benchmark), each of its many short parallel loops would otherwise hand the
+        // work over to the pool and put the caller to sleep, a pair of context switches apiece.
+        rayon::scope(|_| self.displacement_in_pool(flow))
+    }
+
+    fn displacement_in_pool(&self, flow: ArrayView2<f32>) -> Result<Array3<f32>> {
         let (h, w) = (self.image.h, self.image.w);
         if flow.dim() != (h, w) {
             return Err(flow_shape_error(&[h, w], flow.shape()));
