@@ -13,6 +13,9 @@ use super::{FarnebackParams, FlowPlanes};
 /// translations at σ 48 px; one value between them for both.
 const AXIS_GAIN: f32 = 8.0;
 
+/// Coarsening of the axis steps along their axis (σ 48 px is 6 px of that grid).
+const AXIS_COARSEN: usize = 8;
+
 /// The axis steps assume a least test noise of this fraction of `final_floor_px`: on a clean
 /// linear field (a rotation) their long kernels' edge bias would otherwise pass.
 const AXIS_FLOOR: f32 = 0.25;
@@ -39,8 +42,8 @@ pub(super) fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
     let mut steps = vec![iso(0.5 * p.final_smooth_px, 2, 3.9), iso(p.final_smooth_px, 4, 7.9)];
     if p.final_axis_px > 0.0 {
         let a = p.final_axis_px;
-        steps.push(Step { sx_px: a, sy_px: 0.0, coarsen: 4, gain: AXIS_GAIN, floor: AXIS_FLOOR });
-        steps.push(Step { sx_px: 0.0, sy_px: a, coarsen: 4, gain: AXIS_GAIN, floor: AXIS_FLOOR });
+        steps.push(Step { sx_px: a, sy_px: 0.0, coarsen: AXIS_COARSEN, gain: AXIS_GAIN, floor: AXIS_FLOOR });
+        steps.push(Step { sx_px: 0.0, sy_px: a, coarsen: AXIS_COARSEN, gain: AXIS_GAIN, floor: AXIS_FLOOR });
     }
     // The noise level of the flow, from its finest-scale content (which no smooth field has,
     // however much of the frame a plume covers); each step's test noise is a fixed multiple of
