@@ -215,6 +215,42 @@ pub struct FrameResult {
     pub figures: plume::FrameFigures,
 }
 
+/// Writes the files of section 6 for one frame: [`Runner::writer`] makes one; it owns what it
+/// needs, so a frame's files can be written on another thread while the next frame is
+/// processed (the writes, mostly the kernel's copying into the page cache, then fill the time
+/// a core would otherwise wait in the frame's serial parts).
+#[derive(Debug, Clone)]
+pub struct FrameWriter {
+    rig: crate::geometry::Rig,
+    grid: crate::geometry::Grid,
+    rho0_kg_m3: f64,
+    opts: RunOptions,
+}
+
+/// A frame whose files are written: its index entries and figures, for [`Runner::finish`].
+#[derive(Debug)]
+pub struct WrittenFrame {
+    entries: Vec<crate::volume::IndexEntry>,
+    figures: plume::FrameFigures,
+}
+
+impl FrameWriter {
+    /// Writes `result`'s files into `frame_dir` (named in index.html as `<frame>/…` under the
+    /// output folder); `timings` receives the `write` seconds. The per-camera arrays are
+    /// dropped once written.
+    pub fn write(
+        &self,
+        frame_dir: &Path,
+        result: FrameResult,
+        timings: &mut BTreeMap<String, f64>,
+    ) -> Result<WrittenFrame> {
+        let entries = timed(timings, "write", || {
+            outputs::write_frame(frame_dir, &self.rig, &self.grid, self.rho0_kg_m3, &result, &self.opts)
+        })?;
+        Ok(WrittenFrame { entries, figures: result.figures })
+    }
+}
+
 /// One camera of one frame: displacement, ray displacement, alignment, line integral. The
 /// timings add up CPU-side wall time per stage (cameras run in parallel).
 fn process_camera(
@@ -384,24 +420,38 @@ impl<'a> Runner<'a> {
     pub fn write(
         &mut self,
         frame_dir: &Path,
-        mut result: FrameResult,
+        result: FrameResult,
         progress: &dyn Progress,
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<plume::FrameFigures> {
-        let rig = &self.ds.rig.rig;
-        let entries = timed(timings, "write", || {
-            outputs::write_frame(frame_dir, rig, &self.st.grid, self.st.rho0_kg_m3, &result, &self.opts)
-        })?;
+        let written = self.writer().write(frame_dir, result, timings)?;
+        Ok(self.finish(written, progress))
+    }
+
+    /// What writes a frame's files, owning its share of the run's settings, so that it can
+    /// run on a thread of its own while the next frame is processed (see [`FrameWriter`]).
+    pub fn writer(&self) -> FrameWriter {
+        FrameWriter {
+            rig: self.ds.rig.rig.clone(),
+            grid: self.st.grid,
+            rho0_kg_m3: self.st.rho0_kg_m3,
+            opts: self.opts.clone(),
+        }
+    }
+
+    /// Takes a written frame into the run: its index entries, its figures for the summary
+    /// (returned), a warning if no slice held a plume.
+    pub fn finish(&mut self, written: WrittenFrame, progress: &dyn Progress) -> plume::FrameFigures {
+        let WrittenFrame { entries, mut figures } = written;
         self.index.extend(entries);
-        let frame = result.figures.frame.clone();
-        if result.figures.slices.is_empty() {
-            let w = format!("frame `{frame}`: no slice has a plume standing clear of the noise");
+        if figures.slices.is_empty() {
+            let w = format!("frame `{}`: no slice has a plume standing clear of the noise", figures.frame);
             progress.warn(&w);
             self.warnings.push(w);
         }
-        result.figures.slice_figures = Vec::new();
-        self.frames.push(result.figures.clone());
-        Ok(result.figures)
+        figures.slice_figures = Vec::new();
+        self.frames.push(figures.clone());
+        figures
     }
 
     /// Adds `frame`'s stage times to the run's totals.
@@ -499,19 +549,36 @@ pub fn run(ds: &Dataset, out_dir: &Path, opts: &RunOptions, progress: &dyn Progr
     }
     let mut runner = Runner::new(ds, opts, progress)?;
     let sizes = runner.sizes().to_vec();
+    let writer = runner.writer();
     std::thread::scope(|scope| -> Result<()> {
         let (tx, rx) = std::sync::mpsc::sync_channel::<stream::Delivery>(1);
-        let sizes = &sizes;
+        let (sizes, writer) = (&sizes, &writer);
         scope.spawn(move || {
             let once = StreamOptions::default();
             stream::reader(ds, sizes, &Default::default(), &once, tx, progress)
         });
+        // Frame k's files are written on their own thread while frame k + 1 is processed.
+        type Job<'s> = std::thread::ScopedJoinHandle<'s, (Result<WrittenFrame>, BTreeMap<String, f64>)>;
+        let settle = |job: Job, runner: &mut Runner| -> Result<()> {
+            let (written, t) =
+                job.join().map_err(|_| Error::stage("write", "the writing thread panicked"))?;
+            runner.finish(written?, progress);
+            runner.add_timings(&t);
+            Ok(())
+        };
+        let mut in_flight: Option<Job> = None;
         for (frame, read_s, images) in rx {
             let mut t = BTreeMap::new();
             t.insert("read".to_string(), read_s);
             let result = runner.process(&frame, &images?, progress, &mut t)?;
-            runner.write(&out_dir.join(&frame), result, progress, &mut t)?;
-            runner.add_timings(&t);
+            if let Some(job) = in_flight.take() {
+                settle(job, &mut runner)?;
+            }
+            let dir = out_dir.join(&frame);
+            in_flight = Some(scope.spawn(move || (writer.write(&dir, result, &mut t), t)));
+        }
+        if let Some(job) = in_flight.take() {
+            settle(job, &mut runner)?;
         }
         Ok(())
     })?;

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 
-use super::{read_frame, Progress, RunOptions, Runner, Summary};
+use super::{read_frame, Progress, RunOptions, Runner, Summary, WrittenFrame};
 use crate::error::{Error, Result};
 use crate::io::dataset::{open_dataset, Dataset};
 use crate::io::StagedDir;
@@ -203,6 +203,26 @@ fn append_row(path: &Path, row: &FrameRow) -> Result<()> {
     f.sync_data().map_err(|e| Error::io(path, e))
 }
 
+/// A frame being written: its name, when its processing began, and the writing thread, which
+/// returns the written frame (or the error) and the frame's stage times.
+type InFlight<'scope> =
+    (String, Instant, std::thread::ScopedJoinHandle<'scope, (Result<WrittenFrame>, BTreeMap<String, f64>)>);
+
+/// Leaves `frame` out of the run after `e`: warned, kept in the summary's warnings and in the
+/// report's failures.
+fn fail(
+    runner: &mut Runner,
+    failed: &mut Vec<(String, String)>,
+    frame: &str,
+    e: Error,
+    progress: &dyn Progress,
+) {
+    let w = format!("frame `{frame}` failed and is left out: {e}");
+    progress.warn(&w);
+    runner.push_warning(w);
+    failed.push((frame.to_string(), e.to_string()));
+}
+
 /// Streams the frames of `ds` into `out_dir` (see the module text). A frame
 /// that fails (unreadable image, wrong size, a stage error) is reported in
 /// [`StreamReport::failed`] and in the summary's warnings, and the stream goes on; errors of
@@ -228,41 +248,72 @@ pub fn run_stream(
         progress.warn(&format!("resuming: {resumed} frame(s) already in {}", out_dir.display()));
     }
     let sizes = runner.sizes().to_vec();
+    let writer = runner.writer();
     let mut failed = Vec::new();
     let mut processed = 0;
     let t_frames = Instant::now();
     std::thread::scope(|scope| -> Result<()> {
         let (tx, rx) = sync_channel::<Delivery>(1);
-        let (sizes, skip) = (&sizes, &skip);
+        let (sizes, skip, writer) = (&sizes, &skip, &writer);
         scope.spawn(move || reader(ds, sizes, skip, stream, tx, progress));
+        // A frame's files are written on a thread of their own while the next frame is
+        // processed; at most one is in flight, and frames are taken in (rows, summary) in order.
+        let mut in_flight: Option<InFlight> = None;
+        let settle = |job: InFlight,
+                      runner: &mut Runner,
+                      failed: &mut Vec<(String, String)>,
+                      processed: &mut usize|
+         -> Result<()> {
+            let (frame, t0, handle) = job;
+            let (done, mut t) = handle.join().unwrap_or_else(|_| {
+                (Err(Error::stage(&frame, "the thread writing it panicked")), BTreeMap::new())
+            });
+            match done {
+                Ok(written) => {
+                    let figures = runner.finish(written, progress);
+                    t.insert(
+                        "total".to_string(),
+                        t0.elapsed().as_secs_f64() + t.get("read").copied().unwrap_or(0.0),
+                    );
+                    runner.add_timings(&t);
+                    append_row(&rows_path, &FrameRow { figures, timing_s: t, completed_unix_ms: unix_ms() })?;
+                    *processed += 1;
+                }
+                Err(e) => fail(runner, failed, &frame, e, progress),
+            }
+            runner.write_summary(out_dir)?;
+            Ok(())
+        };
         for (frame, read_s, images) in rx {
             let t0 = Instant::now();
             let mut t = BTreeMap::new();
             t.insert("read".to_string(), read_s);
-            let done = images.and_then(|images| {
-                let result = runner.process(&frame, &images, progress, &mut t)?;
-                // The frame's folder is staged and renamed, then its row is appended.
-                let staged = StagedDir::new(&out_dir.join(&frame), true)?;
-                let figures = runner.write(staged.path(), result, progress, &mut t)?;
-                staged.commit()?;
-                Ok(figures)
-            });
-            match done {
-                Ok(figures) => {
-                    t.insert("total".to_string(), t0.elapsed().as_secs_f64() + read_s);
-                    runner.add_timings(&t);
-                    append_row(&rows_path, &FrameRow { figures, timing_s: t, completed_unix_ms: unix_ms() })?;
-                    runner.write_summary(out_dir)?;
-                    processed += 1;
-                }
-                Err(e) => {
-                    let w = format!("frame `{frame}` failed and is left out: {e}");
-                    progress.warn(&w);
-                    runner.push_warning(w);
-                    failed.push((frame, e.to_string()));
-                    runner.write_summary(out_dir)?;
-                }
+            let result = images.and_then(|images| runner.process(&frame, &images, progress, &mut t));
+            if let Some(job) = in_flight.take() {
+                settle(job, &mut runner, &mut failed, &mut processed)?;
             }
+            let result = match result {
+                Ok(r) => r,
+                Err(e) => {
+                    fail(&mut runner, &mut failed, &frame, e, progress);
+                    runner.write_summary(out_dir)?;
+                    continue;
+                }
+            };
+            // The frame's folder is staged and renamed, then its row is appended.
+            let target = out_dir.join(&frame);
+            let handle = scope.spawn(move || {
+                let done = StagedDir::new(&target, true).and_then(|staged| {
+                    let written = writer.write(staged.path(), result, &mut t)?;
+                    staged.commit()?;
+                    Ok(written)
+                });
+                (done, t)
+            });
+            in_flight = Some((frame, t0, handle));
+        }
+        if let Some(job) = in_flight.take() {
+            settle(job, &mut runner, &mut failed, &mut processed)?;
         }
         Ok(())
     })?;
