@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::geometry::{AlignmentSpec, Camera};
 pub use fit::fit;
 pub use markers::{find_markers, find_markers_with_reference};
-pub use warp::{apply_to_displacement, apply_to_image};
+pub use warp::{apply_to_displacement, apply_to_displacements, apply_to_image};
 
 /// Largest rotation the contract accepts, degrees.
 pub const MAX_ROTATION_DEG: f64 = 45.0;

@@ -26,45 +26,71 @@ fn bilinear(a: &ArrayView3<f32>, k: usize, u: f64, v: f64) -> f64 {
 /// `q`, `w_al(q) = scale·R(a)·w_raw(x)` with `x` the raw position of `q`, `w_raw` interpolated
 /// bilinearly; positions outside the raw image take the nearest edge value.
 pub fn apply_to_displacement(w_raw: ArrayView3<f32>, al: &Alignment) -> Result<Array3<f32>> {
-    let (h, w, k) = w_raw.dim();
-    if k != 2 || h < 2 || w < 2 {
-        return Err(Error::Shape {
-            what: format!("displacement of {}", al.camera),
-            expected: vec![h, w, 2],
-            found: vec![h, w, k],
-        });
+    Ok(apply_to_displacements(&[w_raw], al)?.pop().expect("one field in, one out"))
+}
+
+/// [`apply_to_displacement`] of several fields of one camera (all `(H, W, 2)`, e.g. `w` and
+/// `w_ray`) in one pass: the raw position and the interpolation weights of each aligned pixel
+/// are computed once for all of them.
+pub fn apply_to_displacements(fields: &[ArrayView3<f32>], al: &Alignment) -> Result<Vec<Array3<f32>>> {
+    let Some(first) = fields.first() else { return Ok(Vec::new()) };
+    let (h, w, _) = first.dim();
+    for f in fields {
+        let (fh, fw, k) = f.dim();
+        if k != 2 || h < 2 || w < 2 || (fh, fw) != (h, w) {
+            return Err(Error::Shape {
+                what: format!("displacement of {}", al.camera),
+                expected: vec![h, w, 2],
+                found: vec![fh, fw, k],
+            });
+        }
     }
     let (s, c) = al.rotation_deg.to_radians().sin_cos();
     // The inverse map is affine: x = M·(q − c − shift)/scale + c, M = R(−a).
     let [cu, cv] = al.centre_px;
     let (m00, m01, m10, m11) = (c / al.scale, s / al.scale, -s / al.scale, c / al.scale);
     let (ou, ov) = (cu + al.shift_px[0], cv + al.shift_px[1]);
-    let raw = w_raw.as_standard_layout();
-    let src = raw.as_slice().expect("standard layout");
-    let (rot_a, rot_b) = (al.scale * c, al.scale * s);
-    let mut out = Array3::<f32>::zeros((h, w, 2));
-    let dst = out.as_slice_mut().expect("fresh array");
-    dst.par_chunks_mut(2 * w).enumerate().for_each(|(v, row)| {
-        let dv = v as f64 - ov;
-        for u in 0..w {
-            let du = u as f64 - ou;
-            let x = (m00 * du + m01 * dv + cu).clamp(0.0, (w - 1) as f64);
-            let y = (m10 * du + m11 * dv + cv).clamp(0.0, (h - 1) as f64);
-            let (u0, v0) = ((x.floor() as usize).min(w - 2), (y.floor() as usize).min(h - 2));
-            let (fu, fv) = (x - u0 as f64, y - v0 as f64);
-            let i00 = 2 * (v0 * w + u0);
-            let i10 = i00 + 2 * w;
-            let lerp = |k: usize| {
-                let top = src[i00 + k] as f64 * (1.0 - fu) + src[i00 + 2 + k] as f64 * fu;
-                let bot = src[i10 + k] as f64 * (1.0 - fu) + src[i10 + 2 + k] as f64 * fu;
-                top * (1.0 - fv) + bot * fv
-            };
-            let (a, b) = (lerp(0), lerp(1));
-            row[2 * u] = (rot_a * a - rot_b * b) as f32;
-            row[2 * u + 1] = (rot_b * a + rot_a * b) as f32;
+    let raws: Vec<_> = fields.iter().map(|f| f.as_standard_layout()).collect();
+    let srcs: Vec<&[f32]> = raws.iter().map(|r| r.as_slice().expect("standard layout")).collect();
+    let (rot_a, rot_b) = ((al.scale * c) as f32, (al.scale * s) as f32);
+    let mut outs: Vec<Array3<f32>> = fields.iter().map(|_| Array3::<f32>::zeros((h, w, 2))).collect();
+    let (wm, hm) = ((w - 1) as f64, (h - 1) as f64);
+    // Rows in parallel; each row computes its pixels' taps once and applies them to every field.
+    let mut rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(fields.len())).collect();
+    for out in outs.iter_mut() {
+        let dst = out.as_slice_mut().expect("fresh array");
+        for (v, row) in dst.chunks_mut(2 * w).enumerate() {
+            rows[v].push(row);
         }
-    });
-    Ok(out)
+    }
+    rows.par_iter_mut().enumerate().for_each_init(
+        Vec::new,
+        |taps: &mut Vec<(usize, f32, f32)>, (v, dsts)| {
+            let dv = v as f64 - ov;
+            taps.clear();
+            taps.extend((0..w).map(|u| {
+                let du = u as f64 - ou;
+                let x = (m00 * du + m01 * dv + cu).clamp(0.0, wm);
+                let y = (m10 * du + m11 * dv + cv).clamp(0.0, hm);
+                let (u0, v0) = ((x as usize).min(w - 2), (y as usize).min(h - 2));
+                (2 * (v0 * w + u0), (x - u0 as f64) as f32, (y - v0 as f64) as f32)
+            }));
+            for (src, row) in srcs.iter().zip(dsts.iter_mut()) {
+                for (u, &(i00, fu, fv)) in taps.iter().enumerate() {
+                    let i10 = i00 + 2 * w;
+                    let lerp = |k: usize| {
+                        let top = src[i00 + k] + (src[i00 + 2 + k] - src[i00 + k]) * fu;
+                        let bot = src[i10 + k] + (src[i10 + 2 + k] - src[i10 + k]) * fu;
+                        top + (bot - top) * fv
+                    };
+                    let (a, b) = (lerp(0), lerp(1));
+                    row[2 * u] = rot_a * a - rot_b * b;
+                    row[2 * u + 1] = rot_b * a + rot_a * b;
+                }
+            }
+        },
+    );
+    Ok(outs)
 }
 
 /// A scalar image `(H, W)` carried to the aligned frame (resampled, no vector turn), e.g. to

@@ -292,10 +292,11 @@ fn process_camera(
     })?;
     let (w_meas, w_ray) = timed(timings, "align", || {
         Ok(match &st.alignments[k] {
-            Some(al) => (
-                align::apply_to_displacement(wref.view(), al)?,
-                align::apply_to_displacement(w_ray.view(), al)?,
-            ),
+            Some(al) => {
+                let mut both = align::apply_to_displacements(&[wref.view(), w_ray.view()], al)?;
+                let w_ray = both.pop().expect("two fields");
+                (both.pop().expect("two fields"), w_ray)
+            }
             None => (wref, w_ray),
         })
     })?;
