@@ -1,7 +1,7 @@
 //! Marker alignment against synthetic calibration images with known injected rotation, shift and
 //! scale: anti-aliased marker discs on a random-dot background (DATASET.md section 5).
 
-use gsis::align::{align_camera, apply_to_displacement, fit, Alignment};
+use gsis::align::{align_camera, apply_to_displacement, apply_to_displacements, fit, Alignment};
 use gsis::geometry::{AlignmentSpec, Camera, MarkerColor};
 use ndarray::{Array2, Array3, Axis};
 
@@ -218,6 +218,13 @@ fn displacement_is_resampled_and_turned() {
     // Bilinear interpolation error of this field: ≤ h²/8·max|w''| ≈ 1e-5 px.
     assert!(worst < 1e-4, "worst aligned-displacement error {worst} px");
     assert!(apply_to_displacement(raw.index_axis(Axis(2), 0).insert_axis(Axis(2)).view(), &truth).is_err());
+    // Two fields in one pass: each as if alone; a second field of another size is refused.
+    let doubled = raw.mapv(|x| 2.0 * x);
+    let both = apply_to_displacements(&[raw.view(), doubled.view()], &truth).unwrap();
+    assert_eq!(both[0], out);
+    assert_eq!(both[1], apply_to_displacement(doubled.view(), &truth).unwrap());
+    let smaller = raw.slice(ndarray::s![1.., .., ..]).to_owned();
+    assert!(apply_to_displacements(&[raw.view(), smaller.view()], &truth).is_err());
 }
 
 #[test]
