@@ -538,9 +538,7 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
         if rr.sqrt() < stop {
             break;
         }
-        z.copy_from_slice(r);
-        spectral.apply_symbol(z, symbol);
-        let rz_new = dot(r, z);
+        let rz_new = spectral.apply_symbol_dot(r, z, symbol);
         let beta = (rz_new / rz) as f32;
         rz = rz_new;
         q.par_chunks_mut(4096).zip(z.par_chunks(4096)).for_each(|(q, z)| {

@@ -7,7 +7,6 @@ use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
 use super::dct_pair::DctPair;
-use super::fast::transpose;
 use crate::error::{Error, Result};
 
 /// A planned f32 spectral operator on an `(height, width)` grid with Neumann (mirror)
@@ -20,7 +19,6 @@ pub struct NeumannSpectral32 {
     /// Laplacian eigenvalues per spectral index along u and v (f64: symbols are built from them).
     eig_u: Vec<f64>,
     eig_v: Vec<f64>,
-    transposed: Vec<f32>,
 }
 
 /// Eigenvalues `−4 sin²(πk/2N)` of the Neumann second difference of length `n`.
@@ -42,7 +40,6 @@ impl NeumannSpectral32 {
             v: DctPair::new(&mut fft, height),
             eig_u: eigenvalues(width),
             eig_v: eigenvalues(height),
-            transposed: vec![0.0; width * height],
         })
     }
 
@@ -55,57 +52,153 @@ impl NeumannSpectral32 {
     /// eigenvalue of mode `(ku, kv)` (layout `(W, H)`); the transforms' normalisation is
     /// included. Panics on wrong lengths (a programming error).
     pub fn apply_symbol(&mut self, data: &mut [f32], symbol: &[f32]) {
+        self.run(None, data, symbol, None);
+    }
+
+    /// `out ← C⁻¹ diag(symbol) C src` as [`Self::apply_symbol`], and returns `⟨src, out⟩`
+    /// (f64): the preconditioning step of conjugate gradients (`z = M r` and `⟨r, z⟩`) in three
+    /// sweeps over the field instead of a copy, five sweeps and a dot product.
+    pub fn apply_symbol_dot(&mut self, src: &[f32], out: &mut [f32], symbol: &[f32]) -> f64 {
+        assert!(src.len() == out.len(), "spectral grid: source and output lengths differ");
+        self.run(Some(src), out, symbol, Some(src))
+    }
+
+    /// Row transforms (from `src` when given), column transforms with the symbol in strips of
+    /// columns (each strip gathered into a cache-resident block, so the field is never
+    /// transposed as a whole), inverse row transforms (with `⟨dot, data⟩` when given).
+    fn run(&mut self, src: Option<&[f32]>, data: &mut [f32], symbol: &[f32], dot: Option<&[f32]>) -> f64 {
         let (h, w) = (self.height, self.width);
         assert!(data.len() == h * w && symbol.len() == h * w, "spectral grid {w}×{h}");
         let norm = 1.0 / (h * w) as f32;
-        lines(data, w, &self.u, true);
-        transpose(data, &mut self.transposed, h, w);
-        let v = &self.v;
-        self.transposed.par_chunks_mut(2 * h).enumerate().with_min_len(4).for_each_init(
-            || (vec![Complex::new(0.0f32, 0.0); v.scratch_len()], vec![0.0f32; h]),
-            |(s, spare), (i, pair)| {
-                let scale = |ku: usize, line: &mut [f32]| {
-                    for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
-                        *x *= norm * m;
-                    }
-                };
-                if pair.len() == 2 * h {
-                    let (a, b) = pair.split_at_mut(h);
-                    v.forward(a, b, s);
-                    scale(2 * i, a);
-                    scale(2 * i + 1, b);
-                    v.inverse(a, b, s);
-                } else {
-                    spare.fill(0.0);
-                    v.forward(pair, spare, s);
-                    scale(2 * i, pair);
-                    v.inverse(pair, spare, s);
-                }
-            },
-        );
-        transpose(&self.transposed, data, w, h);
-        lines(data, w, &self.u, false);
+        lines(src, data, w, &self.u);
+        columns(data, w, h, &self.v, symbol, norm);
+        inverse_lines(data, w, &self.u, dot)
     }
 }
 
-/// Forward or inverse pair transform of every line of length `n` of `data`.
-fn lines(data: &mut [f32], n: usize, t: &DctPair<f32>, forward: bool) {
-    data.par_chunks_mut(2 * n).with_min_len(4).for_each_init(
+/// Columns per strip of the column pass (a multiple of 2: the pair transform takes two).
+const STRIP: usize = 16;
+
+/// A pointer to the field shared by the strips, each of which touches only its own columns.
+#[derive(Clone, Copy)]
+struct Field(*mut f32);
+// SAFETY: the strips write disjoint columns and nothing else reads the field meanwhile.
+unsafe impl Send for Field {}
+unsafe impl Sync for Field {}
+
+/// Forward pair transform along v of every column of the row-major `(h, w)` `data`, the
+/// symbol (`symbol[ku·h + kv]`, times `norm`), and the inverse transform, strip by strip.
+fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32], norm: f32) {
+    let strips = w.div_ceil(STRIP);
+    let field = Field(data.as_mut_ptr());
+    (0..strips).into_par_iter().with_min_len(2).for_each_init(
+        || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; STRIP * h], vec![0.0f32; h]),
+        |(s, block, spare), k| {
+            let field = field;
+            let (c0, c1) = (k * STRIP, ((k + 1) * STRIP).min(w));
+            let cols = c1 - c0;
+            // SAFETY: rows of `data` (length h·w), this strip's columns c0..c1 only (disjoint
+            // from every other strip's), not aliased by any other live reference.
+            let row = |r: usize| unsafe { std::slice::from_raw_parts_mut(field.0.add(r * w + c0), cols) };
+            for r in 0..h {
+                for (j, &x) in row(r).iter().enumerate() {
+                    block[j * h + r] = x;
+                }
+            }
+            let scale = |ku: usize, line: &mut [f32]| {
+                for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
+                    *x *= norm * m;
+                }
+            };
+            for (i, pair) in block[..cols * h].chunks_mut(2 * h).enumerate() {
+                let ku = c0 + 2 * i;
+                if pair.len() == 2 * h {
+                    let (a, b) = pair.split_at_mut(h);
+                    t.forward(a, b, s);
+                    scale(ku, a);
+                    scale(ku + 1, b);
+                    t.inverse(a, b, s);
+                } else {
+                    spare.fill(0.0);
+                    t.forward(pair, spare, s);
+                    scale(ku, pair);
+                    t.inverse(pair, spare, s);
+                }
+            }
+            for r in 0..h {
+                for (j, x) in row(r).iter_mut().enumerate() {
+                    *x = block[j * h + r];
+                }
+            }
+        },
+    );
+}
+
+/// Forward pair transform of every line of length `n` of `data` (first copied from `src`
+/// when given).
+fn lines(src: Option<&[f32]>, data: &mut [f32], n: usize, t: &DctPair<f32>) {
+    data.par_chunks_mut(2 * n).enumerate().with_min_len(4).for_each_init(
         || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; n]),
-        |(s, spare), pair| {
+        |(s, spare), (i, pair)| {
+            if let Some(src) = src {
+                pair.copy_from_slice(&src[i * 2 * n..i * 2 * n + pair.len()]);
+            }
             let (a, b) = if pair.len() == 2 * n {
                 pair.split_at_mut(n)
             } else {
                 spare.fill(0.0);
                 (pair, spare.as_mut_slice())
             };
-            if forward {
-                t.forward(a, b, s);
-            } else {
-                t.inverse(a, b, s);
-            }
+            t.forward(a, b, s);
         },
     );
+}
+
+/// Inverse pair transform of every line of length `n` of `data`; returns `⟨dot, data⟩`
+/// (0 without `dot`).
+fn inverse_lines(data: &mut [f32], n: usize, t: &DctPair<f32>, dot: Option<&[f32]>) -> f64 {
+    data.par_chunks_mut(2 * n)
+        .enumerate()
+        .with_min_len(4)
+        .map_init(
+            || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; n]),
+            |(s, spare), (i, pair)| {
+                {
+                    let (a, b) = if pair.len() == 2 * n {
+                        pair.split_at_mut(n)
+                    } else {
+                        spare.fill(0.0);
+                        (&mut *pair, spare.as_mut_slice())
+                    };
+                    t.inverse(a, b, s);
+                }
+                match dot {
+                    Some(d) => dot_f32(&d[i * 2 * n..i * 2 * n + pair.len()], pair),
+                    None => 0.0,
+                }
+            },
+        )
+        .sum()
+}
+
+/// `⟨a, b⟩` of f32 vectors on one thread: eight f32 lanes per block of 256 (vectorisable;
+/// the lanes' sums are exact enough for 256 terms), blocks summed in f64.
+#[inline]
+pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f64 {
+    let mut total = 0.0f64;
+    for (x, y) in a.chunks(256).zip(b.chunks(256)) {
+        let mut lanes = [0.0f32; 8];
+        let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+        let (xr, yr) = (xc.remainder(), yc.remainder());
+        for (p, q) in xc.zip(yc) {
+            for i in 0..8 {
+                lanes[i] += p[i] * q[i];
+            }
+        }
+        let tail: f32 = xr.iter().zip(yr).map(|(p, q)| p * q).sum();
+        total += lanes.iter().map(|&l| l as f64).sum::<f64>() + tail as f64;
+    }
+    total
 }
 
 #[cfg(test)]

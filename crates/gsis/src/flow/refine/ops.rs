@@ -235,25 +235,7 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
     a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| dot_serial(x, y)).sum()
 }
 
-/// `⟨a, b⟩` on one thread: eight f32 lanes per block of 256 (vectorisable; the lanes' sums
-/// are exact enough for 256 terms), blocks summed in f64.
-#[inline]
-pub(crate) fn dot_serial(a: &[f32], b: &[f32]) -> f64 {
-    let mut total = 0.0f64;
-    for (x, y) in a.chunks(256).zip(b.chunks(256)) {
-        let mut lanes = [0.0f32; 8];
-        let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
-        let (xr, yr) = (xc.remainder(), yc.remainder());
-        for (p, q) in xc.zip(yc) {
-            for i in 0..8 {
-                lanes[i] += p[i] * q[i];
-            }
-        }
-        let tail: f32 = xr.iter().zip(yr).map(|(p, q)| p * q).sum();
-        total += lanes.iter().map(|&l| l as f64).sum::<f64>() + tail as f64;
-    }
-    total
-}
+pub(crate) use crate::poisson::neumann32::dot_f32 as dot_serial;
 
 #[cfg(test)]
 mod tests {
