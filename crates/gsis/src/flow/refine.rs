@@ -162,7 +162,7 @@ impl Workspace {
             gg: vec![0.0; 3 * n],
             weight: vec![0.0; n],
             symbol: z(),
-            apply: ApplyScratch::new(n),
+            apply: ApplyScratch::new(w, h),
             b: z(),
             x: z(),
             r: z(),

@@ -109,20 +109,28 @@ pub(crate) fn grad_t<T: Real>(au: &[T], av: &[T], out: &mut [T], w: usize, h: us
 /// `o += Dᵀ a_v` on row `v`.
 #[inline(always)]
 fn add_dt_v<T: Real>(av: &[T], o: &mut [T], v: usize, w: usize, h: usize) {
-    let (cm, c0, cp) = dt_coeffs::<T>(v, h);
     let row = |r: usize| &av[r * w..(r + 1) * w];
+    add_dt_v_rows(o, v, h, row(v.saturating_sub(1)), row(v), row((v + 1).min(h - 1)));
+}
+
+/// `o += Dᵀ a_v` on row `v` of `h` from the rows `v − 1`, `v`, `v + 1` of `a_v` (those off the
+/// grid are not read).
+#[inline(always)]
+fn add_dt_v_rows<T: Real>(o: &mut [T], v: usize, h: usize, prev: &[T], cur: &[T], next: &[T]) {
+    let (cm, c0, cp) = dt_coeffs::<T>(v, h);
+    let n = o.len();
     if v > 0 && cm != T::zero() {
-        for (x, &a) in o.iter_mut().zip(row(v - 1)) {
+        for (x, &a) in o.iter_mut().zip(&prev[..n]) {
             *x = *x + cm * a;
         }
     }
     if c0 != T::zero() {
-        for (x, &a) in o.iter_mut().zip(row(v)) {
+        for (x, &a) in o.iter_mut().zip(&cur[..n]) {
             *x = *x + c0 * a;
         }
     }
     if v + 1 < h && cp != T::zero() {
-        for (x, &a) in o.iter_mut().zip(row(v + 1)) {
+        for (x, &a) in o.iter_mut().zip(&next[..n]) {
             *x = *x + cp * a;
         }
     }
@@ -132,12 +140,23 @@ fn add_dt_v<T: Real>(av: &[T], o: &mut [T], v: usize, w: usize, h: usize) {
 #[inline(always)]
 fn lap_row<T: Real>(x: &[T], o: &mut [T], v: usize, w: usize, h: usize) {
     let row = |r: usize| &x[r * w..(r + 1) * w];
-    let (up, cur, down) = (row(v.saturating_sub(1)), row(v), row((v + 1).min(h - 1)));
+    lap_rows(row(v.saturating_sub(1)), row(v), row((v + 1).min(h - 1)), o);
+}
+
+/// One row of the Neumann 5-point Laplacian from the rows above, at and below it (the row
+/// itself above the first row and below the last).
+#[inline(always)]
+fn lap_rows<T: Real>(up: &[T], cur: &[T], down: &[T], o: &mut [T]) {
+    let w = o.len();
     let edge = |u: usize, l: T, r: T| l + r + up[u] + down[u] - T::FOUR * cur[u];
     o[0] = edge(0, cur[0], cur[1]);
     o[w - 1] = edge(w - 1, cur[w - 2], cur[w - 1]);
-    for u in 1..w - 1 {
-        o[u] = cur[u - 1] + cur[u + 1] + up[u] + down[u] - T::FOUR * cur[u];
+    // Equal-length slices: no bounds checks, so the loop vectorises.
+    let m = w - 2;
+    let (l, c, r) = (&cur[..m], &cur[1..m + 1], &cur[2..m + 2]);
+    let (up, down, o) = (&up[1..m + 1], &down[1..m + 1], &mut o[1..m + 1]);
+    for i in 0..m {
+        o[i] = l[i] + r[i] + up[i] + down[i] - T::FOUR * c[i];
     }
 }
 
@@ -158,75 +177,129 @@ pub(crate) struct Normal<'a> {
     pub lambda: f64,
 }
 
-/// Scratch of [`Normal::apply`]: `G D x` (u and v) and `W L x`.
+/// Rows per block of [`Normal::apply`]: a block recomputes the `G D x` and `W L x` rows just
+/// outside it (2 of 32), and its ring of rows stays in the first-level cache.
+const BLOCK_ROWS: usize = 32;
+
+/// Scratch of the refinement: `a_u`, `a_v` planes (the data term's `g r` before `Dᵀ`) and
+/// per block of [`Normal::apply`] a ring of three rows each of `G D x` (u and v) and `W L x`.
 pub(crate) struct ApplyScratch {
     pub au: Vec<f32>,
     pub av: Vec<f32>,
-    pub t: Vec<f32>,
+    ring: Vec<f32>,
 }
 
 impl ApplyScratch {
-    pub(crate) fn new(n: usize) -> Self {
-        ApplyScratch { au: vec![0.0; n], av: vec![0.0; n], t: vec![0.0; n] }
+    pub(crate) fn new(w: usize, h: usize) -> Self {
+        let n = w * h;
+        ApplyScratch { au: vec![0.0; n], av: vec![0.0; n], ring: vec![0.0; 9 * w * h.div_ceil(BLOCK_ROWS)] }
     }
 }
 
 impl Normal<'_> {
-    /// `y = A x` and returns `⟨x, A x⟩`. Two sweeps: `G D x` and `W L x` from `x`, then
-    /// `Dᵀ(G D x) + λ L (W L x)`.
+    /// `y = A x` and returns `⟨x, A x⟩`, in one sweep: each block of rows computes the rows
+    /// of `G D x` and `W L x` as the output rows `Dᵀ(G D x) + λ L (W L x)` come to need them
+    /// (a ring of three), so the intermediate fields never leave the cache. Runs with AVX2
+    /// where the CPU has it (same arithmetic, wider lanes: the same bits).
     pub(crate) fn apply(&self, x: &[f32], y: &mut [f32], s: &mut ApplyScratch) -> f64 {
-        let (w, h) = (self.w, self.h);
-        let (gg, weight) = (self.gg, self.weight);
-        s.au.par_chunks_mut(w)
-            .zip(s.av.par_chunks_mut(w))
-            .zip(s.t.par_chunks_mut(w))
+        let w = self.w;
+        assert!(s.ring.len() >= 9 * w * self.h.div_ceil(BLOCK_ROWS), "scratch for {w}×{}", self.h);
+        y.par_chunks_mut(w * BLOCK_ROWS)
+            .zip(s.ring.par_chunks_mut(9 * w))
             .enumerate()
-            .with_min_len(MIN_ROWS)
-            .for_each(|(v, ((au, av), t))| {
-                let n = w * h;
-                let at = |k: usize| &gg[k * n + v * w..k * n + (v + 1) * w];
-                let (g00, g01, g11) = (at(0), at(1), at(2));
-                let row = |r: usize| &x[r * w..(r + 1) * w];
-                // d/dv of the row: central inside, one-sided on the first and last row.
-                let (up, cur, down, sv) = if v == 0 {
-                    (row(0), row(0), row(1), 1.0)
-                } else if v == h - 1 {
-                    (row(h - 2), row(h - 1), row(h - 1), 1.0)
-                } else {
-                    (row(v - 1), row(v), row(v + 1), 0.5)
-                };
-                let mut put = |u: usize, du: f32| {
-                    let dv = sv * (down[u] - up[u]);
-                    au[u] = g00[u] * du + g01[u] * dv;
-                    av[u] = g01[u] * du + g11[u] * dv;
-                };
-                put(0, cur[1] - cur[0]);
-                put(w - 1, cur[w - 1] - cur[w - 2]);
-                for u in 1..w - 1 {
-                    let du = 0.5 * (cur[u + 1] - cur[u - 1]);
-                    let dv = sv * (down[u] - up[u]);
-                    au[u] = g00[u] * du + g01[u] * dv;
-                    av[u] = g01[u] * du + g11[u] * dv;
+            .map(|(b, (out, ring))| {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    #[target_feature(enable = "avx2")]
+                    unsafe fn wide(
+                        op: &Normal,
+                        x: &[f32],
+                        out: &mut [f32],
+                        ring: &mut [f32],
+                        v0: usize,
+                    ) -> f64 {
+                        op.block(x, out, ring, v0)
+                    }
+                    if std::is_x86_feature_detected!("avx2") {
+                        // SAFETY: the CPU was just checked to have AVX2.
+                        return unsafe { wide(self, x, out, ring, b * BLOCK_ROWS) };
+                    }
                 }
-                lap_row(x, t, v, w, h);
-                for (ti, &wi) in t.iter_mut().zip(&weight[v * w..(v + 1) * w]) {
-                    *ti *= wi;
-                }
-            });
-        let lambda = self.lambda as f32;
-        let (au, av, t) = (&s.au, &s.av, &s.t);
-        y.par_chunks_mut(w)
-            .enumerate()
-            .with_min_len(MIN_ROWS)
-            .map(|(v, o)| {
-                // λ L t first (into o), then Dᵀ a added.
-                lap_row(t, o, v, w, h);
-                o.iter_mut().for_each(|x| *x *= lambda);
-                add_dt_u(&au[v * w..(v + 1) * w], o);
-                add_dt_v(av, o, v, w, h);
-                dot_serial(o, &x[v * w..(v + 1) * w])
+                self.block(x, out, ring, b * BLOCK_ROWS)
             })
             .sum()
+    }
+
+    /// Output rows `v0..` (as many as `out` holds) of [`Self::apply`]; returns their part of
+    /// `⟨x, A x⟩`.
+    #[inline(always)]
+    fn block(&self, x: &[f32], out: &mut [f32], ring: &mut [f32], v0: usize) -> f64 {
+        let (w, h) = (self.w, self.h);
+        let lambda = self.lambda as f32;
+        let (au, rest) = ring.split_at_mut(3 * w);
+        let (av, t) = rest.split_at_mut(3 * w);
+        let slot = |r: usize| (r % 3) * w..(r % 3 + 1) * w;
+        let mut next = v0.saturating_sub(1);
+        let mut total = 0.0f64;
+        for (i, o) in out.chunks_mut(w).enumerate() {
+            let v = v0 + i;
+            let (lo, hi) = (v.saturating_sub(1), (v + 1).min(h - 1));
+            while next <= hi {
+                let k = slot(next);
+                self.first_row(x, next, &mut au[k.clone()], &mut av[k.clone()], &mut t[k]);
+                next += 1;
+            }
+            // λ L t first (into o), then Dᵀ a added.
+            lap_rows(&t[slot(lo)], &t[slot(v)], &t[slot(hi)], o);
+            o.iter_mut().for_each(|x| *x *= lambda);
+            add_dt_u(&au[slot(v)], o);
+            add_dt_v_rows(o, v, h, &av[slot(lo)], &av[slot(v)], &av[slot(hi)]);
+            total += dot_serial(o, &x[v * w..(v + 1) * w]);
+        }
+        total
+    }
+
+    /// Row `v` of `G D x` (`au`, `av`) and of `W L x` (`t`).
+    #[inline(always)]
+    fn first_row(&self, x: &[f32], v: usize, au: &mut [f32], av: &mut [f32], t: &mut [f32]) {
+        let (w, h) = (self.w, self.h);
+        let n = w * h;
+        let at = |k: usize| &self.gg[k * n + v * w..k * n + (v + 1) * w];
+        let (g00, g01, g11) = (at(0), at(1), at(2));
+        let row = |r: usize| &x[r * w..(r + 1) * w];
+        // d/dv of the row: central inside, one-sided on the first and last row.
+        let (up, cur, down, sv) = if v == 0 {
+            (row(0), row(0), row(1), 1.0)
+        } else if v == h - 1 {
+            (row(h - 2), row(h - 1), row(h - 1), 1.0)
+        } else {
+            (row(v - 1), row(v), row(v + 1), 0.5)
+        };
+        let mut put = |u: usize, du: f32| {
+            let dv = sv * (down[u] - up[u]);
+            au[u] = g00[u] * du + g01[u] * dv;
+            av[u] = g01[u] * du + g11[u] * dv;
+        };
+        put(0, cur[1] - cur[0]);
+        put(w - 1, cur[w - 1] - cur[w - 2]);
+        {
+            // Equal-length slices: no bounds checks, so the loop vectorises.
+            let m = w - 2;
+            let (l, r) = (&cur[..m], &cur[2..m + 2]);
+            let (dn, upr) = (&down[1..m + 1], &up[1..m + 1]);
+            let (g00, g01, g11) = (&g00[1..m + 1], &g01[1..m + 1], &g11[1..m + 1]);
+            let (au, av) = (&mut au[1..m + 1], &mut av[1..m + 1]);
+            for i in 0..m {
+                let du = 0.5 * (r[i] - l[i]);
+                let dv = sv * (dn[i] - upr[i]);
+                au[i] = g00[i] * du + g01[i] * dv;
+                av[i] = g01[i] * du + g11[i] * dv;
+            }
+        }
+        lap_row(x, t, v, w, h);
+        for (ti, &wi) in t.iter_mut().zip(&self.weight[v * w..(v + 1) * w]) {
+            *ti *= wi;
+        }
     }
 }
 
@@ -283,7 +356,7 @@ mod tests {
         let weight: Vec<f32> = (0..n).map(|i| 0.2 + ((i * 3) % 5) as f32 * 0.2).collect();
         let op = Normal { w, h, gg: &gg, weight: &weight, lambda: 0.7 };
         let (x, z) = (field32(n, 4), field32(n, 5));
-        let mut s = ApplyScratch::new(n);
+        let mut s = ApplyScratch::new(w, h);
         let mut ax = vec![0.0; n];
         let xax = op.apply(&x, &mut ax, &mut s);
         // Reference assembly.
