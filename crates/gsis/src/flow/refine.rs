@@ -512,10 +512,8 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
     let op = Normal { w, h, gg, weight, lambda };
     x.fill(0.0);
     r.copy_from_slice(b);
-    z.copy_from_slice(r);
-    spectral.apply_symbol(z, symbol);
+    let mut rz = spectral.apply_symbol_dot(r, z, symbol);
     q.copy_from_slice(z);
-    let mut rz = dot(r, z);
     let stop = p.cg_tolerance * b_norm;
     for _ in 0..p.cg_iterations {
         let qaq = op.apply(q, aq, apply);
@@ -523,29 +521,14 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
             break;
         }
         let alpha = (rz / qaq) as f32;
-        let rr: f64 = x
-            .par_chunks_mut(4096)
-            .zip(r.par_chunks_mut(4096))
-            .zip(q.par_chunks(4096).zip(aq.par_chunks(4096)))
-            .map(|((x, r), (q, aq))| {
-                for i in 0..x.len() {
-                    x[i] += alpha * q[i];
-                    r[i] -= alpha * aq[i];
-                }
-                ops::dot_serial(r, r)
-            })
-            .sum();
+        let rr = ops::cg_update(x, r, q, aq, alpha);
         if rr.sqrt() < stop {
             break;
         }
         let rz_new = spectral.apply_symbol_dot(r, z, symbol);
         let beta = (rz_new / rz) as f32;
         rz = rz_new;
-        q.par_chunks_mut(4096).zip(z.par_chunks(4096)).for_each(|(q, z)| {
-            for (qi, &zi) in q.iter_mut().zip(z) {
-                *qi = zi + beta * *qi;
-            }
-        });
+        ops::cg_direction(q, z, beta);
     }
 }
 

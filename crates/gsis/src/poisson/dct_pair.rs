@@ -44,6 +44,7 @@ impl<T: FftNum + Float> DctPair<T> {
     }
 
     /// DCT-II of `a` and `b` (each length `n`) in place.
+    #[inline(always)]
     pub(crate) fn forward(&self, a: &mut [T], b: &mut [T], scratch: &mut [Complex<T>]) {
         let n = self.n;
         let (z, fs) = scratch.split_at_mut(n);
@@ -76,6 +77,7 @@ impl<T: FftNum + Float> DctPair<T> {
     }
 
     /// Inverse of [`Self::forward`] up to the factor `n` (`inverse(forward(x)) = n·x`).
+    #[inline(always)]
     pub(crate) fn inverse(&self, a: &mut [T], b: &mut [T], scratch: &mut [Complex<T>]) {
         let n = self.n;
         let (z, fs) = scratch.split_at_mut(n);

@@ -76,6 +76,39 @@ impl NeumannSpectral32 {
     }
 }
 
+/// [`DctPair::forward`], its pre- and post-processing compiled for AVX2 where the CPU has it
+/// (the same arithmetic in wider lanes: the same bits).
+fn forward(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+            t.forward(a, b, s)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(t, a, b, s) };
+        }
+    }
+    t.forward(a, b, s)
+}
+
+/// [`DctPair::inverse`] as [`forward`].
+fn inverse(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+            t.inverse(a, b, s)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(t, a, b, s) };
+        }
+    }
+    t.inverse(a, b, s)
+}
+
 /// Columns per strip of the column pass (a multiple of 2: the pair transform takes two).
 const STRIP: usize = 16;
 
@@ -97,14 +130,8 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
             let field = field;
             let (c0, c1) = (k * STRIP, ((k + 1) * STRIP).min(w));
             let cols = c1 - c0;
-            // SAFETY: rows of `data` (length h·w), this strip's columns c0..c1 only (disjoint
-            // from every other strip's), not aliased by any other live reference.
-            let row = |r: usize| unsafe { std::slice::from_raw_parts_mut(field.0.add(r * w + c0), cols) };
-            for r in 0..h {
-                for (j, &x) in row(r).iter().enumerate() {
-                    block[j * h + r] = x;
-                }
-            }
+            // SAFETY: the strip's own columns of rows 0..h, and `block` holds cols·h.
+            unsafe { gather(field.0.add(c0), w, block.as_mut_ptr(), h, cols) };
             let scale = |ku: usize, line: &mut [f32]| {
                 for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
                     *x *= norm * m;
@@ -114,24 +141,118 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
                 let ku = c0 + 2 * i;
                 if pair.len() == 2 * h {
                     let (a, b) = pair.split_at_mut(h);
-                    t.forward(a, b, s);
+                    forward(t, a, b, s);
                     scale(ku, a);
                     scale(ku + 1, b);
-                    t.inverse(a, b, s);
+                    inverse(t, a, b, s);
                 } else {
                     spare.fill(0.0);
-                    t.forward(pair, spare, s);
+                    forward(t, pair, spare, s);
                     scale(ku, pair);
-                    t.inverse(pair, spare, s);
+                    inverse(t, pair, spare, s);
                 }
             }
-            for r in 0..h {
-                for (j, x) in row(r).iter_mut().enumerate() {
-                    *x = block[j * h + r];
-                }
-            }
+            // SAFETY: as for the gather.
+            unsafe { scatter(block.as_ptr(), h, field.0.add(c0), w, cols) };
         },
     );
+}
+
+/// `block[j·h + r] = field[r·w + j]` for `j < cols`, `r < h` (the strip's columns as lines).
+///
+/// # Safety
+/// `field` must be valid for rows `0..h` of stride `w` and `cols` columns, `block` for
+/// `cols·h` elements, and neither aliased meanwhile.
+unsafe fn gather(field: *const f32, w: usize, block: *mut f32, h: usize, cols: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx") {
+        let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
+        for j in (0..c8).step_by(8) {
+            for r in (0..r8).step_by(8) {
+                transpose8(field.add(r * w + j), w, block.add(j * h + r), h);
+            }
+        }
+        for j in 0..cols {
+            let from = if j < c8 { r8 } else { 0 };
+            for r in from..h {
+                *block.add(j * h + r) = *field.add(r * w + j);
+            }
+        }
+        return;
+    }
+    for r in 0..h {
+        for j in 0..cols {
+            *block.add(j * h + r) = *field.add(r * w + j);
+        }
+    }
+}
+
+/// The inverse of [`gather`]: `field[r·w + j] = block[j·h + r]`.
+///
+/// # Safety
+/// As for [`gather`].
+unsafe fn scatter(block: *const f32, h: usize, field: *mut f32, w: usize, cols: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx") {
+        let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
+        for j in (0..c8).step_by(8) {
+            for r in (0..r8).step_by(8) {
+                transpose8(block.add(j * h + r), h, field.add(r * w + j), w);
+            }
+        }
+        for j in 0..cols {
+            let from = if j < c8 { r8 } else { 0 };
+            for r in from..h {
+                *field.add(r * w + j) = *block.add(j * h + r);
+            }
+        }
+        return;
+    }
+    for r in 0..h {
+        for j in 0..cols {
+            *field.add(r * w + j) = *block.add(j * h + r);
+        }
+    }
+}
+
+/// Transposes the 8×8 block at `src` (row stride `ss`) into `dst` (row stride `ds`).
+///
+/// # Safety
+/// The CPU must have AVX; both blocks valid for 8 rows of 8 and not overlapping.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn transpose8(src: *const f32, ss: usize, dst: *mut f32, ds: usize) {
+    use std::arch::x86_64::*;
+    let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(src.add(i * ss)));
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    let o = [
+        _mm256_permute2f128_ps::<0x20>(u0, u4),
+        _mm256_permute2f128_ps::<0x20>(u1, u5),
+        _mm256_permute2f128_ps::<0x20>(u2, u6),
+        _mm256_permute2f128_ps::<0x20>(u3, u7),
+        _mm256_permute2f128_ps::<0x31>(u0, u4),
+        _mm256_permute2f128_ps::<0x31>(u1, u5),
+        _mm256_permute2f128_ps::<0x31>(u2, u6),
+        _mm256_permute2f128_ps::<0x31>(u3, u7),
+    ];
+    for (i, v) in o.into_iter().enumerate() {
+        _mm256_storeu_ps(dst.add(i * ds), v);
+    }
 }
 
 /// Forward pair transform of every line of length `n` of `data` (first copied from `src`
@@ -149,7 +270,7 @@ fn lines(src: Option<&[f32]>, data: &mut [f32], n: usize, t: &DctPair<f32>) {
                 spare.fill(0.0);
                 (pair, spare.as_mut_slice())
             };
-            t.forward(a, b, s);
+            forward(t, a, b, s);
         },
     );
 }
@@ -170,7 +291,7 @@ fn inverse_lines(data: &mut [f32], n: usize, t: &DctPair<f32>, dot: Option<&[f32
                         spare.fill(0.0);
                         (&mut *pair, spare.as_mut_slice())
                     };
-                    t.inverse(a, b, s);
+                    inverse(t, a, b, s);
                 }
                 match dot {
                     Some(d) => dot_f32(&d[i * 2 * n..i * 2 * n + pair.len()], pair),

@@ -303,6 +303,67 @@ impl Normal<'_> {
     }
 }
 
+/// Elements per parallel task of the conjugate-gradient vector updates.
+const CG_CHUNK: usize = 4096;
+
+/// The conjugate-gradient step `x += α q`, `r −= α A q` in one sweep; returns `⟨r, r⟩`.
+pub(crate) fn cg_update(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alpha: f32) -> f64 {
+    x.par_chunks_mut(CG_CHUNK)
+        .zip(r.par_chunks_mut(CG_CHUNK))
+        .zip(q.par_chunks(CG_CHUNK).zip(aq.par_chunks(CG_CHUNK)))
+        .map(|((x, r), (q, aq))| {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                unsafe fn wide(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alpha: f32) -> f64 {
+                    update_chunk(x, r, q, aq, alpha)
+                }
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU was just checked to have AVX2.
+                    return unsafe { wide(x, r, q, aq, alpha) };
+                }
+            }
+            update_chunk(x, r, q, aq, alpha)
+        })
+        .sum()
+}
+
+#[inline(always)]
+fn update_chunk(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alpha: f32) -> f64 {
+    let n = x.len();
+    let (r, q, aq) = (&mut r[..n], &q[..n], &aq[..n]);
+    for i in 0..n {
+        x[i] += alpha * q[i];
+        r[i] -= alpha * aq[i];
+    }
+    dot_serial(r, r)
+}
+
+/// The new conjugate-gradient direction `q ← z + β q`.
+pub(crate) fn cg_direction(q: &mut [f32], z: &[f32], beta: f32) {
+    q.par_chunks_mut(CG_CHUNK).zip(z.par_chunks(CG_CHUNK)).for_each(|(q, z)| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            unsafe fn wide(q: &mut [f32], z: &[f32], beta: f32) {
+                direction_chunk(q, z, beta)
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just checked to have AVX2.
+                return unsafe { wide(q, z, beta) };
+            }
+        }
+        direction_chunk(q, z, beta)
+    });
+}
+
+#[inline(always)]
+fn direction_chunk(q: &mut [f32], z: &[f32], beta: f32) {
+    for (qi, &zi) in q.iter_mut().zip(z) {
+        *qi = zi + beta * *qi;
+    }
+}
+
 /// `⟨a, b⟩` of f32 vectors, accumulated in f64.
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
     a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| dot_serial(x, y)).sum()
