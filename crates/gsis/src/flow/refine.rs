@@ -462,8 +462,27 @@ fn sample_row_body<const N: usize, const FMA: bool>(
     let (w, h, v) = (row.w, row.h, row.v);
     let [g00, g01, g11] = gg;
     let (mut su, mut sv) = (0.0f64, 0.0f64);
+    let phi = row.phi;
+    let line = |r: usize| &phi[r * w..(r + 1) * w];
+    // ∂φ/∂v along the row as [`grad_at`] takes it: central inside, one-sided on the first and
+    // last row (the factor 1 leaves the difference's bits as they are).
+    let (up, cur, down, fv) = if v == 0 {
+        (line(0), line(0), line(1), 1.0)
+    } else if v == h - 1 {
+        (line(h - 2), line(h - 1), line(h - 1), 1.0)
+    } else {
+        (line(v - 1), line(v), line(v + 1), 0.5)
+    };
+    // One loop, not a closure per pixel: a closure would not inherit the caller's AVX2/FMA.
     for u in 0..w {
-        let (du, dv) = grad_at(row.phi, w, h, v, u);
+        let du = if u == 0 {
+            cur[1] - cur[0]
+        } else if u == w - 1 {
+            cur[w - 1] - cur[w - 2]
+        } else {
+            0.5 * (cur[u + 1] - cur[u - 1])
+        };
+        let dv = fv * (down[u] - up[u]);
         let (x, y) = (u as f64 + du, v as f64 + dv);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: FMA is set only by the caller that checked AVX2 and FMA.

@@ -166,19 +166,22 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
 unsafe fn gather(field: *const f32, w: usize, block: *mut f32, h: usize, cols: usize) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx") {
-        let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
-        for j in (0..c8).step_by(8) {
-            for r in (0..r8).step_by(8) {
-                transpose8(field.add(r * w + j), w, block.add(j * h + r), h);
+        #[target_feature(enable = "avx")]
+        unsafe fn wide(field: *const f32, w: usize, block: *mut f32, h: usize, cols: usize) {
+            let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
+            for j in (0..c8).step_by(8) {
+                for r in (0..r8).step_by(8) {
+                    transpose8(field.add(r * w + j), w, block.add(j * h + r), h);
+                }
+            }
+            for j in 0..cols {
+                let from = if j < c8 { r8 } else { 0 };
+                for r in from..h {
+                    *block.add(j * h + r) = *field.add(r * w + j);
+                }
             }
         }
-        for j in 0..cols {
-            let from = if j < c8 { r8 } else { 0 };
-            for r in from..h {
-                *block.add(j * h + r) = *field.add(r * w + j);
-            }
-        }
-        return;
+        return wide(field, w, block, h, cols);
     }
     for r in 0..h {
         for j in 0..cols {
@@ -194,19 +197,22 @@ unsafe fn gather(field: *const f32, w: usize, block: *mut f32, h: usize, cols: u
 unsafe fn scatter(block: *const f32, h: usize, field: *mut f32, w: usize, cols: usize) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx") {
-        let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
-        for j in (0..c8).step_by(8) {
-            for r in (0..r8).step_by(8) {
-                transpose8(block.add(j * h + r), h, field.add(r * w + j), w);
+        #[target_feature(enable = "avx")]
+        unsafe fn wide(block: *const f32, h: usize, field: *mut f32, w: usize, cols: usize) {
+            let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
+            for j in (0..c8).step_by(8) {
+                for r in (0..r8).step_by(8) {
+                    transpose8(block.add(j * h + r), h, field.add(r * w + j), w);
+                }
+            }
+            for j in 0..cols {
+                let from = if j < c8 { r8 } else { 0 };
+                for r in from..h {
+                    *field.add(r * w + j) = *block.add(j * h + r);
+                }
             }
         }
-        for j in 0..cols {
-            let from = if j < c8 { r8 } else { 0 };
-            for r in from..h {
-                *field.add(r * w + j) = *block.add(j * h + r);
-            }
-        }
-        return;
+        return wide(block, h, field, w, cols);
     }
     for r in 0..h {
         for j in 0..cols {
@@ -221,6 +227,7 @@ unsafe fn scatter(block: *const f32, h: usize, field: *mut f32, w: usize, cols: 
 /// The CPU must have AVX; both blocks valid for 8 rows of 8 and not overlapping.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
+#[inline]
 unsafe fn transpose8(src: *const f32, ss: usize, dst: *mut f32, ds: usize) {
     use std::arch::x86_64::*;
     let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(src.add(i * ss)));
@@ -304,8 +311,25 @@ fn inverse_lines(data: &mut [f32], n: usize, t: &DctPair<f32>, dot: Option<&[f32
 
 /// `⟨a, b⟩` of f32 vectors on one thread: eight f32 lanes per block of 256 (vectorisable;
 /// the lanes' sums are exact enough for 256 terms), blocks summed in f64.
+/// AVX2 lanes where the CPU has them (lane by lane the same sums: the same bits).
 #[inline]
 pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(a: &[f32], b: &[f32]) -> f64 {
+            dot_body(a, b)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(a, b) };
+        }
+    }
+    dot_body(a, b)
+}
+
+#[inline(always)]
+fn dot_body(a: &[f32], b: &[f32]) -> f64 {
     let mut total = 0.0f64;
     for (x, y) in a.chunks(256).zip(b.chunks(256)) {
         let mut lanes = [0.0f32; 8];

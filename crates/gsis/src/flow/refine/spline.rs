@@ -352,13 +352,19 @@ impl Spline {
             a = _mm256_fmadd_ps(_mm256_set1_ps(wy[j]), taps, a);
             g = _mm256_fmadd_ps(_mm256_set1_ps(dy[j]), taps, g);
         }
-        let hsum = |v: __m256| -> f32 {
-            let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-            let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-            let s = _mm_add_ss(s, _mm_movehdup_ps(s));
-            _mm_cvtss_f32(s)
-        };
-        (hsum(_mm256_mul_ps(wx, a)), hsum(_mm256_mul_ps(dx, a)), hsum(_mm256_mul_ps(wx, g)))
+        // The three lane sums together, each as `((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7))`
+        // (the order of [`hsum`]): halves added, then the value's and u-gradient's quarters
+        // interleaved so that one add and one shuffle serve both.
+        let half = |v: __m256| _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+        let (sa, sb, sc) =
+            (half(_mm256_mul_ps(wx, a)), half(_mm256_mul_ps(dx, a)), half(_mm256_mul_ps(wx, g)));
+        let p = _mm_add_ps(_mm_unpacklo_ps(sa, sb), _mm_unpackhi_ps(sa, sb));
+        let ab = _mm_add_ps(p, _mm_movehl_ps(p, p));
+        let c = _mm_add_ps(sc, _mm_movehl_ps(sc, sc));
+        let c = _mm_add_ss(c, _mm_movehdup_ps(c));
+        let mut out = [0.0f32; 4];
+        _mm_storeu_ps(out.as_mut_ptr(), ab);
+        (out[0], out[1], _mm_cvtss_f32(c))
     }
 }
 
