@@ -343,21 +343,10 @@ fn gauss_newton<const N: usize>(
         // Prior weight from Δφ, and the prior's gradient λ L W L φ.
         let lap = &mut ws.lap;
         laplacian(phi, lap, w, h);
-        let es = p.edge_scale;
-        let mut wsum = 0.0f64;
-        let cauchy = p.prior == PriorShape::Cauchy;
-        for (wt, l) in ws.weight.iter_mut().zip(lap.iter_mut()) {
-            let c = if es <= 0.0 {
-                1.0
-            } else if cauchy {
-                1.0 / (1.0 + (*l / es).powi(2))
-            } else {
-                1.0 / (1.0 + (*l / es).powi(2)).sqrt()
-            };
-            *wt = c as f32;
-            *l *= c as f32 as f64;
-            wsum += c as f32 as f64;
-        }
+        let shape = (p.edge_scale > 0.0).then_some(p.prior);
+        prior_weights(lap, &mut ws.weight, p.edge_scale, shape);
+        // Summed in order on one thread (the same bits as ever).
+        let wsum: f64 = ws.weight.iter().map(|&c| c as f64).sum();
         laplacian(&ws.lap, &mut ws.lap2, w, h);
         for (b, &l) in ws.b.iter_mut().zip(&ws.lap2) {
             *b -= (lambda * l) as f32;
@@ -371,6 +360,47 @@ fn gauss_newton<const N: usize>(
         conjugate_gradients(w, h, lambda, ws, b_norm, p);
         phi.iter_mut().zip(&ws.x).for_each(|(a, &d)| *a += d as f64);
     }
+}
+
+/// The prior weight `ψ(Δφ)` per pixel into `weight` (f32) from the Laplacian `lap`, which
+/// becomes `W L φ` (times the f32 weight); `shape` None: quadratic (weight 1). Parallel and in
+/// AVX2 lanes where the CPU has them (per pixel the same arithmetic: the same bits).
+fn prior_weights(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) {
+    #[inline(always)]
+    fn body(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) {
+        let weight = &mut weight[..lap.len()];
+        match shape {
+            None => weight.fill(1.0),
+            Some(PriorShape::Cauchy) => {
+                for (wt, l) in weight.iter_mut().zip(lap.iter_mut()) {
+                    let c = 1.0 / (1.0 + (*l / es).powi(2));
+                    *wt = c as f32;
+                    *l *= c as f32 as f64;
+                }
+            }
+            Some(PriorShape::Charbonnier) => {
+                for (wt, l) in weight.iter_mut().zip(lap.iter_mut()) {
+                    let c = 1.0 / (1.0 + (*l / es).powi(2)).sqrt();
+                    *wt = c as f32;
+                    *l *= c as f32 as f64;
+                }
+            }
+        }
+    }
+    lap.par_chunks_mut(4096).zip(weight.par_chunks_mut(4096)).for_each(|(lap, weight)| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            unsafe fn wide(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) {
+                body(lap, weight, es, shape)
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just checked to have AVX2.
+                return unsafe { wide(lap, weight, es, shape) };
+            }
+        }
+        body(lap, weight, es, shape)
+    });
 }
 
 /// Adds the reweighted `|w_ray|` penalty `μ·c(p)·|∇φ + ∇δφ|²`, `c = 1/(1 + |∇φ|²/s²)`, to the

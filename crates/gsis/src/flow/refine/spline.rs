@@ -264,11 +264,12 @@ impl Spline {
         let x = x.clamp(0.0, (self.w - 1) as f64);
         let y = y.clamp(0.0, (self.h - 1) as f64);
         // Non-negative after the clamp: truncation is floor.
-        let (ix, iy) = (x as usize, y as usize);
+        // Through i32 (image sizes are far below 2³¹): cheaper conversions than usize's.
+        let (ix, iy) = (x as i32, y as i32);
         let (wx, dx) = self.basis.lane_weights::<N, FMA>((x - ix as f64) as f32);
         let (wy, dy) = self.basis.lane_weights::<N, FMA>((y - iy as f64) as f32);
-        let col = ix + PAD - (N - 2) / 2;
-        let row = iy + PAD - (N - 2) / 2;
+        let col = ix as usize + PAD - (N - 2) / 2;
+        let row = iy as usize + PAD - (N - 2) / 2;
         let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
         for j in 0..N {
             let start = (row + j) * self.wp + col;
@@ -328,7 +329,8 @@ impl Spline {
         use std::arch::x86_64::*;
         let x = x.clamp(0.0, (self.w - 1) as f64);
         let y = y.clamp(0.0, (self.h - 1) as f64);
-        let (ix, iy) = (x as usize, y as usize);
+        // Through i32 (image sizes are far below 2³¹): cheaper conversions than usize's.
+        let (ix, iy) = (x as i32, y as i32);
         let (tx, ty) = (_mm256_set1_ps((x - ix as f64) as f32), _mm256_set1_ps((y - iy as f64) as f32));
         let b = &self.basis;
         let horner = |c: &[[f32; LANES]; 6], deg: usize, t: __m256| -> __m256 {
@@ -342,8 +344,8 @@ impl Spline {
         let (mut wy, mut dy) = ([0.0f32; LANES], [0.0f32; LANES]);
         _mm256_storeu_ps(wy.as_mut_ptr(), horner(&b.lw, N - 1, ty));
         _mm256_storeu_ps(dy.as_mut_ptr(), horner(&b.ldw, N - 2, ty));
-        let col = ix + PAD - (N - 2) / 2;
-        let row = iy + PAD - (N - 2) / 2;
+        let col = ix as usize + PAD - (N - 2) / 2;
+        let row = iy as usize + PAD - (N - 2) / 2;
         debug_assert!((row + N - 1) * self.wp + col + LANES <= self.c.len());
         let base = self.c.as_ptr().add(row * self.wp + col);
         let (mut a, mut g) = (_mm256_setzero_ps(), _mm256_setzero_ps());
