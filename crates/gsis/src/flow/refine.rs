@@ -262,11 +262,18 @@ impl RefineReference {
 
     /// Gauss–Newton on the potential from `phi` for the normalised flow plane.
     fn refine_in(&self, flow: &Plane, phi: Array2<f64>, ws: &mut Workspace) -> Result<Array2<f64>> {
-        let flow = blur(flow.clone(), self.kernel.as_deref());
+        let blurred;
+        let flow = match self.kernel.as_deref() {
+            Some(k) => {
+                blurred = blur(flow.clone(), Some(k));
+                &blurred
+            }
+            None => flow,
+        };
         let mut phi = phi;
         match self.spline.degree() {
-            5 => gauss_newton::<6>(&self.spline, &flow, &mut phi, &self.params, ws),
-            _ => gauss_newton::<4>(&self.spline, &flow, &mut phi, &self.params, ws),
+            5 => gauss_newton::<6>(&self.spline, flow, &mut phi, &self.params, ws),
+            _ => gauss_newton::<4>(&self.spline, flow, &mut phi, &self.params, ws),
         }
         let mean = phi.mean().unwrap_or(0.0);
         phi.mapv_inplace(|x| x - mean);

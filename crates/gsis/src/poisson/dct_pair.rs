@@ -46,9 +46,30 @@ impl<T: FftNum + Float> DctPair<T> {
     /// DCT-II of `a` and `b` (each length `n`) in place.
     #[inline(always)]
     pub(crate) fn forward(&self, a: &mut [T], b: &mut [T], scratch: &mut [Complex<T>]) {
-        let n = self.n;
-        let (z, fs) = scratch.split_at_mut(n);
-        // Even samples first, then the odd ones reversed.
+        let (z, fs) = scratch.split_at_mut(self.n);
+        Self::load(a, b, z);
+        self.finish_forward(z, fs, a, b);
+    }
+
+    /// [`Self::forward`] of `sa` and `sb` into `a` and `b` (no copy of the input first).
+    #[inline(always)]
+    pub(crate) fn forward_from(
+        &self,
+        sa: &[T],
+        sb: &[T],
+        a: &mut [T],
+        b: &mut [T],
+        scratch: &mut [Complex<T>],
+    ) {
+        let (z, fs) = scratch.split_at_mut(self.n);
+        Self::load(sa, sb, z);
+        self.finish_forward(z, fs, a, b);
+    }
+
+    /// The packed FFT input: even samples first, then the odd ones reversed.
+    #[inline(always)]
+    fn load(a: &[T], b: &[T], z: &mut [Complex<T>]) {
+        let n = z.len();
         let half = n.div_ceil(2);
         for (i, zi) in z[..half].iter_mut().enumerate() {
             *zi = Complex::new(a[2 * i], b[2 * i]);
@@ -56,6 +77,11 @@ impl<T: FftNum + Float> DctPair<T> {
         for (i, zi) in z[half..].iter_mut().rev().enumerate() {
             *zi = Complex::new(a[2 * i + 1], b[2 * i + 1]);
         }
+    }
+
+    /// The FFT of the packed `z` and the two lines' DCT-II from it into `a` and `b`.
+    #[inline(always)]
+    fn finish_forward(&self, z: &mut [Complex<T>], fs: &mut [Complex<T>], a: &mut [T], b: &mut [T]) {
         self.forward.process_with_scratch(z, fs);
         // V_a = (Z_k + conj Z_{N−k})/2, V_b = (Z_k − conj Z_{N−k})/(2i); X = Re(t·V).
         let half_t = T::from_f64(0.5).unwrap();

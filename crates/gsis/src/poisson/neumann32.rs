@@ -93,6 +93,36 @@ fn forward(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>
     t.forward(a, b, s)
 }
 
+/// [`DctPair::forward_from`] as [`forward`].
+fn forward_from(
+    t: &DctPair<f32>,
+    sa: &[f32],
+    sb: &[f32],
+    a: &mut [f32],
+    b: &mut [f32],
+    s: &mut [Complex<f32>],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(
+            t: &DctPair<f32>,
+            sa: &[f32],
+            sb: &[f32],
+            a: &mut [f32],
+            b: &mut [f32],
+            s: &mut [Complex<f32>],
+        ) {
+            t.forward_from(sa, sb, a, b, s)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(t, sa, sb, a, b, s) };
+        }
+    }
+    t.forward_from(sa, sb, a, b, s)
+}
+
 /// [`DctPair::inverse`] as [`forward`].
 fn inverse(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
     #[cfg(target_arch = "x86_64")]
@@ -268,16 +298,24 @@ fn lines(src: Option<&[f32]>, data: &mut [f32], n: usize, t: &DctPair<f32>) {
     data.par_chunks_mut(2 * n).enumerate().with_min_len(4).for_each_init(
         || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; n]),
         |(s, spare), (i, pair)| {
-            if let Some(src) = src {
-                pair.copy_from_slice(&src[i * 2 * n..i * 2 * n + pair.len()]);
-            }
-            let (a, b) = if pair.len() == 2 * n {
+            let full = pair.len() == 2 * n;
+            let (a, b) = if full {
                 pair.split_at_mut(n)
             } else {
                 spare.fill(0.0);
                 (pair, spare.as_mut_slice())
             };
-            forward(t, a, b, s);
+            match src {
+                Some(src) if full => {
+                    let (sa, sb) = src[i * 2 * n..(i + 1) * 2 * n].split_at(n);
+                    forward_from(t, sa, sb, a, b, s);
+                }
+                Some(src) => {
+                    a.copy_from_slice(&src[i * 2 * n..i * 2 * n + n]);
+                    forward(t, a, b, s);
+                }
+                None => forward(t, a, b, s),
+            }
         },
     );
 }
