@@ -149,6 +149,13 @@ struct Field(*mut f32);
 unsafe impl Send for Field {}
 unsafe impl Sync for Field {}
 
+impl Field {
+    /// The pointer (a method, so that closures capture the whole `Sync` wrapper).
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// Forward pair transform along v of every column of the row-major `(h, w)` `data`, the
 /// symbol (`symbol[ku·h + kv]`, times `norm`), and the inverse transform, strip by strip.
 fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32], norm: f32) {
@@ -157,11 +164,10 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
     (0..strips).into_par_iter().with_min_len(2).for_each_init(
         || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; STRIP * h], vec![0.0f32; h]),
         |(s, block, spare), k| {
-            let field = field;
             let (c0, c1) = (k * STRIP, ((k + 1) * STRIP).min(w));
             let cols = c1 - c0;
             // SAFETY: the strip's own columns of rows 0..h, and `block` holds cols·h.
-            unsafe { gather(field.0.add(c0), w, block.as_mut_ptr(), h, cols) };
+            unsafe { gather(field.ptr().add(c0), w, block.as_mut_ptr(), h, cols) };
             let scale = |ku: usize, line: &mut [f32]| {
                 for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
                     *x *= norm * m;
@@ -183,7 +189,7 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
                 }
             }
             // SAFETY: as for the gather.
-            unsafe { scatter(block.as_ptr(), h, field.0.add(c0), w, cols) };
+            unsafe { scatter(block.as_ptr(), h, field.ptr().add(c0), w, cols) };
         },
     );
 }
