@@ -328,15 +328,33 @@ pub(crate) fn cg_update(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alp
         .sum()
 }
 
+/// The update and `⟨r, r⟩` in the same blocks of 256 and eight lanes as [`dot_serial`] (the
+/// same sums, so the same bits), interleaved so that the sum's latency hides behind the update.
 #[inline(always)]
 fn update_chunk(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alpha: f32) -> f64 {
-    let n = x.len();
-    let (r, q, aq) = (&mut r[..n], &q[..n], &aq[..n]);
-    for i in 0..n {
-        x[i] += alpha * q[i];
-        r[i] -= alpha * aq[i];
+    let mut total = 0.0f64;
+    let blocks = x.chunks_mut(256).zip(r.chunks_mut(256)).zip(q.chunks(256).zip(aq.chunks(256)));
+    for ((xb, rb), (qb, ab)) in blocks {
+        let mut lanes = [0.0f32; 8];
+        let m = xb.len() / 8 * 8;
+        let (xh, xt) = xb.split_at_mut(m);
+        let (rh, rt) = rb.split_at_mut(m);
+        let eights = xh.chunks_exact_mut(8).zip(rh.chunks_exact_mut(8));
+        for ((xe, re), (qe, ae)) in eights.zip(qb[..m].chunks_exact(8).zip(ab[..m].chunks_exact(8))) {
+            for i in 0..8 {
+                xe[i] += alpha * qe[i];
+                re[i] -= alpha * ae[i];
+                lanes[i] += re[i] * re[i];
+            }
+        }
+        for (i, (xi, ri)) in xt.iter_mut().zip(rt.iter_mut()).enumerate() {
+            *xi += alpha * qb[m + i];
+            *ri -= alpha * ab[m + i];
+        }
+        let tail: f32 = rt.iter().map(|v| v * v).sum();
+        total += lanes.iter().map(|&l| l as f64).sum::<f64>() + tail as f64;
     }
-    dot_serial(r, r)
+    total
 }
 
 /// The new conjugate-gradient direction `q ← z + β q`.
