@@ -162,7 +162,7 @@ impl Workspace {
             gg: vec![0.0; 3 * n],
             weight: vec![0.0; n],
             symbol: z(),
-            apply: ApplyScratch::new(n),
+            apply: ApplyScratch::new(w, h),
             b: z(),
             x: z(),
             r: z(),
@@ -262,11 +262,18 @@ impl RefineReference {
 
     /// Gauss–Newton on the potential from `phi` for the normalised flow plane.
     fn refine_in(&self, flow: &Plane, phi: Array2<f64>, ws: &mut Workspace) -> Result<Array2<f64>> {
-        let flow = blur(flow.clone(), self.kernel.as_deref());
+        let blurred;
+        let flow = match self.kernel.as_deref() {
+            Some(k) => {
+                blurred = blur(flow.clone(), Some(k));
+                &blurred
+            }
+            None => flow,
+        };
         let mut phi = phi;
         match self.spline.degree() {
-            5 => gauss_newton::<6>(&self.spline, &flow, &mut phi, &self.params, ws),
-            _ => gauss_newton::<4>(&self.spline, &flow, &mut phi, &self.params, ws),
+            5 => gauss_newton::<6>(&self.spline, flow, &mut phi, &self.params, ws),
+            _ => gauss_newton::<4>(&self.spline, flow, &mut phi, &self.params, ws),
         }
         let mean = phi.mean().unwrap_or(0.0);
         phi.mapv_inplace(|x| x - mean);
@@ -343,21 +350,10 @@ fn gauss_newton<const N: usize>(
         // Prior weight from Δφ, and the prior's gradient λ L W L φ.
         let lap = &mut ws.lap;
         laplacian(phi, lap, w, h);
-        let es = p.edge_scale;
-        let mut wsum = 0.0f64;
-        let cauchy = p.prior == PriorShape::Cauchy;
-        for (wt, l) in ws.weight.iter_mut().zip(lap.iter_mut()) {
-            let c = if es <= 0.0 {
-                1.0
-            } else if cauchy {
-                1.0 / (1.0 + (*l / es).powi(2))
-            } else {
-                1.0 / (1.0 + (*l / es).powi(2)).sqrt()
-            };
-            *wt = c as f32;
-            *l *= c as f32 as f64;
-            wsum += c as f32 as f64;
-        }
+        let shape = (p.edge_scale > 0.0).then_some(p.prior);
+        prior_weights(lap, &mut ws.weight, p.edge_scale, shape);
+        // Summed in order on one thread (the same bits as ever).
+        let wsum: f64 = ws.weight.iter().map(|&c| c as f64).sum();
         laplacian(&ws.lap, &mut ws.lap2, w, h);
         for (b, &l) in ws.b.iter_mut().zip(&ws.lap2) {
             *b -= (lambda * l) as f32;
@@ -371,6 +367,47 @@ fn gauss_newton<const N: usize>(
         conjugate_gradients(w, h, lambda, ws, b_norm, p);
         phi.iter_mut().zip(&ws.x).for_each(|(a, &d)| *a += d as f64);
     }
+}
+
+/// The prior weight `ψ(Δφ)` per pixel into `weight` (f32) from the Laplacian `lap`, which
+/// becomes `W L φ` (times the f32 weight); `shape` None: quadratic (weight 1). Parallel and in
+/// AVX2 lanes where the CPU has them (per pixel the same arithmetic: the same bits).
+fn prior_weights(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) {
+    #[inline(always)]
+    fn body(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) {
+        let weight = &mut weight[..lap.len()];
+        match shape {
+            None => weight.fill(1.0),
+            Some(PriorShape::Cauchy) => {
+                for (wt, l) in weight.iter_mut().zip(lap.iter_mut()) {
+                    let c = 1.0 / (1.0 + (*l / es).powi(2));
+                    *wt = c as f32;
+                    *l *= c as f32 as f64;
+                }
+            }
+            Some(PriorShape::Charbonnier) => {
+                for (wt, l) in weight.iter_mut().zip(lap.iter_mut()) {
+                    let c = 1.0 / (1.0 + (*l / es).powi(2)).sqrt();
+                    *wt = c as f32;
+                    *l *= c as f32 as f64;
+                }
+            }
+        }
+    }
+    lap.par_chunks_mut(4096).zip(weight.par_chunks_mut(4096)).for_each(|(lap, weight)| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            unsafe fn wide(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) {
+                body(lap, weight, es, shape)
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just checked to have AVX2.
+                return unsafe { wide(lap, weight, es, shape) };
+            }
+        }
+        body(lap, weight, es, shape)
+    });
 }
 
 /// Adds the reweighted `|w_ray|` penalty `μ·c(p)·|∇φ + ∇δφ|²`, `c = 1/(1 + |∇φ|²/s²)`, to the
@@ -462,8 +499,27 @@ fn sample_row_body<const N: usize, const FMA: bool>(
     let (w, h, v) = (row.w, row.h, row.v);
     let [g00, g01, g11] = gg;
     let (mut su, mut sv) = (0.0f64, 0.0f64);
+    let phi = row.phi;
+    let line = |r: usize| &phi[r * w..(r + 1) * w];
+    // ∂φ/∂v along the row as [`grad_at`] takes it: central inside, one-sided on the first and
+    // last row (the factor 1 leaves the difference's bits as they are).
+    let (up, cur, down, fv) = if v == 0 {
+        (line(0), line(0), line(1), 1.0)
+    } else if v == h - 1 {
+        (line(h - 2), line(h - 1), line(h - 1), 1.0)
+    } else {
+        (line(v - 1), line(v), line(v + 1), 0.5)
+    };
+    // One loop, not a closure per pixel: a closure would not inherit the caller's AVX2/FMA.
     for u in 0..w {
-        let (du, dv) = grad_at(row.phi, w, h, v, u);
+        let du = if u == 0 {
+            cur[1] - cur[0]
+        } else if u == w - 1 {
+            cur[w - 1] - cur[w - 2]
+        } else {
+            0.5 * (cur[u + 1] - cur[u - 1])
+        };
+        let dv = fv * (down[u] - up[u]);
         let (x, y) = (u as f64 + du, v as f64 + dv);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: FMA is set only by the caller that checked AVX2 and FMA.
@@ -512,10 +568,8 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
     let op = Normal { w, h, gg, weight, lambda };
     x.fill(0.0);
     r.copy_from_slice(b);
-    z.copy_from_slice(r);
-    spectral.apply_symbol(z, symbol);
+    let mut rz = spectral.apply_symbol_dot(r, z, symbol);
     q.copy_from_slice(z);
-    let mut rz = dot(r, z);
     let stop = p.cg_tolerance * b_norm;
     for _ in 0..p.cg_iterations {
         let qaq = op.apply(q, aq, apply);
@@ -523,31 +577,14 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
             break;
         }
         let alpha = (rz / qaq) as f32;
-        let rr: f64 = x
-            .par_chunks_mut(4096)
-            .zip(r.par_chunks_mut(4096))
-            .zip(q.par_chunks(4096).zip(aq.par_chunks(4096)))
-            .map(|((x, r), (q, aq))| {
-                for i in 0..x.len() {
-                    x[i] += alpha * q[i];
-                    r[i] -= alpha * aq[i];
-                }
-                ops::dot_serial(r, r)
-            })
-            .sum();
+        let rr = ops::cg_update(x, r, q, aq, alpha);
         if rr.sqrt() < stop {
             break;
         }
-        z.copy_from_slice(r);
-        spectral.apply_symbol(z, symbol);
-        let rz_new = dot(r, z);
+        let rz_new = spectral.apply_symbol_dot(r, z, symbol);
         let beta = (rz_new / rz) as f32;
         rz = rz_new;
-        q.par_chunks_mut(4096).zip(z.par_chunks(4096)).for_each(|(q, z)| {
-            for (qi, &zi) in q.iter_mut().zip(z) {
-                *qi = zi + beta * *qi;
-            }
-        });
+        ops::cg_direction(q, z, beta);
     }
 }
 

@@ -7,7 +7,6 @@ use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
 use super::dct_pair::DctPair;
-use super::fast::transpose;
 use crate::error::{Error, Result};
 
 /// A planned f32 spectral operator on an `(height, width)` grid with Neumann (mirror)
@@ -20,7 +19,6 @@ pub struct NeumannSpectral32 {
     /// Laplacian eigenvalues per spectral index along u and v (f64: symbols are built from them).
     eig_u: Vec<f64>,
     eig_v: Vec<f64>,
-    transposed: Vec<f32>,
 }
 
 /// Eigenvalues `−4 sin²(πk/2N)` of the Neumann second difference of length `n`.
@@ -42,7 +40,6 @@ impl NeumannSpectral32 {
             v: DctPair::new(&mut fft, height),
             eig_u: eigenvalues(width),
             eig_v: eigenvalues(height),
-            transposed: vec![0.0; width * height],
         })
     }
 
@@ -55,57 +52,342 @@ impl NeumannSpectral32 {
     /// eigenvalue of mode `(ku, kv)` (layout `(W, H)`); the transforms' normalisation is
     /// included. Panics on wrong lengths (a programming error).
     pub fn apply_symbol(&mut self, data: &mut [f32], symbol: &[f32]) {
+        self.run(None, data, symbol, None);
+    }
+
+    /// `out ← C⁻¹ diag(symbol) C src` as [`Self::apply_symbol`], and returns `⟨src, out⟩`
+    /// (f64): the preconditioning step of conjugate gradients (`z = M r` and `⟨r, z⟩`) in three
+    /// sweeps over the field instead of a copy, five sweeps and a dot product.
+    pub fn apply_symbol_dot(&mut self, src: &[f32], out: &mut [f32], symbol: &[f32]) -> f64 {
+        assert!(src.len() == out.len(), "spectral grid: source and output lengths differ");
+        self.run(Some(src), out, symbol, Some(src))
+    }
+
+    /// Row transforms (from `src` when given), column transforms with the symbol in strips of
+    /// columns (each strip gathered into a cache-resident block, so the field is never
+    /// transposed as a whole), inverse row transforms (with `⟨dot, data⟩` when given).
+    fn run(&mut self, src: Option<&[f32]>, data: &mut [f32], symbol: &[f32], dot: Option<&[f32]>) -> f64 {
         let (h, w) = (self.height, self.width);
         assert!(data.len() == h * w && symbol.len() == h * w, "spectral grid {w}×{h}");
         let norm = 1.0 / (h * w) as f32;
-        lines(data, w, &self.u, true);
-        transpose(data, &mut self.transposed, h, w);
-        let v = &self.v;
-        self.transposed.par_chunks_mut(2 * h).enumerate().with_min_len(4).for_each_init(
-            || (vec![Complex::new(0.0f32, 0.0); v.scratch_len()], vec![0.0f32; h]),
-            |(s, spare), (i, pair)| {
-                let scale = |ku: usize, line: &mut [f32]| {
-                    for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
-                        *x *= norm * m;
-                    }
-                };
-                if pair.len() == 2 * h {
-                    let (a, b) = pair.split_at_mut(h);
-                    v.forward(a, b, s);
-                    scale(2 * i, a);
-                    scale(2 * i + 1, b);
-                    v.inverse(a, b, s);
-                } else {
-                    spare.fill(0.0);
-                    v.forward(pair, spare, s);
-                    scale(2 * i, pair);
-                    v.inverse(pair, spare, s);
-                }
-            },
-        );
-        transpose(&self.transposed, data, w, h);
-        lines(data, w, &self.u, false);
+        lines(src, data, w, &self.u);
+        columns(data, w, h, &self.v, symbol, norm);
+        inverse_lines(data, w, &self.u, dot)
     }
 }
 
-/// Forward or inverse pair transform of every line of length `n` of `data`.
-fn lines(data: &mut [f32], n: usize, t: &DctPair<f32>, forward: bool) {
-    data.par_chunks_mut(2 * n).with_min_len(4).for_each_init(
+/// [`DctPair::forward`], its pre- and post-processing compiled for AVX2 where the CPU has it
+/// (the same arithmetic in wider lanes: the same bits).
+fn forward(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+            t.forward(a, b, s)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(t, a, b, s) };
+        }
+    }
+    t.forward(a, b, s)
+}
+
+/// [`DctPair::forward_from`] as [`forward`].
+fn forward_from(
+    t: &DctPair<f32>,
+    sa: &[f32],
+    sb: &[f32],
+    a: &mut [f32],
+    b: &mut [f32],
+    s: &mut [Complex<f32>],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(
+            t: &DctPair<f32>,
+            sa: &[f32],
+            sb: &[f32],
+            a: &mut [f32],
+            b: &mut [f32],
+            s: &mut [Complex<f32>],
+        ) {
+            t.forward_from(sa, sb, a, b, s)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(t, sa, sb, a, b, s) };
+        }
+    }
+    t.forward_from(sa, sb, a, b, s)
+}
+
+/// [`DctPair::inverse`] as [`forward`].
+fn inverse(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
+            t.inverse(a, b, s)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(t, a, b, s) };
+        }
+    }
+    t.inverse(a, b, s)
+}
+
+/// Columns per strip of the column pass (a multiple of 2: the pair transform takes two).
+const STRIP: usize = 16;
+
+/// A pointer to the field shared by the strips, each of which touches only its own columns.
+#[derive(Clone, Copy)]
+struct Field(*mut f32);
+// SAFETY: the strips write disjoint columns and nothing else reads the field meanwhile.
+unsafe impl Send for Field {}
+unsafe impl Sync for Field {}
+
+impl Field {
+    /// The pointer (a method, so that closures capture the whole `Sync` wrapper).
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// Forward pair transform along v of every column of the row-major `(h, w)` `data`, the
+/// symbol (`symbol[ku·h + kv]`, times `norm`), and the inverse transform, strip by strip.
+fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32], norm: f32) {
+    let strips = w.div_ceil(STRIP);
+    let field = Field(data.as_mut_ptr());
+    (0..strips).into_par_iter().with_min_len(2).for_each_init(
+        || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; STRIP * h], vec![0.0f32; h]),
+        |(s, block, spare), k| {
+            let (c0, c1) = (k * STRIP, ((k + 1) * STRIP).min(w));
+            let cols = c1 - c0;
+            // SAFETY: the strip's own columns of rows 0..h, and `block` holds cols·h.
+            unsafe { gather(field.ptr().add(c0), w, block.as_mut_ptr(), h, cols) };
+            let scale = |ku: usize, line: &mut [f32]| {
+                for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
+                    *x *= norm * m;
+                }
+            };
+            for (i, pair) in block[..cols * h].chunks_mut(2 * h).enumerate() {
+                let ku = c0 + 2 * i;
+                if pair.len() == 2 * h {
+                    let (a, b) = pair.split_at_mut(h);
+                    forward(t, a, b, s);
+                    scale(ku, a);
+                    scale(ku + 1, b);
+                    inverse(t, a, b, s);
+                } else {
+                    spare.fill(0.0);
+                    forward(t, pair, spare, s);
+                    scale(ku, pair);
+                    inverse(t, pair, spare, s);
+                }
+            }
+            // SAFETY: as for the gather.
+            unsafe { scatter(block.as_ptr(), h, field.ptr().add(c0), w, cols) };
+        },
+    );
+}
+
+/// `block[j·h + r] = field[r·w + j]` for `j < cols`, `r < h` (the strip's columns as lines).
+///
+/// # Safety
+/// `field` must be valid for rows `0..h` of stride `w` and `cols` columns, `block` for
+/// `cols·h` elements, and neither aliased meanwhile.
+unsafe fn gather(field: *const f32, w: usize, block: *mut f32, h: usize, cols: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx") {
+        #[target_feature(enable = "avx")]
+        unsafe fn wide(field: *const f32, w: usize, block: *mut f32, h: usize, cols: usize) {
+            let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
+            for j in (0..c8).step_by(8) {
+                for r in (0..r8).step_by(8) {
+                    transpose8(field.add(r * w + j), w, block.add(j * h + r), h);
+                }
+            }
+            for j in 0..cols {
+                let from = if j < c8 { r8 } else { 0 };
+                for r in from..h {
+                    *block.add(j * h + r) = *field.add(r * w + j);
+                }
+            }
+        }
+        return wide(field, w, block, h, cols);
+    }
+    for r in 0..h {
+        for j in 0..cols {
+            *block.add(j * h + r) = *field.add(r * w + j);
+        }
+    }
+}
+
+/// The inverse of [`gather`]: `field[r·w + j] = block[j·h + r]`.
+///
+/// # Safety
+/// As for [`gather`].
+unsafe fn scatter(block: *const f32, h: usize, field: *mut f32, w: usize, cols: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx") {
+        #[target_feature(enable = "avx")]
+        unsafe fn wide(block: *const f32, h: usize, field: *mut f32, w: usize, cols: usize) {
+            let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
+            for j in (0..c8).step_by(8) {
+                for r in (0..r8).step_by(8) {
+                    transpose8(block.add(j * h + r), h, field.add(r * w + j), w);
+                }
+            }
+            for j in 0..cols {
+                let from = if j < c8 { r8 } else { 0 };
+                for r in from..h {
+                    *field.add(r * w + j) = *block.add(j * h + r);
+                }
+            }
+        }
+        return wide(block, h, field, w, cols);
+    }
+    for r in 0..h {
+        for j in 0..cols {
+            *field.add(r * w + j) = *block.add(j * h + r);
+        }
+    }
+}
+
+/// Transposes the 8×8 block at `src` (row stride `ss`) into `dst` (row stride `ds`).
+///
+/// # Safety
+/// The CPU must have AVX; both blocks valid for 8 rows of 8 and not overlapping.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn transpose8(src: *const f32, ss: usize, dst: *mut f32, ds: usize) {
+    use std::arch::x86_64::*;
+    let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(src.add(i * ss)));
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    let o = [
+        _mm256_permute2f128_ps::<0x20>(u0, u4),
+        _mm256_permute2f128_ps::<0x20>(u1, u5),
+        _mm256_permute2f128_ps::<0x20>(u2, u6),
+        _mm256_permute2f128_ps::<0x20>(u3, u7),
+        _mm256_permute2f128_ps::<0x31>(u0, u4),
+        _mm256_permute2f128_ps::<0x31>(u1, u5),
+        _mm256_permute2f128_ps::<0x31>(u2, u6),
+        _mm256_permute2f128_ps::<0x31>(u3, u7),
+    ];
+    for (i, v) in o.into_iter().enumerate() {
+        _mm256_storeu_ps(dst.add(i * ds), v);
+    }
+}
+
+/// Forward pair transform of every line of length `n` of `data` (first copied from `src`
+/// when given).
+fn lines(src: Option<&[f32]>, data: &mut [f32], n: usize, t: &DctPair<f32>) {
+    data.par_chunks_mut(2 * n).enumerate().with_min_len(4).for_each_init(
         || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; n]),
-        |(s, spare), pair| {
-            let (a, b) = if pair.len() == 2 * n {
+        |(s, spare), (i, pair)| {
+            let full = pair.len() == 2 * n;
+            let (a, b) = if full {
                 pair.split_at_mut(n)
             } else {
                 spare.fill(0.0);
                 (pair, spare.as_mut_slice())
             };
-            if forward {
-                t.forward(a, b, s);
-            } else {
-                t.inverse(a, b, s);
+            match src {
+                Some(src) if full => {
+                    let (sa, sb) = src[i * 2 * n..(i + 1) * 2 * n].split_at(n);
+                    forward_from(t, sa, sb, a, b, s);
+                }
+                Some(src) => {
+                    a.copy_from_slice(&src[i * 2 * n..i * 2 * n + n]);
+                    forward(t, a, b, s);
+                }
+                None => forward(t, a, b, s),
             }
         },
     );
+}
+
+/// Inverse pair transform of every line of length `n` of `data`; returns `⟨dot, data⟩`
+/// (0 without `dot`).
+fn inverse_lines(data: &mut [f32], n: usize, t: &DctPair<f32>, dot: Option<&[f32]>) -> f64 {
+    data.par_chunks_mut(2 * n)
+        .enumerate()
+        .with_min_len(4)
+        .map_init(
+            || (vec![Complex::new(0.0f32, 0.0); t.scratch_len()], vec![0.0f32; n]),
+            |(s, spare), (i, pair)| {
+                {
+                    let (a, b) = if pair.len() == 2 * n {
+                        pair.split_at_mut(n)
+                    } else {
+                        spare.fill(0.0);
+                        (&mut *pair, spare.as_mut_slice())
+                    };
+                    inverse(t, a, b, s);
+                }
+                match dot {
+                    Some(d) => dot_f32(&d[i * 2 * n..i * 2 * n + pair.len()], pair),
+                    None => 0.0,
+                }
+            },
+        )
+        .sum()
+}
+
+/// `⟨a, b⟩` of f32 vectors on one thread: eight f32 lanes per block of 256 (vectorisable;
+/// the lanes' sums are exact enough for 256 terms), blocks summed in f64.
+/// AVX2 lanes where the CPU has them (lane by lane the same sums: the same bits).
+#[inline]
+pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn wide(a: &[f32], b: &[f32]) -> f64 {
+            dot_body(a, b)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { wide(a, b) };
+        }
+    }
+    dot_body(a, b)
+}
+
+#[inline(always)]
+fn dot_body(a: &[f32], b: &[f32]) -> f64 {
+    let mut total = 0.0f64;
+    for (x, y) in a.chunks(256).zip(b.chunks(256)) {
+        let mut lanes = [0.0f32; 8];
+        let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+        let (xr, yr) = (xc.remainder(), yc.remainder());
+        for (p, q) in xc.zip(yc) {
+            for i in 0..8 {
+                lanes[i] += p[i] * q[i];
+            }
+        }
+        let tail: f32 = xr.iter().zip(yr).map(|(p, q)| p * q).sum();
+        total += lanes.iter().map(|&l| l as f64).sum::<f64>() + tail as f64;
+    }
+    total
 }
 
 #[cfg(test)]

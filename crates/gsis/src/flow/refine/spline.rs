@@ -264,11 +264,12 @@ impl Spline {
         let x = x.clamp(0.0, (self.w - 1) as f64);
         let y = y.clamp(0.0, (self.h - 1) as f64);
         // Non-negative after the clamp: truncation is floor.
-        let (ix, iy) = (x as usize, y as usize);
+        // Through i32 (image sizes are far below 2³¹): cheaper conversions than usize's.
+        let (ix, iy) = (x as i32, y as i32);
         let (wx, dx) = self.basis.lane_weights::<N, FMA>((x - ix as f64) as f32);
         let (wy, dy) = self.basis.lane_weights::<N, FMA>((y - iy as f64) as f32);
-        let col = ix + PAD - (N - 2) / 2;
-        let row = iy + PAD - (N - 2) / 2;
+        let col = ix as usize + PAD - (N - 2) / 2;
+        let row = iy as usize + PAD - (N - 2) / 2;
         let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
         for j in 0..N {
             let start = (row + j) * self.wp + col;
@@ -328,7 +329,8 @@ impl Spline {
         use std::arch::x86_64::*;
         let x = x.clamp(0.0, (self.w - 1) as f64);
         let y = y.clamp(0.0, (self.h - 1) as f64);
-        let (ix, iy) = (x as usize, y as usize);
+        // Through i32 (image sizes are far below 2³¹): cheaper conversions than usize's.
+        let (ix, iy) = (x as i32, y as i32);
         let (tx, ty) = (_mm256_set1_ps((x - ix as f64) as f32), _mm256_set1_ps((y - iy as f64) as f32));
         let b = &self.basis;
         let horner = |c: &[[f32; LANES]; 6], deg: usize, t: __m256| -> __m256 {
@@ -342,8 +344,8 @@ impl Spline {
         let (mut wy, mut dy) = ([0.0f32; LANES], [0.0f32; LANES]);
         _mm256_storeu_ps(wy.as_mut_ptr(), horner(&b.lw, N - 1, ty));
         _mm256_storeu_ps(dy.as_mut_ptr(), horner(&b.ldw, N - 2, ty));
-        let col = ix + PAD - (N - 2) / 2;
-        let row = iy + PAD - (N - 2) / 2;
+        let col = ix as usize + PAD - (N - 2) / 2;
+        let row = iy as usize + PAD - (N - 2) / 2;
         debug_assert!((row + N - 1) * self.wp + col + LANES <= self.c.len());
         let base = self.c.as_ptr().add(row * self.wp + col);
         let (mut a, mut g) = (_mm256_setzero_ps(), _mm256_setzero_ps());
@@ -352,13 +354,19 @@ impl Spline {
             a = _mm256_fmadd_ps(_mm256_set1_ps(wy[j]), taps, a);
             g = _mm256_fmadd_ps(_mm256_set1_ps(dy[j]), taps, g);
         }
-        let hsum = |v: __m256| -> f32 {
-            let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-            let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-            let s = _mm_add_ss(s, _mm_movehdup_ps(s));
-            _mm_cvtss_f32(s)
-        };
-        (hsum(_mm256_mul_ps(wx, a)), hsum(_mm256_mul_ps(dx, a)), hsum(_mm256_mul_ps(wx, g)))
+        // The three lane sums together, each as `((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7))`
+        // (the order of [`hsum`]): halves added, then the value's and u-gradient's quarters
+        // interleaved so that one add and one shuffle serve both.
+        let half = |v: __m256| _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+        let (sa, sb, sc) =
+            (half(_mm256_mul_ps(wx, a)), half(_mm256_mul_ps(dx, a)), half(_mm256_mul_ps(wx, g)));
+        let p = _mm_add_ps(_mm_unpacklo_ps(sa, sb), _mm_unpackhi_ps(sa, sb));
+        let ab = _mm_add_ps(p, _mm_movehl_ps(p, p));
+        let c = _mm_add_ps(sc, _mm_movehl_ps(sc, sc));
+        let c = _mm_add_ss(c, _mm_movehdup_ps(c));
+        let mut out = [0.0f32; 4];
+        _mm_storeu_ps(out.as_mut_ptr(), ab);
+        (out[0], out[1], _mm_cvtss_f32(c))
     }
 }
 
