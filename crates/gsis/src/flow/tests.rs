@@ -80,6 +80,18 @@ fn noisy_jet_full_size() {
     assert!(e.rms_epe_px <= 0.008, "{e:?}");
 }
 
+/// The smallest accepted images (16 px a side, odd sizes too) go through every smoothing step,
+/// whose coarse grids are then a few pixels across, without a panic.
+#[test]
+fn smallest_images_pass_every_step() {
+    for (w, h) in [(16, 16), (17, 23), (40, 16)] {
+        let p = render_pair(Field::Translation { du_px: 0.4, dv_px: 0.2 }, w, h, &DotPattern::default(), 21);
+        let est = run(&p, &Method::default());
+        assert_eq!(est.dim(), (h, w, 2));
+        assert!(est.iter().all(|x| x.is_finite()), "{w}×{h}: non-finite flow");
+    }
+}
+
 #[test]
 fn opencv_setting_is_accurate_too() {
     let p = pair(Field::Translation { du_px: 0.6, dv_px: 0.35 }, &DotPattern::default(), 16);
