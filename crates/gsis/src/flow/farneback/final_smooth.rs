@@ -49,14 +49,16 @@ pub(super) fn final_smoothing(f: &mut FlowPlanes, p: &FarnebackParams) {
     // however much of the frame a plume covers); each step's test noise is a fixed multiple of
     // it, set by the estimator's noise spectrum (measured on noisy 8-bit translations with the
     // default window: 3.9 and 7.9 for the isotropic steps).
-    let fine = fine_noise(f);
+    // It is measured on the first step's input, side by side with that step's smoothing.
+    let mut fine = None;
     for st in &steps {
-        gated_step(f, st, fine, p);
+        gated_step(f, st, &mut fine, p);
     }
 }
 
-/// One gated step, its test computed on the step's coarse grid.
-fn gated_step(f: &mut FlowPlanes, st: &Step, fine: f32, p: &FarnebackParams) {
+/// One gated step, its test computed on the step's coarse grid; `fine` is the fine noise,
+/// measured here on the first call.
+fn gated_step(f: &mut FlowPlanes, st: &Step, fine: &mut Option<f32>, p: &FarnebackParams) {
     let (w, h) = (f.u.w, f.u.h);
     let (wc, hc) = (
         if st.sx_px > 0.0 { w.div_ceil(st.coarsen).max(1) } else { w },
@@ -67,10 +69,16 @@ fn gated_step(f: &mut FlowPlanes, st: &Step, fine: f32, p: &FarnebackParams) {
     let (kx, ky) = half(st.sx_px * su, st.sy_px * sv);
     // The two components are independent: side by side, which keeps both cores busy on the
     // small coarse planes.
-    let ((lo_u, sm_u), (lo_v, sm_v)) = rayon::join(
-        || smooth_on(&f.u, wc, hc, &kx, &ky, p.final_order),
-        || smooth_on(&f.v, wc, hc, &kx, &ky, p.final_order),
+    let (((lo_u, sm_u), (lo_v, sm_v)), noise) = rayon::join(
+        || {
+            rayon::join(
+                || smooth_on(&f.u, wc, hc, &kx, &ky, p.final_order),
+                || smooth_on(&f.v, wc, hc, &kx, &ky, p.final_order),
+            )
+        },
+        || fine.is_none().then(|| fine_noise(f)),
     );
+    let fine = *fine.get_or_insert_with(|| noise.unwrap_or(0.0));
     let mut alpha = Plane { w: wc, h: hc, data: vec![1.0; wc * hc] };
     if p.final_gate > 0.0 {
         // The test statistic: the difference averaged over `final_test_px`, so that a smooth
