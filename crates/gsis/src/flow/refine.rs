@@ -28,7 +28,7 @@ use crate::error::{Error, Result};
 use crate::poisson::fast::{AxisBc, FastPoisson};
 use crate::poisson::neumann32::NeumannSpectral32;
 use crate::poisson::rhs::{divergence_flat, EdgeData};
-use ops::{dot, grad_at, laplacian, ApplyScratch, Normal};
+use ops::{dot, dv_rows, grad_at, laplacian, ApplyScratch, Normal};
 use spline::Spline;
 
 /// Parameters of [`refine_potential`].
@@ -394,20 +394,10 @@ fn prior_weights(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<Pri
             }
         }
     }
-    lap.par_chunks_mut(4096).zip(weight.par_chunks_mut(4096)).for_each(|(lap, weight)| {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2")]
-            unsafe fn wide(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) {
-                body(lap, weight, es, shape)
-            }
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU was just checked to have AVX2.
-                return unsafe { wide(lap, weight, es, shape) };
-            }
-        }
-        body(lap, weight, es, shape)
-    });
+    crate::simd::avx2_fn!(fn lanes(lap: &mut [f64], weight: &mut [f32], es: f64, shape: Option<PriorShape>) => body);
+    lap.par_chunks_mut(4096)
+        .zip(weight.par_chunks_mut(4096))
+        .for_each(|(lap, weight)| lanes(lap, weight, es, shape));
 }
 
 /// Adds the reweighted `|w_ray|` penalty `μ·c(p)·|∇φ + ∇δφ|²`, `c = 1/(1 + |∇φ|²/s²)`, to the
@@ -499,17 +489,8 @@ fn sample_row_body<const N: usize, const FMA: bool>(
     let (w, h, v) = (row.w, row.h, row.v);
     let [g00, g01, g11] = gg;
     let (mut su, mut sv) = (0.0f64, 0.0f64);
-    let phi = row.phi;
-    let line = |r: usize| &phi[r * w..(r + 1) * w];
-    // ∂φ/∂v along the row as [`grad_at`] takes it: central inside, one-sided on the first and
-    // last row (the factor 1 leaves the difference's bits as they are).
-    let (up, cur, down, fv) = if v == 0 {
-        (line(0), line(0), line(1), 1.0)
-    } else if v == h - 1 {
-        (line(h - 2), line(h - 1), line(h - 1), 1.0)
-    } else {
-        (line(v - 1), line(v), line(v + 1), 0.5)
-    };
+    // ∂φ/∂v along the row as [`grad_at`] takes it.
+    let (up, cur, down, fv) = dv_rows(row.phi, w, h, v);
     // One loop, not a closure per pixel: a closure would not inherit the caller's AVX2/FMA.
     for u in 0..w {
         let du = if u == 0 {

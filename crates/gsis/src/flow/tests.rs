@@ -14,6 +14,11 @@ fn pair(field: Field, pattern: &DotPattern, seed: u64) -> Pair {
     render_pair(field, W, H, pattern, seed)
 }
 
+/// 8-bit images with 2 counts rms noise (issue 3's noisy case).
+fn noisy_eight_bit() -> DotPattern {
+    DotPattern { bits: 8, noise_rms_counts: 2.0, ..Default::default() }
+}
+
 fn run(p: &Pair, m: &Method) -> Array3<f32> {
     displacement(p.reference.view(), p.flow.view(), m).expect("flow")
 }
@@ -61,7 +66,7 @@ fn plume_jet_and_its_ray_displacement() {
 
 #[test]
 fn noisy_eight_bit_pair() {
-    let pat = DotPattern { bits: 8, noise_rms_counts: 2.0, ..Default::default() };
+    let pat = noisy_eight_bit();
     let p = pair(Field::Translation { du_px: 0.8, dv_px: 0.45 }, &pat, 15);
     let e = errors(run(&p, &Method::default()).view(), p.w.view(), 24, 0.1);
     // 0.0034 px here (0.0022 px on the 640×480 benchmark's (1.3, −0.7) px pair); the issue's
@@ -74,22 +79,10 @@ fn noisy_eight_bit_pair() {
 /// smoothing along the plume's axis and the RMS gate).
 #[test]
 fn noisy_jet_full_size() {
-    let pat = DotPattern { bits: 8, noise_rms_counts: 2.0, ..Default::default() };
+    let pat = noisy_eight_bit();
     let p = render_pair(Field::Jet { peak_px: 2.0, sigma_px: 24.0 }, 640, 480, &pat, 111);
     let e = errors(run(&p, &Method::default()).view(), p.w.view(), 32, 0.1);
     assert!(e.rms_epe_px <= 0.008, "{e:?}");
-}
-
-/// The smallest accepted images (16 px a side, odd sizes too) go through every smoothing step,
-/// whose coarse grids are then a few pixels across, without a panic.
-#[test]
-fn smallest_images_pass_every_step() {
-    for (w, h) in [(16, 16), (17, 23), (40, 16)] {
-        let p = render_pair(Field::Translation { du_px: 0.4, dv_px: 0.2 }, w, h, &DotPattern::default(), 21);
-        let est = run(&p, &Method::default());
-        assert_eq!(est.dim(), (h, w, 2));
-        assert!(est.iter().all(|x| x.is_finite()), "{w}×{h}: non-finite flow");
-    }
 }
 
 #[test]
@@ -178,8 +171,9 @@ fn run_err(p: &Pair, m: &Method) -> Error {
 
 #[test]
 fn tiny_and_odd_sizes_run() {
-    // Windows larger than the image, no coarse level, odd sizes: results, not panics.
-    for (w, h) in [(16, 16), (23, 17), (70, 33)] {
+    // Windows larger than the image, no coarse level, odd sizes, smoothing grids of 2–3 px:
+    // results, not panics.
+    for (w, h) in [(16, 16), (23, 17), (17, 23), (40, 16), (70, 33)] {
         let p = render_pair(Field::Translation { du_px: 0.4, dv_px: 0.3 }, w, h, &DotPattern::default(), 20);
         let f = run(&p, &Method::default());
         assert_eq!(f.dim(), (h, w, 2));

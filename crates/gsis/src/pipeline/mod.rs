@@ -415,20 +415,6 @@ impl<'a> Runner<'a> {
         Ok(FrameResult { cameras, volume, figures })
     }
 
-    /// Writes the frame's files of section 6 into `frame_dir` (named in index.html as
-    /// `<frame>/…` under the output folder) and keeps its figures for the summary; the
-    /// per-slice masks are dropped once the pictures are drawn.
-    pub fn write(
-        &mut self,
-        frame_dir: &Path,
-        result: FrameResult,
-        progress: &dyn Progress,
-        timings: &mut BTreeMap<String, f64>,
-    ) -> Result<plume::FrameFigures> {
-        let written = self.writer().write(frame_dir, result, timings)?;
-        Ok(self.finish(written, progress))
-    }
-
     /// What writes a frame's files, owning its share of the run's settings, so that it can
     /// run on a thread of its own while the next frame is processed (see [`FrameWriter`]).
     pub fn writer(&self) -> FrameWriter {

@@ -76,68 +76,28 @@ impl NeumannSpectral32 {
     }
 }
 
-/// [`DctPair::forward`], its pre- and post-processing compiled for AVX2 where the CPU has it
-/// (the same arithmetic in wider lanes: the same bits).
-fn forward(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2")]
-        unsafe fn wide(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
-            t.forward(a, b, s)
-        }
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU was just checked to have AVX2.
-            return unsafe { wide(t, a, b, s) };
-        }
-    }
-    t.forward(a, b, s)
-}
+crate::simd::avx2_fn!(
+    /// [`DctPair::forward`], its pre- and post-processing compiled for AVX2 where the CPU has
+    /// it (the same arithmetic in wider lanes: the same bits).
+    fn forward(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) => DctPair::<f32>::forward
+);
 
-/// [`DctPair::forward_from`] as [`forward`].
-fn forward_from(
-    t: &DctPair<f32>,
-    sa: &[f32],
-    sb: &[f32],
-    a: &mut [f32],
-    b: &mut [f32],
-    s: &mut [Complex<f32>],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2")]
-        unsafe fn wide(
-            t: &DctPair<f32>,
-            sa: &[f32],
-            sb: &[f32],
-            a: &mut [f32],
-            b: &mut [f32],
-            s: &mut [Complex<f32>],
-        ) {
-            t.forward_from(sa, sb, a, b, s)
-        }
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU was just checked to have AVX2.
-            return unsafe { wide(t, sa, sb, a, b, s) };
-        }
-    }
-    t.forward_from(sa, sb, a, b, s)
-}
+crate::simd::avx2_fn!(
+    /// [`DctPair::forward_from`] as [`forward`].
+    fn forward_from(
+        t: &DctPair<f32>,
+        sa: &[f32],
+        sb: &[f32],
+        a: &mut [f32],
+        b: &mut [f32],
+        s: &mut [Complex<f32>],
+    ) => DctPair::<f32>::forward_from
+);
 
-/// [`DctPair::inverse`] as [`forward`].
-fn inverse(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2")]
-        unsafe fn wide(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) {
-            t.inverse(a, b, s)
-        }
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU was just checked to have AVX2.
-            return unsafe { wide(t, a, b, s) };
-        }
-    }
-    t.inverse(a, b, s)
-}
+crate::simd::avx2_fn!(
+    /// [`DctPair::inverse`] as [`forward`].
+    fn inverse(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) => DctPair::<f32>::inverse
+);
 
 /// Columns per strip of the column pass (a multiple of 2: the pair transform takes two).
 const STRIP: usize = 16;
@@ -167,7 +127,7 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
             let (c0, c1) = (k * STRIP, ((k + 1) * STRIP).min(w));
             let cols = c1 - c0;
             // SAFETY: the strip's own columns of rows 0..h, and `block` holds cols·h.
-            unsafe { gather(field.ptr().add(c0), w, block.as_mut_ptr(), h, cols) };
+            unsafe { transpose(field.ptr().add(c0), w, block.as_mut_ptr(), h, h, cols) };
             let scale = |ku: usize, line: &mut [f32]| {
                 for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
                     *x *= norm * m;
@@ -189,70 +149,41 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
                 }
             }
             // SAFETY: as for the gather.
-            unsafe { scatter(block.as_ptr(), h, field.ptr().add(c0), w, cols) };
+            unsafe { transpose(block.as_ptr(), h, field.ptr().add(c0), w, cols, h) };
         },
     );
 }
 
-/// `block[j·h + r] = field[r·w + j]` for `j < cols`, `r < h` (the strip's columns as lines).
+/// `dst[c·ds + r] = src[r·ss + c]` for `r < rows`, `c < cols`: the strip's columns gathered as
+/// lines (`transpose(field, w, block, h, h, cols)`) and scattered back
+/// (`transpose(block, h, field, w, cols, h)`), 8×8 blocks by AVX where the CPU has it.
 ///
 /// # Safety
-/// `field` must be valid for rows `0..h` of stride `w` and `cols` columns, `block` for
-/// `cols·h` elements, and neither aliased meanwhile.
-unsafe fn gather(field: *const f32, w: usize, block: *mut f32, h: usize, cols: usize) {
+/// `src` must be valid for `rows` rows of stride `ss` and `cols` columns, `dst` for `cols` rows
+/// of stride `ds` and `rows` columns, and neither aliased meanwhile.
+unsafe fn transpose(src: *const f32, ss: usize, dst: *mut f32, ds: usize, rows: usize, cols: usize) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx") {
         #[target_feature(enable = "avx")]
-        unsafe fn wide(field: *const f32, w: usize, block: *mut f32, h: usize, cols: usize) {
-            let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
-            for j in (0..c8).step_by(8) {
+        unsafe fn wide(src: *const f32, ss: usize, dst: *mut f32, ds: usize, rows: usize, cols: usize) {
+            let (c8, r8) = (cols / 8 * 8, rows / 8 * 8);
+            for c in (0..c8).step_by(8) {
                 for r in (0..r8).step_by(8) {
-                    transpose8(field.add(r * w + j), w, block.add(j * h + r), h);
+                    transpose8(src.add(r * ss + c), ss, dst.add(c * ds + r), ds);
                 }
             }
-            for j in 0..cols {
-                let from = if j < c8 { r8 } else { 0 };
-                for r in from..h {
-                    *block.add(j * h + r) = *field.add(r * w + j);
-                }
-            }
-        }
-        return wide(field, w, block, h, cols);
-    }
-    for r in 0..h {
-        for j in 0..cols {
-            *block.add(j * h + r) = *field.add(r * w + j);
-        }
-    }
-}
-
-/// The inverse of [`gather`]: `field[r·w + j] = block[j·h + r]`.
-///
-/// # Safety
-/// As for [`gather`].
-unsafe fn scatter(block: *const f32, h: usize, field: *mut f32, w: usize, cols: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx") {
-        #[target_feature(enable = "avx")]
-        unsafe fn wide(block: *const f32, h: usize, field: *mut f32, w: usize, cols: usize) {
-            let (c8, r8) = (cols / 8 * 8, h / 8 * 8);
-            for j in (0..c8).step_by(8) {
-                for r in (0..r8).step_by(8) {
-                    transpose8(block.add(j * h + r), h, field.add(r * w + j), w);
-                }
-            }
-            for j in 0..cols {
-                let from = if j < c8 { r8 } else { 0 };
-                for r in from..h {
-                    *field.add(r * w + j) = *block.add(j * h + r);
+            for c in 0..cols {
+                let from = if c < c8 { r8 } else { 0 };
+                for r in from..rows {
+                    *dst.add(c * ds + r) = *src.add(r * ss + c);
                 }
             }
         }
-        return wide(block, h, field, w, cols);
+        return wide(src, ss, dst, ds, rows, cols);
     }
-    for r in 0..h {
-        for j in 0..cols {
-            *field.add(r * w + j) = *block.add(j * h + r);
+    for r in 0..rows {
+        for c in 0..cols {
+            *dst.add(c * ds + r) = *src.add(r * ss + c);
         }
     }
 }
@@ -353,24 +284,12 @@ fn inverse_lines(data: &mut [f32], n: usize, t: &DctPair<f32>, dot: Option<&[f32
         .sum()
 }
 
-/// `⟨a, b⟩` of f32 vectors on one thread: eight f32 lanes per block of 256 (vectorisable;
-/// the lanes' sums are exact enough for 256 terms), blocks summed in f64.
-/// AVX2 lanes where the CPU has them (lane by lane the same sums: the same bits).
-#[inline]
-pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2")]
-        unsafe fn wide(a: &[f32], b: &[f32]) -> f64 {
-            dot_body(a, b)
-        }
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU was just checked to have AVX2.
-            return unsafe { wide(a, b) };
-        }
-    }
-    dot_body(a, b)
-}
+crate::simd::avx2_fn!(
+    /// `⟨a, b⟩` of f32 vectors on one thread: eight f32 lanes per block of 256 (vectorisable;
+    /// the lanes' sums are exact enough for 256 terms), blocks summed in f64.
+    /// AVX2 lanes where the CPU has them (lane by lane the same sums: the same bits).
+    pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f64 => dot_body
+);
 
 #[inline(always)]
 fn dot_body(a: &[f32], b: &[f32]) -> f64 {

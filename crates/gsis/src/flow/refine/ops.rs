@@ -52,6 +52,21 @@ pub(crate) fn grad_at<T: Real>(x: &[T], w: usize, h: usize, v: usize, u: usize) 
     (du, dv)
 }
 
+/// The rows `(up, cur, down)` of `x` and the factor `s` with which row `v` of `d/dv` is
+/// `s·(down − up)`, as [`grad_at`] takes it: central inside (`s = ½`), one-sided on the first
+/// and last row (`s = 1`, which leaves the difference's bits as they are).
+#[inline(always)]
+pub(crate) fn dv_rows<T: Real>(x: &[T], w: usize, h: usize, v: usize) -> (&[T], &[T], &[T], T) {
+    let row = |r: usize| &x[r * w..(r + 1) * w];
+    if v == 0 {
+        (row(0), row(0), row(1), T::one())
+    } else if v == h - 1 {
+        (row(h - 2), row(h - 1), row(h - 1), T::one())
+    } else {
+        (row(v - 1), row(v), row(v + 1), T::HALF)
+    }
+}
+
 /// Coefficients of `Dᵀ` along a line of `n ≥ 4`: `(Dᵀ a)[i] = c₋·a[i−1] + c₀·a[i] + c₊·a[i+1]`.
 /// Row `s` of `D` is `(−½, 0, ½)` inside, `(−1, 1)` at `s = 0` and `(−1, 1)` at `s = n−1`.
 #[inline(always)]
@@ -196,6 +211,11 @@ impl ApplyScratch {
     }
 }
 
+crate::simd::avx2_fn!(
+    /// [`Normal::block`] in AVX2 lanes where the CPU has them (the same bits).
+    fn normal_block(op: &Normal, x: &[f32], out: &mut [f32], ring: &mut [f32], v0: usize) -> f64 => Normal::block
+);
+
 impl Normal<'_> {
     /// `y = A x` and returns `⟨x, A x⟩`, in one sweep: each block of rows computes the rows
     /// of `G D x` and `W L x` as the output rows `Dᵀ(G D x) + λ L (W L x)` come to need them
@@ -207,26 +227,7 @@ impl Normal<'_> {
         y.par_chunks_mut(w * BLOCK_ROWS)
             .zip(s.ring.par_chunks_mut(9 * w))
             .enumerate()
-            .map(|(b, (out, ring))| {
-                #[cfg(target_arch = "x86_64")]
-                {
-                    #[target_feature(enable = "avx2")]
-                    unsafe fn wide(
-                        op: &Normal,
-                        x: &[f32],
-                        out: &mut [f32],
-                        ring: &mut [f32],
-                        v0: usize,
-                    ) -> f64 {
-                        op.block(x, out, ring, v0)
-                    }
-                    if std::is_x86_feature_detected!("avx2") {
-                        // SAFETY: the CPU was just checked to have AVX2.
-                        return unsafe { wide(self, x, out, ring, b * BLOCK_ROWS) };
-                    }
-                }
-                self.block(x, out, ring, b * BLOCK_ROWS)
-            })
+            .map(|(b, (out, ring))| normal_block(self, x, out, ring, b * BLOCK_ROWS))
             .sum()
     }
 
@@ -266,15 +267,7 @@ impl Normal<'_> {
         let n = w * h;
         let at = |k: usize| &self.gg[k * n + v * w..k * n + (v + 1) * w];
         let (g00, g01, g11) = (at(0), at(1), at(2));
-        let row = |r: usize| &x[r * w..(r + 1) * w];
-        // d/dv of the row: central inside, one-sided on the first and last row.
-        let (up, cur, down, sv) = if v == 0 {
-            (row(0), row(0), row(1), 1.0)
-        } else if v == h - 1 {
-            (row(h - 2), row(h - 1), row(h - 1), 1.0)
-        } else {
-            (row(v - 1), row(v), row(v + 1), 0.5)
-        };
+        let (up, cur, down, sv) = dv_rows(x, w, h, v);
         let mut put = |u: usize, du: f32| {
             let dv = sv * (down[u] - up[u]);
             au[u] = g00[u] * du + g01[u] * dv;
@@ -311,22 +304,19 @@ pub(crate) fn cg_update(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alp
     x.par_chunks_mut(CG_CHUNK)
         .zip(r.par_chunks_mut(CG_CHUNK))
         .zip(q.par_chunks(CG_CHUNK).zip(aq.par_chunks(CG_CHUNK)))
-        .map(|((x, r), (q, aq))| {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx2")]
-                unsafe fn wide(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alpha: f32) -> f64 {
-                    update_chunk(x, r, q, aq, alpha)
-                }
-                if std::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU was just checked to have AVX2.
-                    return unsafe { wide(x, r, q, aq, alpha) };
-                }
-            }
-            update_chunk(x, r, q, aq, alpha)
-        })
+        .map(|((x, r), (q, aq))| update_chunk_lanes(x, r, q, aq, alpha))
         .sum()
 }
+
+crate::simd::avx2_fn!(
+    /// [`update_chunk`] in AVX2 lanes where the CPU has them (the same bits).
+    fn update_chunk_lanes(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alpha: f32) -> f64 => update_chunk
+);
+
+crate::simd::avx2_fn!(
+    /// [`direction_chunk`] in AVX2 lanes where the CPU has them (the same bits).
+    fn direction_chunk_lanes(q: &mut [f32], z: &[f32], beta: f32) => direction_chunk
+);
 
 /// The update and `⟨r, r⟩` in the same blocks of 256 and eight lanes as [`dot_serial`] (the
 /// same sums, so the same bits), interleaved so that the sum's latency hides behind the update.
@@ -359,20 +349,9 @@ fn update_chunk(x: &mut [f32], r: &mut [f32], q: &[f32], aq: &[f32], alpha: f32)
 
 /// The new conjugate-gradient direction `q ← z + β q`.
 pub(crate) fn cg_direction(q: &mut [f32], z: &[f32], beta: f32) {
-    q.par_chunks_mut(CG_CHUNK).zip(z.par_chunks(CG_CHUNK)).for_each(|(q, z)| {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2")]
-            unsafe fn wide(q: &mut [f32], z: &[f32], beta: f32) {
-                direction_chunk(q, z, beta)
-            }
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU was just checked to have AVX2.
-                return unsafe { wide(q, z, beta) };
-            }
-        }
-        direction_chunk(q, z, beta)
-    });
+    q.par_chunks_mut(CG_CHUNK)
+        .zip(z.par_chunks(CG_CHUNK))
+        .for_each(|(q, z)| direction_chunk_lanes(q, z, beta));
 }
 
 #[inline(always)]
