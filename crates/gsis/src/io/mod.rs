@@ -1,6 +1,7 @@
 //! Files of the contract: rig.toml, dataset folders, images, `.npy`, and atomic writes.
 
 pub mod dataset;
+mod direct;
 pub mod image;
 pub mod npy;
 pub mod rig;
@@ -24,7 +25,14 @@ pub fn temp_path(path: &Path) -> PathBuf {
 /// Writes `bytes` to a temporary file beside `path` and renames it into place, so a reader
 /// never sees a half-written file.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    atomic_write_with(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| Error::io(path, e)))
+    atomic_write_filled(path, bytes.len(), |b| b.copy_from_slice(bytes))
+}
+
+/// [`atomic_write`] of `len` bytes that `fill` writes into a zeroed slice: large files are
+/// built once in an aligned buffer and written past the page cache where the filesystem
+/// allows it (see `io/direct.rs`).
+pub fn atomic_write_filled(path: &Path, len: usize, fill: impl FnOnce(&mut [u8])) -> Result<()> {
+    atomic_write_with(path, |tmp| direct::write_filled(tmp, len, fill).map_err(|e| Error::io(path, e)))
 }
 
 /// Runs `write` on a temporary path beside `path`, then renames; on failure removes the

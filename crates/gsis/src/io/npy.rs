@@ -7,9 +7,9 @@ use ndarray::{ArrayD, IxDyn};
 
 use crate::error::{Error, Result};
 
-/// Serialises `data` with `shape` into `.npy` bytes.
-pub fn npy_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
-    debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+/// The `.npy` version 1.0 header of a little-endian float32 C-order array of `shape`, padded
+/// so that the data starts at a multiple of 64 bytes.
+fn npy_header(shape: &[usize]) -> Vec<u8> {
     let dims = match shape.len() {
         1 => format!("({},)", shape[0]),
         _ => format!("({})", shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")),
@@ -19,21 +19,37 @@ pub fn npy_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
     let pad = 64 - (10 + header.len() + 1) % 64;
     header.extend(std::iter::repeat_n(' ', pad % 64));
     header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + 4 * data.len());
+    let mut out = Vec::with_capacity(10 + header.len());
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
-    for x in data {
-        out.extend_from_slice(&x.to_le_bytes());
+    out
+}
+
+/// Writes `header` and then `data` (little-endian) into `out`, which holds exactly both.
+fn fill_npy(header: &[u8], data: &[f32], out: &mut [u8]) {
+    let (head, body) = out.split_at_mut(header.len());
+    head.copy_from_slice(header);
+    for (b, x) in body.chunks_exact_mut(4).zip(data) {
+        b.copy_from_slice(&x.to_le_bytes());
     }
+}
+
+/// Serialises `data` with `shape` into `.npy` bytes.
+pub fn npy_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
+    debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+    let header = npy_header(shape);
+    let mut out = vec![0u8; header.len() + 4 * data.len()];
+    fill_npy(&header, data, &mut out);
     out
 }
 
 /// Writes a float32 array atomically (temporary name, then rename).
 pub fn write_npy<D: ndarray::Dimension>(path: &Path, array: &ndarray::Array<f32, D>) -> Result<()> {
     let std = array.as_standard_layout();
-    let bytes = npy_bytes(array.shape(), std.as_slice().expect("standard layout"));
-    crate::io::atomic_write(path, &bytes)
+    let data = std.as_slice().expect("standard layout");
+    let header = npy_header(array.shape());
+    crate::io::atomic_write_filled(path, header.len() + 4 * data.len(), |out| fill_npy(&header, data, out))
 }
 
 /// Reads a float32 (or float64, converted) C-order `.npy` file.

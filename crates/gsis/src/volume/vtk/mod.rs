@@ -37,20 +37,21 @@ fn appended_tags(arrays: &[&Appended], xml: &mut String, indent: &str, offset: &
 }
 
 fn write_file(path: &Path, xml: &str, arrays: &[&Appended]) -> Result<()> {
-    crate::io::atomic_write_with(path, |tmp| {
-        let file = std::fs::File::create(tmp).map_err(|e| Error::io(path, e))?;
-        let mut w = std::io::BufWriter::new(file);
+    const OPEN: &[u8] = b"  <AppendedData encoding=\"raw\">\n   _";
+    const CLOSE: &[u8] = b"\n  </AppendedData>\n</VTKFile>\n";
+    let len = xml.len() + OPEN.len() + arrays.iter().map(|a| 8 + a.bytes.len()).sum::<usize>() + CLOSE.len();
+    crate::io::atomic_write_filled(path, len, |out| {
+        let mut w = std::io::Cursor::new(out);
         let mut go = || -> std::io::Result<()> {
             w.write_all(xml.as_bytes())?;
-            w.write_all(b"  <AppendedData encoding=\"raw\">\n   _")?;
+            w.write_all(OPEN)?;
             for a in arrays {
                 w.write_all(&(a.bytes.len() as u64).to_le_bytes())?;
                 w.write_all(&a.bytes)?;
             }
-            w.write_all(b"\n  </AppendedData>\n</VTKFile>\n")?;
-            w.flush()
+            w.write_all(CLOSE)
         };
-        go().map_err(|e| Error::io(path, e))
+        go().expect("the buffer holds exactly the file");
     })
 }
 
