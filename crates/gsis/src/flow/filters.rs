@@ -161,30 +161,48 @@ pub fn smooth(src: &Plane, dst: &mut Plane, kx: &[f32], ky: &[f32], tmp: &mut Pl
     column_symmetric(tmp, dst, ky);
 }
 
+/// Width (pixels) of the column strips of [`column_symmetric`]: the 2r+1 input rows of a
+/// 31-tap window, 31 × 256 × 4 B = 32 KB, stay in a 48 KB L1 cache from one output row to the
+/// next; whole 640-pixel rows (80 KB) do not, and every tap was then read from L2.
+const COLUMN_STRIP: usize = 256;
+
+/// Output rows per parallel task of [`column_symmetric`]: a band reads its 2r input rows of
+/// margin once per strip, so bands much taller than the window keep that overhead small.
+const COLUMN_BAND: usize = 32;
+
 /// Correlates every column of `src` with the symmetric half kernel `k`, edges replicated.
+/// Each output pixel sums its taps in the same order whatever the strip and band, so the
+/// result does not depend on them.
 pub fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
     let w = src.w;
-    dst.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| column_row(src, v, o, k));
+    dst.data.par_chunks_mut(w * COLUMN_BAND).enumerate().for_each(|(b, band)| {
+        for x0 in (0..w).step_by(COLUMN_STRIP) {
+            let x1 = (x0 + COLUMN_STRIP).min(w);
+            for (i, o) in band.chunks_mut(w).enumerate() {
+                column_row(src, b * COLUMN_BAND + i, x0, &mut o[x0..x1], k);
+            }
+        }
+    });
 }
 
 dispatch!(
-    /// Output row `v` of the column correlation.
-    fn column_row(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) => column_row_body
+    /// Output row `v` of the column correlation, columns `x0..x0 + o.len()`.
+    fn column_row(src: &Plane, v: usize, x0: usize, o: &mut [f32], k: &[f32]) => column_row_body
 );
 
 #[inline(always)]
-fn column_row_body(src: &Plane, v: usize, o: &mut [f32], k: &[f32]) {
+fn column_row_body(src: &Plane, v: usize, x0: usize, o: &mut [f32], k: &[f32]) {
     let (w, h) = (src.w, src.h);
     let r = k.len() - 1;
-    let o = &mut o[..w];
+    let n = o.len();
     let row = |j: isize| {
         let j = j.clamp(0, h as isize - 1) as usize;
-        &src.data[j * w..(j + 1) * w]
+        &src.data[j * w + x0..j * w + x0 + n]
     };
     let vi = v as isize;
     // The rows of the taps, resolved (clamped) once per output row rather than per block.
     if r > MAX_TAPS {
-        for x in 0..w {
+        for x in 0..n {
             let mut acc = k[0] * row(vi)[x];
             for (i, &ki) in k.iter().enumerate().skip(1) {
                 acc += ki * (row(vi - i as isize)[x] + row(vi + i as isize)[x]);
@@ -251,6 +269,9 @@ fn tap_block<const B: usize>(lo: &[&[f32]], hi: &[&[f32]], x0: usize, k: &[f32],
 
 /// Resamples `src` bilinearly to `w × h`, pixel centres aligned (`x_src = (x + ½)·W/w − ½`).
 /// Used after anti-alias smoothing to build pyramid levels, and to carry flow between levels.
+/// Separable: every source row is interpolated along x once (the gathers), then each output
+/// row mixes two of those rows; each value is the same expression as interpolating x within
+/// both rows and then y, so the result does not depend on the split.
 pub fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
     let (sx, sy) = (src.w as f64 / w as f64, src.h as f64 / h as f64);
     // The column taps are the same on every row: computed once.
@@ -261,20 +282,37 @@ pub fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
             ((x0), (x0 + 1).min(src.w - 1), (x - x0 as f64) as f32)
         })
         .collect();
-    let mut out = Plane::zeros(w, h);
-    out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
-        let y = ((v as f64 + 0.5) * sy - 0.5).clamp(0.0, (src.h - 1) as f64);
-        let y0 = (y.floor() as usize).min(src.h.saturating_sub(2));
-        let fy = (y - y0 as f64) as f32;
-        let y1 = (y0 + 1).min(src.h - 1);
-        let (r0, r1) = (&src.data[y0 * src.w..(y0 + 1) * src.w], &src.data[y1 * src.w..(y1 + 1) * src.w]);
+    let rows: Vec<(usize, usize, f32)> = (0..h)
+        .map(|v| {
+            let y = ((v as f64 + 0.5) * sy - 0.5).clamp(0.0, (src.h - 1) as f64);
+            let y0 = (y.floor() as usize).min(src.h.saturating_sub(2));
+            (y0, (y0 + 1).min(src.h - 1), (y - y0 as f64) as f32)
+        })
+        .collect();
+    let mut along_x = Plane::zeros(w, src.h);
+    along_x.data.par_chunks_mut(w.max(1)).zip(src.data.par_chunks(src.w.max(1))).for_each(|(o, r)| {
         for (px, &(x0, x1, fx)) in o.iter_mut().zip(&cols) {
-            let a = r0[x0] * (1.0 - fx) + r0[x1] * fx;
-            let b = r1[x0] * (1.0 - fx) + r1[x1] * fx;
-            *px = a * (1.0 - fy) + b * fy;
+            *px = r[x0] * (1.0 - fx) + r[x1] * fx;
         }
     });
+    let mut out = Plane::zeros(w, h);
+    out.data.par_chunks_mut(w.max(1)).zip(&rows).for_each(|(o, &(y0, y1, fy))| {
+        let (a, b) = (&along_x.data[y0 * w..(y0 + 1) * w], &along_x.data[y1 * w..(y1 + 1) * w]);
+        mix_rows(a, b, fy, o);
+    });
     out
+}
+
+dispatch!(
+    /// `out = a·(1 − t) + b·t`, element-wise.
+    fn mix_rows(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) => mix_rows_body
+);
+
+#[inline(always)]
+fn mix_rows_body(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) {
+    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+        *o = a * (1.0 - t) + b * t;
+    }
 }
 
 /// Weights of the Catmull–Rom cubic (Keys, a = −½) for the taps at −1, 0, 1, 2 around a
