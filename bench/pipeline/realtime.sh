@@ -33,6 +33,9 @@ if [ ! -d "$SEQ" ]; then
   done
 fi
 echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)   RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-all}"
+# The host's speed drifts from day to day (a shared VM): one fixed single-core workload, timed
+# here, says how this run's absolute times compare with another day's (2026-12-16: 4.55 s).
+python3 -c "import time; t = time.perf_counter(); sum(range(10**8)); print(f'host reference: python3 sum(range(10**8)) {time.perf_counter() - t:.2f} s')"
 echo
 echo "## one frame, peak memory and stages"
 for v in "lab-pipe:$DS:" "lab-pipe --no-pictures:$DS:--no-pictures" "every column --no-pictures:$ALL:--no-pictures"; do
