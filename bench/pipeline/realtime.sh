@@ -6,9 +6,8 @@
 # summary.json. Usage: bench/pipeline/realtime.sh [RUNS] [FRAMES]   (from the repository root)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-for tool in hyperfine /usr/bin/time; do
-  command -v "$tool" >/dev/null || { echo "$0: $tool not found (Debian: apt-get install hyperfine time)" >&2; exit 1; }
-done
+. bench/require.sh
+require hyperfine /usr/bin/time
 RUNS=${1:-5}
 FRAMES=${2:-100}
 CACHE=${CACHE:-/tmp/gsis-bench-scenes}

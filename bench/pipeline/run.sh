@@ -5,9 +5,8 @@
 # Usage: bench/pipeline/run.sh [RUNS]   (from the repository root)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-for tool in hyperfine; do
-  command -v "$tool" >/dev/null || { echo "$0: $tool not found (Debian: apt-get install hyperfine time)" >&2; exit 1; }
-done
+. bench/require.sh
+require hyperfine
 RUNS=${1:-5}
 CACHE=${CACHE:-/tmp/gsis-bench-scenes}
 cargo build --release --bin gsis -q

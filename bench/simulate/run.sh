@@ -4,6 +4,8 @@
 # with numpy. Usage: bench/simulate/run.sh   (from the repository root)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. bench/require.sh
+require /usr/bin/time
 cargo build --release -q -p gsis-cli
 GSIS=target/release/gsis
 TMP=$(mktemp -d)
