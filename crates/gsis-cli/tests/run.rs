@@ -189,3 +189,66 @@ fn an_unrelated_non_empty_out_is_refused() {
     assert!(stderr(&o).contains("precious"), "{}", stderr(&o));
     assert!(out.join("thesis.tex").is_file());
 }
+
+/// A run writes its last frame while computing it (`Runner::process_and_write`) and the frames
+/// before it on a thread of their own behind the next frame: two frames of the same images must
+/// come out the same, file for file and byte for byte, pictures included.
+#[test]
+fn last_frame_written_early_matches_a_frame_written_behind_the_next() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    for k in 0..6 {
+        std::fs::copy(ds.join(format!("cam{k}/frame_0001.png")), ds.join(format!("cam{k}/frame_0002.png")))
+            .unwrap();
+    }
+    let out = tmp.path().join("out");
+    let o = gsis().arg("run").arg(&ds).arg("--out").arg(&out).arg("--quiet").output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let files = |dir: &Path| {
+        let mut v: Vec<PathBuf> =
+            walk(dir).into_iter().map(|p| p.strip_prefix(dir).unwrap().to_path_buf()).collect();
+        v.sort();
+        v
+    };
+    let (a, b) = (out.join("frame_0001"), out.join("frame_0002"));
+    let listed = files(&a);
+    assert_eq!(listed, files(&b));
+    for must in ["delta_density.npy", "density.vti", "cam0/displacement.npy", "cam5/line_integral.npy"] {
+        assert!(listed.contains(&PathBuf::from(must)), "{must} missing: {listed:?}");
+    }
+    assert!(listed.iter().any(|p| p.extension().is_some_and(|e| e == "png")), "no pictures: {listed:?}");
+    for f in &listed {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{} differs",
+            f.display()
+        );
+    }
+    let s = json(&out.join("summary.json"));
+    let frames = s["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 2);
+    let strip = |f: &serde_json::Value| {
+        let mut f = f.clone();
+        f.as_object_mut().unwrap().remove("frame");
+        f
+    };
+    assert_eq!(strip(&frames[0]), strip(&frames[1]));
+    let index = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for f in ["frame_0001/density.vti", "frame_0002/density.vti", "frame_0002/cam5/"] {
+        assert!(index.contains(f), "index.html does not list {f}");
+    }
+}
+
+/// Every file under `dir`, recursively.
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}

@@ -381,6 +381,84 @@ impl<'a> Runner<'a> {
         progress: &dyn Progress,
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<FrameResult> {
+        let cameras = self.process_cameras(frame, images, progress, timings)?;
+        let volume = self.reconstruct(&cameras, progress, timings)?;
+        let figures = self.figures(frame, &volume, timings)?;
+        Ok(FrameResult { cameras, volume, figures })
+    }
+
+    /// [`Self::process`] and then [`FrameWriter::write`] into `frame_dir`, with the writes
+    /// moved forward: each camera's files are written on a thread of their own while the
+    /// tomography runs, the volume's raw files while the plume figures are computed, so that a
+    /// frame with no next frame to hide its writes behind (a run's last, or only, frame) waits
+    /// on the disk for as little as it can. The same files and figures as the two calls.
+    pub fn process_and_write(
+        &mut self,
+        frame: &str,
+        images: &[Array2<f32>],
+        frame_dir: &Path,
+        progress: &dyn Progress,
+        timings: &mut BTreeMap<String, f64>,
+    ) -> Result<WrittenFrame> {
+        let cameras = self.process_cameras(frame, images, progress, timings)?;
+        let (rig, grid, opts) = (&self.ds.rig.rig, &self.st.grid, &self.opts);
+        let rho0_kg_m3 = self.st.rho0_kg_m3;
+        let timed_write = |f: &dyn Fn() -> Result<Vec<crate::volume::IndexEntry>>| {
+            let t0 = Instant::now();
+            (f(), t0.elapsed().as_secs_f64())
+        };
+        let this = &*self;
+        // The volume is kept outside the scope, so that the thread writing it may borrow it.
+        let volume_slot = std::sync::OnceLock::new();
+        let (volume_err, figures, camera_files, volume_files) = std::thread::scope(|scope| {
+            let cameras_job = scope.spawn(|| {
+                timed_write(&|| outputs::write_camera_files(frame_dir, rig, frame, &cameras, opts, false))
+            });
+            let (volume_err, volume) = match this.reconstruct(&cameras, progress, timings) {
+                Ok(v) => (None, Some(volume_slot.get_or_init(|| v))),
+                Err(e) => (Some(e), None),
+            };
+            let volume_job = volume.map(|v| {
+                scope.spawn(move || {
+                    timed_write(&|| {
+                        Ok(vec![outputs::write_volume_files(frame_dir, frame, grid, v, rho0_kg_m3)?])
+                    })
+                })
+            });
+            let figures = volume.map(|v| this.figures(frame, v, timings));
+            let joined = |job: std::thread::ScopedJoinHandle<'_, _>| {
+                job.join().unwrap_or_else(|_| (Err(Error::stage("write", "a writing thread panicked")), 0.0))
+            };
+            (volume_err, figures, joined(cameras_job), volume_job.map(joined))
+        });
+        if let Some(e) = volume_err {
+            return Err(e);
+        }
+        let volume = volume_slot.into_inner().expect("a volume when tomography succeeded");
+        let figures = figures.expect("figures follow a volume")?;
+        let mut write_s = camera_files.1;
+        let mut entries = Vec::new();
+        if let Some((files, secs)) = volume_files {
+            entries.extend(files?);
+            write_s += secs;
+        }
+        let pictures = timed(timings, "write", || {
+            outputs::write_volume_pictures(frame_dir, rig, grid, volume.view(), &figures, opts)
+        })?;
+        entries.extend(pictures);
+        entries.extend(camera_files.0?);
+        *timings.entry("write".to_string()).or_insert(0.0) += write_s;
+        Ok(WrittenFrame { entries, figures })
+    }
+
+    /// The cameras of one frame, in parallel: displacement, ray displacement, alignment, ρ*.
+    fn process_cameras(
+        &self,
+        frame: &str,
+        images: &[Array2<f32>],
+        progress: &dyn Progress,
+        timings: &mut BTreeMap<String, f64>,
+    ) -> Result<Vec<CameraFrame>> {
         let rig = &self.ds.rig.rig;
         let ncam = rig.cameras.len();
         if images.len() != ncam {
@@ -406,13 +484,33 @@ impl<'a> Runner<'a> {
             }
             cameras.push(cf);
         }
+        Ok(cameras)
+    }
+
+    /// Δρ of one frame from its cameras' ρ*.
+    fn reconstruct(
+        &self,
+        cameras: &[CameraFrame],
+        progress: &dyn Progress,
+        timings: &mut BTreeMap<String, f64>,
+    ) -> Result<Array3<f32>> {
         let views: Vec<_> = cameras.iter().map(|c| c.line_integral.view()).collect();
-        let volume = timed(timings, "tomo", || reconstruct(&views, rig, st, progress))?;
+        timed(timings, "tomo", || reconstruct(&views, &self.ds.rig.rig, &self.st, progress))
+    }
+
+    /// The plume figures of one frame's volume.
+    fn figures(
+        &self,
+        frame: &str,
+        volume: &Array3<f32>,
+        timings: &mut BTreeMap<String, f64>,
+    ) -> Result<plume::FrameFigures> {
+        let (rig, st) = (&self.ds.rig.rig, &self.st);
         let mut figures = timed(timings, "plume", || {
-            plume::frame_figures(volume.view(), &st.grid, &rig.beams, opts.threshold, st.rho0_kg_m3)
+            plume::frame_figures(volume.view(), &st.grid, &rig.beams, self.opts.threshold, st.rho0_kg_m3)
         })?;
         figures.frame = frame.to_string();
-        Ok(FrameResult { cameras, volume, figures })
+        Ok(figures)
     }
 
     /// What writes a frame's files, owning its share of the run's settings, so that it can
@@ -554,14 +652,26 @@ pub fn run(ds: &Dataset, out_dir: &Path, opts: &RunOptions, progress: &dyn Progr
             Ok(())
         };
         let mut in_flight: Option<Job> = None;
+        let last = ds.frames.last().cloned();
         for (frame, read_s, images) in rx {
             let mut t = BTreeMap::new();
             t.insert("read".to_string(), read_s);
+            let dir = out_dir.join(&frame);
+            if Some(&frame) == last.as_ref() {
+                // Nothing follows to hide this frame's writes behind: they start as its
+                // results do.
+                let written = runner.process_and_write(&frame, &images?, &dir, progress, &mut t)?;
+                if let Some(job) = in_flight.take() {
+                    settle(job, &mut runner)?;
+                }
+                runner.finish(written, progress);
+                runner.add_timings(&t);
+                continue;
+            }
             let result = runner.process(&frame, &images?, progress, &mut t)?;
             if let Some(job) = in_flight.take() {
                 settle(job, &mut runner)?;
             }
-            let dir = out_dir.join(&frame);
             in_flight = Some(scope.spawn(move || (writer.write(&dir, result, &mut t), t)));
         }
         if let Some(job) = in_flight.take() {
