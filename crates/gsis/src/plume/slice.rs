@@ -63,52 +63,78 @@ fn robust_sigma(values: &mut [f64]) -> f64 {
 /// Fills the 2-D holes of `mask`: every non-mask voxel that the slice border cannot reach
 /// through 4-connected non-mask voxels (so a diagonal chain of mask voxels already closes a
 /// ring, as in scipy's `binary_fill_holes`). Returns the voxels added.
+///
+/// Only the mask's bounding box, grown by one voxel, is searched: every voxel beyond it is
+/// outside (a straight line away from the box reaches the border), so the grown box's own edge
+/// voxels that are not in the mask are outside too, and any path from the border into the box
+/// passes through them. A plume's box is a small part of the slice.
 pub fn fill_holes(mask: &mut Array2<bool>) -> Array2<bool> {
     let (ny, nx) = mask.dim();
-    let mut outside = Array2::from_elem((ny, nx), false);
+    let mut holes = Array2::from_elem((ny, nx), false);
+    let Some((y0, y1, x0, x1)) = bounding_box(mask.view()) else { return holes };
+    // The grown box, clipped to the slice (where it meets the border, the border seeds).
+    let (y0, y1, x0, x1) =
+        (y0.saturating_sub(1), (y1 + 1).min(ny - 1), x0.saturating_sub(1), (x1 + 1).min(nx - 1));
+    let (h, w) = (y1 - y0 + 1, x1 - x0 + 1);
+    let inside = |y: usize, x: usize| mask[[y0 + y, x0 + x]];
+    let mut outside = vec![false; h * w];
     let mut stack: Vec<(usize, usize)> = Vec::new();
-    let seed = |iy: usize, ix: usize, outside: &mut Array2<bool>, stack: &mut Vec<_>| {
-        if !mask[[iy, ix]] && !outside[[iy, ix]] {
-            outside[[iy, ix]] = true;
-            stack.push((iy, ix));
+    let mut seed = |y: usize, x: usize, outside: &mut Vec<bool>| {
+        if !inside(y, x) && !outside[y * w + x] {
+            outside[y * w + x] = true;
+            stack.push((y, x));
         }
     };
-    for ix in 0..nx {
-        seed(0, ix, &mut outside, &mut stack);
-        seed(ny - 1, ix, &mut outside, &mut stack);
+    for x in 0..w {
+        seed(0, x, &mut outside);
+        seed(h - 1, x, &mut outside);
     }
-    for iy in 0..ny {
-        seed(iy, 0, &mut outside, &mut stack);
-        seed(iy, nx - 1, &mut outside, &mut stack);
+    for y in 0..h {
+        seed(y, 0, &mut outside);
+        seed(y, w - 1, &mut outside);
     }
-    while let Some((iy, ix)) = stack.pop() {
+    while let Some((y, x)) = stack.pop() {
         let mut visit = |y: usize, x: usize| {
-            if !mask[[y, x]] && !outside[[y, x]] {
-                outside[[y, x]] = true;
+            if !inside(y, x) && !outside[y * w + x] {
+                outside[y * w + x] = true;
                 stack.push((y, x));
             }
         };
-        if iy > 0 {
-            visit(iy - 1, ix);
+        if y > 0 {
+            visit(y - 1, x);
         }
-        if iy + 1 < ny {
-            visit(iy + 1, ix);
+        if y + 1 < h {
+            visit(y + 1, x);
         }
-        if ix > 0 {
-            visit(iy, ix - 1);
+        if x > 0 {
+            visit(y, x - 1);
         }
-        if ix + 1 < nx {
-            visit(iy, ix + 1);
+        if x + 1 < w {
+            visit(y, x + 1);
         }
     }
-    let mut holes = Array2::from_elem((ny, nx), false);
-    ndarray::Zip::from(&mut holes).and(&mut *mask).and(&outside).for_each(|h, m, &o| {
-        if !*m && !o {
-            *h = true;
-            *m = true;
+    for y in 0..h {
+        for x in 0..w {
+            holes[[y0 + y, x0 + x]] = !inside(y, x) && !outside[y * w + x];
         }
-    });
+    }
+    mask.zip_mut_with(&holes, |m, &hole| *m |= hole);
     holes
+}
+
+/// Rows `y0..=y1` and columns `x0..=x1` that hold every voxel of `mask` (`None`: none set).
+fn bounding_box(mask: ArrayView2<bool>) -> Option<(usize, usize, usize, usize)> {
+    let mut b: Option<(usize, usize, usize, usize)> = None;
+    for (iy, row) in mask.outer_iter().enumerate() {
+        let (Some(first), Some(last)) = (row.iter().position(|&m| m), row.iter().rposition(|&m| m)) else {
+            continue;
+        };
+        b = Some(match b {
+            None => (iy, iy, first, last),
+            Some((y0, _, x0, x1)) => (y0, iy, x0.min(first), x1.max(last)),
+        });
+    }
+    b
 }
 
 /// The plume figures of one Δρ cross-section `(n, n)` `[iy, ix]` (kg/m³) on `grid`, with the
@@ -122,15 +148,23 @@ pub fn slice_figures(slice: ArrayView2<f32>, grid: &Grid, frac: f64) -> SliceFig
     let cx = (nx as f64 - 1.0) / 2.0;
     let cy = (ny as f64 - 1.0) / 2.0;
     let r2 = (0.5 * grid.diameter_mm).powi(2);
-    let in_disc = |iy: usize, ix: usize| {
-        let (x, y) = ((ix as f64 - cx) * h, (iy as f64 - cy) * h);
-        x * x + y * y <= r2
-    };
+    // Row-major values and disc membership, each voxel's test evaluated once.
+    let values = slice.as_standard_layout();
+    let values = values.as_slice().expect("standard layout");
+    let disc: Vec<bool> = (0..ny)
+        .flat_map(|iy| {
+            let y = (iy as f64 - cy) * h;
+            (0..nx).map(move |ix| {
+                let x = (ix as f64 - cx) * h;
+                x * x + y * y <= r2
+            })
+        })
+        .collect();
 
     let mut disc_values = Vec::with_capacity(nx * ny);
     let mut peak = 0.0f64;
-    for ((iy, ix), &v) in slice.indexed_iter() {
-        if in_disc(iy, ix) && v.is_finite() {
+    for (&v, &d) in values.iter().zip(&disc) {
+        if d && v.is_finite() {
             let v = v as f64;
             disc_values.push(v);
             if v.abs() > peak.abs() {
@@ -141,20 +175,20 @@ pub fn slice_figures(slice: ArrayView2<f32>, grid: &Grid, frac: f64) -> SliceFig
     let sigma = robust_sigma(&mut disc_values);
     let plume = peak != 0.0 && peak.abs() >= PLUME_SIGMA * sigma;
 
-    let mut mask = Array2::from_elem((ny, nx), false);
+    let mut mask = vec![false; nx * ny];
     if peak != 0.0 {
         let sign = peak.signum();
         let level = frac * peak.abs();
-        for ((iy, ix), m) in mask.indexed_iter_mut() {
-            let v = slice[[iy, ix]];
-            *m = v.is_finite() && in_disc(iy, ix) && sign * v as f64 >= level;
+        for ((m, &v), &d) in mask.iter_mut().zip(values).zip(&disc) {
+            *m = v.is_finite() && d && sign * v as f64 >= level;
         }
     }
+    let mut mask = Array2::from_shape_vec((ny, nx), mask).expect("ny·nx voxels");
     let holes = fill_holes(&mut mask);
 
     let (mut n_mask, mut sx, mut sy) = (0usize, 0.0f64, 0.0f64);
-    for ((iy, ix), &m) in mask.indexed_iter() {
-        if m {
+    for (iy, row) in mask.outer_iter().enumerate() {
+        for (ix, _) in row.iter().enumerate().filter(|(_, &m)| m) {
             n_mask += 1;
             sx += (ix as f64 - cx) * h;
             sy += (iy as f64 - cy) * h;
@@ -177,6 +211,7 @@ pub fn slice_figures(slice: ArrayView2<f32>, grid: &Grid, frac: f64) -> SliceFig
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     fn grid(n: usize, h: f64) -> Grid {
         Grid { voxel_mm: h, n, diameter_mm: n as f64 * h, z0_mm: 0.0, dz_mm: h, nz: 1 }
@@ -235,6 +270,45 @@ mod tests {
         let c = f.centre_mm.unwrap();
         assert!((c[0] - 7.3).abs() < 0.05 && (c[1] + 4.1).abs() < 0.05, "{c:?}");
         assert!((f.diameter_mm - 12.0).abs() < 0.12, "{}", f.diameter_mm);
+    }
+
+    /// Holes by their definition: a flood fill of the non-mask voxels from the whole border of
+    /// the slice; what it does not reach, and is not in the mask, is a hole.
+    fn holes_by_definition(mask: &Array2<bool>) -> Array2<bool> {
+        let (ny, nx) = mask.dim();
+        let mut outside = Array2::from_elem((ny, nx), false);
+        let mut todo: Vec<(usize, usize)> = (0..ny)
+            .flat_map(|y| (0..nx).map(move |x| (y, x)))
+            .filter(|&(y, x)| y == 0 || x == 0 || y == ny - 1 || x == nx - 1)
+            .collect();
+        while let Some((y, x)) = todo.pop() {
+            if mask[[y, x]] || outside[[y, x]] {
+                continue;
+            }
+            outside[[y, x]] = true;
+            let near = [(y.wrapping_sub(1), x), (y + 1, x), (y, x.wrapping_sub(1)), (y, x + 1)];
+            todo.extend(near.into_iter().filter(|&(a, b)| a < ny && b < nx));
+        }
+        Array2::from_shape_fn((ny, nx), |(y, x)| !mask[[y, x]] && !outside[[y, x]])
+    }
+
+    proptest::proptest! {
+        /// The bounding-box search finds the same holes as the whole-slice fill, on random
+        /// masks of every density (rings, masks touching the border, empty and full ones).
+        #[test]
+        fn box_search_finds_the_holes_of_the_definition(
+            (ny, nx, bits) in (1usize..18, 1usize..18, 0.0f64..1.0).prop_flat_map(|(ny, nx, p)| {
+                (Just(ny), Just(nx), proptest::collection::vec(proptest::bool::weighted(p), ny * nx))
+            })
+        ) {
+            let mask = Array2::from_shape_vec((ny, nx), bits).unwrap();
+            let want = holes_by_definition(&mask);
+            let mut filled = mask.clone();
+            let holes = fill_holes(&mut filled);
+            prop_assert_eq!(&holes, &want);
+            let union = Array2::from_shape_fn((ny, nx), |(y, x)| mask[[y, x]] || want[[y, x]]);
+            prop_assert_eq!(filled, union);
+        }
     }
 
     #[test]
