@@ -1,7 +1,6 @@
 //! VTK XML files for ParaView: the density volume as ImageData (`.vti`, DATASET.md section 6)
 //! and iso-surfaces as PolyData (`.vtp`), both with raw appended little-endian binary data.
 
-use std::io::Write;
 use std::path::Path;
 
 use ndarray::ArrayView3;
@@ -10,18 +9,40 @@ use super::mesh::Mesh;
 use crate::error::{Error, Result};
 use crate::geometry::Grid;
 
-/// One array of the appended block: its XML attributes and its little-endian bytes.
-struct Appended {
+/// One array of the appended block: its XML attributes, its byte length and what writes its
+/// little-endian bytes, straight into the file's buffer (a volume's arrays are 45 MB each:
+/// no copy of them is made first).
+struct Appended<'a> {
     xml_attrs: String,
-    bytes: Vec<u8>,
+    len: usize,
+    fill: Fill<'a>,
 }
 
-fn f32_bytes(values: impl Iterator<Item = f32>, len: usize) -> Vec<u8> {
-    let mut b = Vec::with_capacity(4 * len);
-    for v in values {
-        b.extend_from_slice(&v.to_le_bytes());
+/// Writes an array's bytes into a slice of exactly its length.
+type Fill<'a> = Box<dyn Fn(&mut [u8]) + 'a>;
+
+impl<'a> Appended<'a> {
+    fn bytes(xml_attrs: &str, bytes: Vec<u8>) -> Self {
+        Appended {
+            xml_attrs: xml_attrs.into(),
+            len: bytes.len(),
+            fill: Box::new(move |out| out.copy_from_slice(&bytes)),
+        }
     }
-    b
+
+    /// `len` f32 values that `values` yields afresh on each call.
+    fn f32s<I: Iterator<Item = f32>>(
+        xml_attrs: &str,
+        len: usize,
+        values: impl Fn() -> I + Sync + 'a,
+    ) -> Self {
+        let fill = move |out: &mut [u8]| {
+            for (o, v) in out.chunks_exact_mut(4).zip(values()) {
+                o.copy_from_slice(&v.to_le_bytes());
+            }
+        };
+        Appended { xml_attrs: xml_attrs.into(), len: 4 * len, fill: Box::new(fill) }
+    }
 }
 
 /// Writes `<DataArray .../>` tags into `xml`; `offset` runs over the appended block, where
@@ -32,26 +53,31 @@ fn appended_tags(arrays: &[&Appended], xml: &mut String, indent: &str, offset: &
             "{indent}<DataArray {} format=\"appended\" offset=\"{offset}\"/>\n",
             a.xml_attrs
         ));
-        *offset += 8 + a.bytes.len();
+        *offset += 8 + a.len;
     }
 }
 
 fn write_file(path: &Path, xml: &str, arrays: &[&Appended]) -> Result<()> {
     const OPEN: &[u8] = b"  <AppendedData encoding=\"raw\">\n   _";
     const CLOSE: &[u8] = b"\n  </AppendedData>\n</VTKFile>\n";
-    let len = xml.len() + OPEN.len() + arrays.iter().map(|a| 8 + a.bytes.len()).sum::<usize>() + CLOSE.len();
+    let len = xml.len() + OPEN.len() + arrays.iter().map(|a| 8 + a.len).sum::<usize>() + CLOSE.len();
     crate::io::atomic_write_filled(path, len, |out| {
-        let mut w = std::io::Cursor::new(out);
-        let mut go = || -> std::io::Result<()> {
-            w.write_all(xml.as_bytes())?;
-            w.write_all(OPEN)?;
-            for a in arrays {
-                w.write_all(&(a.bytes.len() as u64).to_le_bytes())?;
-                w.write_all(&a.bytes)?;
-            }
-            w.write_all(CLOSE)
+        let put = |bytes: &[u8], out: &mut &mut [u8]| {
+            let (head, tail) = std::mem::take(out).split_at_mut(bytes.len());
+            head.copy_from_slice(bytes);
+            *out = tail;
         };
-        go().expect("the buffer holds exactly the file");
+        let mut out = out;
+        put(xml.as_bytes(), &mut out);
+        put(OPEN, &mut out);
+        for a in arrays {
+            put(&(a.len as u64).to_le_bytes(), &mut out);
+            let (head, tail) = std::mem::take(&mut out).split_at_mut(a.len);
+            (a.fill)(head);
+            out = tail;
+        }
+        put(CLOSE, &mut out);
+        debug_assert!(out.is_empty(), "the buffer holds exactly the file");
     })
 }
 
@@ -75,14 +101,13 @@ pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_
     let len = nz * ny * nx;
     // `iter()` walks a view in logical (C) order whatever its strides.
     let rho0 = rho0_kg_m3 as f32;
-    let density = Appended {
-        xml_attrs: "type=\"Float32\" Name=\"density\" NumberOfComponents=\"1\"".into(),
-        bytes: f32_bytes(delta_density.iter().map(|&d| rho0 + d), len),
-    };
-    let delta = Appended {
-        xml_attrs: "type=\"Float32\" Name=\"delta_density\" NumberOfComponents=\"1\"".into(),
-        bytes: f32_bytes(delta_density.iter().copied(), len),
-    };
+    let density = Appended::f32s("type=\"Float32\" Name=\"density\" NumberOfComponents=\"1\"", len, || {
+        delta_density.iter().map(move |&d| rho0 + d)
+    });
+    let delta =
+        Appended::f32s("type=\"Float32\" Name=\"delta_density\" NumberOfComponents=\"1\"", len, || {
+            delta_density.iter().copied()
+        });
     let extent = format!("0 {} 0 {} 0 {}", nx - 1, ny - 1, nz - 1);
     // A single slice still needs a positive spacing for VTK.
     let dz = if grid.dz_mm > 0.0 { grid.dz_mm } else { grid.voxel_mm };
@@ -111,26 +136,25 @@ pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_
 pub fn write_vtp(path: &Path, mesh: &Mesh) -> Result<()> {
     let nv = mesh.vertices.len();
     let nt = mesh.triangles.len();
-    let points = Appended {
-        xml_attrs: "type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(),
-        bytes: f32_bytes(mesh.vertices.iter().flatten().copied(), 3 * nv),
-    };
-    let normals = Appended {
-        xml_attrs: "type=\"Float32\" Name=\"Normals\" NumberOfComponents=\"3\"".into(),
-        bytes: f32_bytes(mesh.normals.iter().flatten().copied(), 3 * nv),
-    };
+    let points = Appended::f32s("type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"", 3 * nv, || {
+        mesh.vertices.iter().flatten().copied()
+    });
+    let normals =
+        Appended::f32s("type=\"Float32\" Name=\"Normals\" NumberOfComponents=\"3\"", 3 * nv, || {
+            mesh.normals.iter().flatten().copied()
+        });
     let mut conn = Vec::with_capacity(8 * 3 * nt);
     for t in &mesh.triangles {
         for &i in t {
             conn.extend_from_slice(&(i as i64).to_le_bytes());
         }
     }
-    let connectivity = Appended { xml_attrs: "type=\"Int64\" Name=\"connectivity\"".into(), bytes: conn };
+    let connectivity = Appended::bytes("type=\"Int64\" Name=\"connectivity\"", conn);
     let mut offs = Vec::with_capacity(8 * nt);
     for k in 1..=nt {
         offs.extend_from_slice(&(3 * k as i64).to_le_bytes());
     }
-    let offsets = Appended { xml_attrs: "type=\"Int64\" Name=\"offsets\"".into(), bytes: offs };
+    let offsets = Appended::bytes("type=\"Int64\" Name=\"offsets\"", offs);
 
     let mut xml = String::from(HEADER);
     xml.push_str(
