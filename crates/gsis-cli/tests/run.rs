@@ -27,6 +27,14 @@ fn copy_example(tmp: &Path) -> PathBuf {
     ds
 }
 
+/// `frame_0002.png`, a copy of `frame_0001.png`, for the cameras `cams`.
+fn second_frame(ds: &Path, cams: std::ops::Range<usize>) {
+    for k in cams {
+        std::fs::copy(ds.join(format!("cam{k}/frame_0001.png")), ds.join(format!("cam{k}/frame_0002.png")))
+            .unwrap();
+    }
+}
+
 fn run(ds: &Path, out: &Path, extra: &[&str]) -> Output {
     gsis()
         .arg("run")
@@ -142,10 +150,7 @@ fn frame_missing_in_one_camera_is_skipped_with_a_warning() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = copy_example(tmp.path());
     // A second frame that cam5 lacks, and a beam that misses the volume.
-    for k in 0..5 {
-        std::fs::copy(ds.join(format!("cam{k}/frame_0001.png")), ds.join(format!("cam{k}/frame_0002.png")))
-            .unwrap();
-    }
+    second_frame(&ds, 0..5);
     let mut rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
     rig.push_str(
         "\n[[beam]]\nname = \"misses\"\norigin_mm = [-500.0, 0.0, 200.0]\ndirection = [1.0, 0.0, 0.0]\n",
@@ -197,10 +202,7 @@ fn an_unrelated_non_empty_out_is_refused() {
 fn last_frame_written_early_matches_a_frame_written_behind_the_next() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = copy_example(tmp.path());
-    for k in 0..6 {
-        std::fs::copy(ds.join(format!("cam{k}/frame_0001.png")), ds.join(format!("cam{k}/frame_0002.png")))
-            .unwrap();
-    }
+    second_frame(&ds, 0..6);
     let out = tmp.path().join("out");
     let o = gsis().arg("run").arg(&ds).arg("--out").arg(&out).arg("--quiet").output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));

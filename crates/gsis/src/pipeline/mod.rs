@@ -407,47 +407,34 @@ impl<'a> Runner<'a> {
             let t0 = Instant::now();
             (f(), t0.elapsed().as_secs_f64())
         };
+        let joined = |job: std::thread::ScopedJoinHandle<'_, _>| {
+            job.join().unwrap_or_else(|_| (Err(Error::stage("write", "a writing thread panicked")), 0.0))
+        };
         let this = &*self;
-        // The volume is kept outside the scope, so that the thread writing it may borrow it.
-        let volume_slot = std::sync::OnceLock::new();
-        let (volume_err, figures, camera_files, volume_files) = std::thread::scope(|scope| {
+        let (volume, camera_files) = std::thread::scope(|scope| {
             let cameras_job = scope.spawn(|| {
                 timed_write(&|| outputs::write_camera_files(frame_dir, rig, frame, &cameras, opts, false))
             });
-            let (volume_err, volume) = match this.reconstruct(&cameras, progress, timings) {
-                Ok(v) => (None, Some(volume_slot.get_or_init(|| v))),
-                Err(e) => (Some(e), None),
-            };
-            let volume_job = volume.map(|v| {
-                scope.spawn(move || {
-                    timed_write(&|| {
-                        Ok(vec![outputs::write_volume_files(frame_dir, frame, grid, v, rho0_kg_m3)?])
-                    })
+            let volume = this.reconstruct(&cameras, progress, timings);
+            (volume, joined(cameras_job))
+        });
+        let volume = volume?;
+        let (figures, volume_files) = std::thread::scope(|scope| {
+            let volume_job = scope.spawn(|| {
+                timed_write(&|| {
+                    Ok(vec![outputs::write_volume_files(frame_dir, frame, grid, &volume, rho0_kg_m3)?])
                 })
             });
-            let figures = volume.map(|v| this.figures(frame, v, timings));
-            let joined = |job: std::thread::ScopedJoinHandle<'_, _>| {
-                job.join().unwrap_or_else(|_| (Err(Error::stage("write", "a writing thread panicked")), 0.0))
-            };
-            (volume_err, figures, joined(cameras_job), volume_job.map(joined))
+            (this.figures(frame, &volume, timings), joined(volume_job))
         });
-        if let Some(e) = volume_err {
-            return Err(e);
-        }
-        let volume = volume_slot.into_inner().expect("a volume when tomography succeeded");
-        let figures = figures.expect("figures follow a volume")?;
-        let mut write_s = camera_files.1;
-        let mut entries = Vec::new();
-        if let Some((files, secs)) = volume_files {
-            entries.extend(files?);
-            write_s += secs;
-        }
+        let figures = figures?;
+        let mut entries = volume_files.0?;
         let pictures = timed(timings, "write", || {
             outputs::write_volume_pictures(frame_dir, rig, grid, volume.view(), &figures, opts)
         })?;
         entries.extend(pictures);
         entries.extend(camera_files.0?);
-        *timings.entry("write".to_string()).or_insert(0.0) += write_s;
+        *timings.entry("write".to_string()).or_insert(0.0) += camera_files.1 + volume_files.1;
         Ok(WrittenFrame { entries, figures })
     }
 

@@ -31,11 +31,7 @@ impl<'a> Appended<'a> {
     }
 
     /// `len` f32 values that `values` yields afresh on each call.
-    fn f32s<I: Iterator<Item = f32>>(
-        xml_attrs: &str,
-        len: usize,
-        values: impl Fn() -> I + Sync + 'a,
-    ) -> Self {
+    fn f32s<I: Iterator<Item = f32>>(xml_attrs: &str, len: usize, values: impl Fn() -> I + 'a) -> Self {
         let fill = move |out: &mut [u8]| {
             for (o, v) in out.chunks_exact_mut(4).zip(values()) {
                 o.copy_from_slice(&v.to_le_bytes());
@@ -61,24 +57,23 @@ fn write_file(path: &Path, xml: &str, arrays: &[&Appended]) -> Result<()> {
     const OPEN: &[u8] = b"  <AppendedData encoding=\"raw\">\n   _";
     const CLOSE: &[u8] = b"\n  </AppendedData>\n</VTKFile>\n";
     let len = xml.len() + OPEN.len() + arrays.iter().map(|a| 8 + a.len).sum::<usize>() + CLOSE.len();
-    crate::io::atomic_write_filled(path, len, |out| {
-        let put = |bytes: &[u8], out: &mut &mut [u8]| {
-            let (head, tail) = std::mem::take(out).split_at_mut(bytes.len());
-            head.copy_from_slice(bytes);
-            *out = tail;
-        };
-        let mut out = out;
-        put(xml.as_bytes(), &mut out);
-        put(OPEN, &mut out);
+    crate::io::atomic_write_filled(path, len, |mut out| {
+        take(&mut out, xml.len()).copy_from_slice(xml.as_bytes());
+        take(&mut out, OPEN.len()).copy_from_slice(OPEN);
         for a in arrays {
-            put(&(a.len as u64).to_le_bytes(), &mut out);
-            let (head, tail) = std::mem::take(&mut out).split_at_mut(a.len);
-            (a.fill)(head);
-            out = tail;
+            take(&mut out, 8).copy_from_slice(&(a.len as u64).to_le_bytes());
+            (a.fill)(take(&mut out, a.len));
         }
-        put(CLOSE, &mut out);
+        take(&mut out, CLOSE.len()).copy_from_slice(CLOSE);
         debug_assert!(out.is_empty(), "the buffer holds exactly the file");
     })
+}
+
+/// The first `n` bytes of `out`, which moves past them.
+fn take<'b>(out: &mut &'b mut [u8], n: usize) -> &'b mut [u8] {
+    let (head, tail) = std::mem::take(out).split_at_mut(n);
+    *out = tail;
+    head
 }
 
 const HEADER: &str = "<?xml version=\"1.0\"?>\n";
