@@ -16,8 +16,10 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 
 pub mod abel;
+mod batch;
 pub mod fbp;
 pub mod geometry;
+mod lanes;
 pub mod paper;
 mod pdhg;
 pub mod phantom;
@@ -214,6 +216,18 @@ pub fn reconstruct_batch(
     method: Method,
     params: &Params,
 ) -> Result<Array3<f32>> {
+    reconstruct_batch_by(sinos, geom, method, params, true)
+}
+
+/// [`reconstruct_batch`], its warm-started TV runs in lockstep lanes where `in_lanes` (and
+/// the projector allows), one slice after another otherwise: the same bits either way.
+fn reconstruct_batch_by(
+    sinos: ArrayView3<f32>,
+    geom: &Geometry,
+    method: Method,
+    params: &Params,
+    in_lanes: bool,
+) -> Result<Array3<f32>> {
     let (nz, v, b) = sinos.dim();
     if (v, b) != (geom.views(), geom.bins) {
         return Err(Error::Shape {
@@ -233,6 +247,18 @@ pub fn reconstruct_batch(
     // before (a plume changes little from slice to slice), the first from a coarse solve.
     let warm = method == Method::Tv && params.tv.warm_start_batch;
     let chunk = if warm { nz.div_ceil(4 * rayon::current_num_threads()).max(1) } else { 1 };
+    if warm && in_lanes && lanes::available(ext.as_ref().unwrap_or(&proj)) {
+        // The runs' warm slices in lockstep, `LANES` runs per task: the same slices, bit for
+        // bit, with the projector's set-up of each voxel and view shared by four.
+        let mut runs: Vec<batch::Run> =
+            out.axis_chunks_iter_mut(Axis(0), chunk).zip(sinos.axis_chunks_iter(Axis(0), chunk)).collect();
+        let results: Vec<Result<()>> = runs
+            .par_chunks_mut(lanes::LANES)
+            .map(|group| batch::tv_runs_in_lanes(&proj, ext.as_ref(), geom, &params.tv, group))
+            .collect();
+        results.into_iter().collect::<Result<()>>()?;
+        return Ok(out);
+    }
     let results: Vec<Result<()>> = out
         .axis_chunks_iter_mut(Axis(0), chunk)
         .into_par_iter()

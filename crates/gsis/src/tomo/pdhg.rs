@@ -13,21 +13,23 @@ use crate::error::Result;
 /// slice allocates its working arrays.
 #[derive(Debug, Default)]
 pub(crate) struct Work {
-    xbar: Vec<f32>,
-    y: Vec<f32>,
-    zx: Vec<f32>,
-    zy: Vec<f32>,
-    ax: Vec<f32>,
-    aty: Vec<f32>,
-    tau: Vec<f32>,
-    sigma_y: Vec<f32>,
+    pub(super) xbar: Vec<f32>,
+    pub(super) y: Vec<f32>,
+    pub(super) zx: Vec<f32>,
+    pub(super) zy: Vec<f32>,
+    pub(super) ax: Vec<f32>,
+    pub(super) aty: Vec<f32>,
+    pub(super) tau: Vec<f32>,
+    pub(super) sigma_y: Vec<f32>,
     ones: Vec<f32>,
     /// A row of zeros (the dual field above the TV region's first row).
     zeros: Vec<f32>,
-    scratch: Vec<f64>,
+    pub(super) scratch: Vec<f64>,
     /// The data of the finest level (kg/m³·mm, plume positive) and its slice.
     pub(crate) b: Vec<f32>,
     pub(crate) x: Vec<f32>,
+    /// The union of the lanes' supports ([`super::lanes`]).
+    pub(super) union: Vec<bool>,
     /// Leave [`super::regularised::TvReport::residual_rel`] at 0 (a batch does not report it).
     pub(crate) skip_residual: bool,
 }
@@ -167,14 +169,9 @@ pub(crate) fn pdhg(
     let sigma_z = 1.0 / (2.0 * gamma);
     let mut bound = lambda / gamma;
     // TV region: the support's bounding box grown by two voxels.
-    let (mut r0, mut r1, mut c0, mut c1) = (n, 0, n, 0);
-    for &(iy, a, bb) in support.runs() {
-        r0 = r0.min(iy as usize);
-        r1 = r1.max(iy as usize + 1);
-        c0 = c0.min(a as usize);
-        c1 = c1.max(bb as usize);
-    }
-    let (r0, r1, c0, c1) = (r0.saturating_sub(2), (r1 + 2).min(n), c0.saturating_sub(2), (c1 + 2).min(n));
+    let Some((r0, r1, c0, c1)) = support.bounds_grown(2) else {
+        return (0, lambda);
+    };
     let measured_views = disc.map_or(0, |d| d.measured_views);
     let target_r2 = disc.map_or(0.0, |d| (d.tau * d.sigma).powi(2) * (measured_views * bins) as f64);
 

@@ -93,6 +93,22 @@ impl Support {
         }
     }
 
+    /// Rows `r0..r1` and columns `c0..c1` of the support's bounding box grown by `margin`
+    /// voxels within the slice; `None` for an empty support.
+    pub fn bounds_grown(&self, margin: usize) -> Option<(usize, usize, usize, usize)> {
+        let (mut r0, mut r1, mut c0, mut c1) = (self.n, 0, self.n, 0);
+        for &(iy, a, b) in &self.runs {
+            r0 = r0.min(iy as usize);
+            r1 = r1.max(iy as usize + 1);
+            c0 = c0.min(a as usize);
+            c1 = c1.max(b as usize);
+        }
+        let n = self.n;
+        (r0 < r1).then(|| {
+            (r0.saturating_sub(margin), (r1 + margin).min(n), c0.saturating_sub(margin), (c1 + margin).min(n))
+        })
+    }
+
     /// Boolean mask, row-major `n × n`.
     pub fn mask(&self) -> Vec<bool> {
         let mut m = vec![false; self.n * self.n];
@@ -103,13 +119,28 @@ impl Support {
 
 /// Per-view constants of the projector.
 #[derive(Debug, Clone)]
-struct View {
+pub(super) struct View {
     /// Change of the fractional buffer position per voxel step in X.
-    df_dx: f64,
+    pub(super) df_dx: f64,
     /// Change per voxel step in Y.
-    df_dy: f64,
+    pub(super) df_dy: f64,
     /// Fractional buffer position of voxel [0, 0] (sub-sample offsets added separately).
-    f00: f64,
+    pub(super) f00: f64,
+}
+
+/// What the slice-interleaved kernels of [`super::lanes`] need of a [`Projector`].
+pub(super) struct Layout<'a> {
+    pub(super) views: &'a [View],
+    /// Side of the slice.
+    pub(super) n: usize,
+    /// Detector bins of a view.
+    pub(super) bins: usize,
+    /// Bin of the detector's first bin inside a view's work buffer.
+    pub(super) offset: usize,
+    /// Length of one view's work buffer.
+    pub(super) buf_len: usize,
+    /// Weight of one voxel: `h²/Δt`.
+    pub(super) weight: f64,
 }
 
 /// The matched projector pair of one [`Geometry`], set up once and shared by all slices.
@@ -237,6 +268,19 @@ impl Projector {
             .as_deref()
     }
 
+    /// The layout of the voxel-per-bin-or-less projector (`None` where voxels are wider than
+    /// bins and are sub-sampled).
+    pub(super) fn layout(&self) -> Option<Layout<'_>> {
+        (self.sub == 1).then_some(Layout {
+            views: &self.views,
+            n: self.geom.n,
+            bins: self.geom.bins,
+            offset: self.offset,
+            buf_len: self.buf_len,
+            weight: self.weight,
+        })
+    }
+
     /// Length of the scratch buffer that [`Projector::forward`] and [`Projector::adjoint`] need.
     pub fn scratch_len(&self) -> usize {
         // Two buffers per view (lower and upper bin shares) and a row of accumulators.
@@ -270,31 +314,8 @@ impl Projector {
         let nv = views.len();
         debug_assert_eq!(x.len(), n * n);
         debug_assert_eq!(sino.len(), nv * bins);
-        if self.sub == 1 {
-            // Voxels no wider than bins: groups of up to five views per pass over the voxels, the
-            // shares of the lower and upper bins in two buffers.
-            let (lo, hi) = scratch[..2 * nv * len].split_at_mut(nv * len);
-            lo.fill(0.0);
-            hi.fill(0.0);
-            for ((vg, lg), hg) in
-                views.chunks(GROUP).zip(lo.chunks_mut(GROUP * len)).zip(hi.chunks_mut(GROUP * len))
-            {
-                match vg.len() {
-                    5 => scatter_group::<5>(vg, lg, hg, len, x, n, support),
-                    4 => scatter_group::<4>(vg, lg, hg, len, x, n, support),
-                    3 => scatter_group::<3>(vg, lg, hg, len, x, n, support),
-                    2 => scatter_group::<2>(vg, lg, hg, len, x, n, support),
-                    _ => scatter_group::<1>(vg, lg, hg, len, x, n, support),
-                }
-            }
-            let o = self.offset;
-            for k in 0..nv {
-                let (l, h) = (&lo[k * len + o..][..bins], &hi[k * len + o - 1..][..bins]);
-                for ((s, &a), &b) in sino[k * bins..][..bins].iter_mut().zip(l).zip(h) {
-                    *s = ((a + b) * self.weight) as f32;
-                }
-            }
-            return;
+        if let Some(lay) = self.layout() {
+            return super::lanes::forward_interleaved::<1>(&lay, views, x, support, sino, scratch);
         }
         let buf = &mut scratch[..nv * len];
         buf.fill(0.0);
@@ -422,12 +443,12 @@ impl Projector {
 /// Views handled together in one pass over the voxels: enough independent scatter chains to
 /// hide the latency of adding into a bin that the previous voxel has just written (five: 10 %
 /// faster than three on the nine views of the wedge-filled geometry, `tomo_speed proj`).
-const GROUP: usize = 5;
+pub(super) const GROUP: usize = 5;
 
 /// Fractional buffer positions `f = f0 + ix·df_dx` of `G` views along row `iy` (no sub-samples):
-/// the same arithmetic in [`scatter_group`] and [`gather_row`], so `A` and `Aᵀ` share weights.
+/// the same arithmetic in the scatter of [`super::lanes`] and in [`gather_row`], so `A` and `Aᵀ` share weights.
 #[inline(always)]
-fn row_start<const G: usize>(views: &[View], iy: u32) -> ([f64; G], [f64; G]) {
+pub(super) fn row_start<const G: usize>(views: &[View], iy: u32) -> ([f64; G], [f64; G]) {
     (
         std::array::from_fn(|g| views[g].f00 + iy as f64 * views[g].df_dy),
         std::array::from_fn(|g| views[g].df_dx),
@@ -437,46 +458,12 @@ fn row_start<const G: usize>(views: &[View], iy: u32) -> ([f64; G], [f64; G]) {
 /// Bin position of a voxel: integer part and fraction of `f` (`f` is at least 2 and below
 /// `last`: the work buffer covers every voxel of the disc with a margin of two bins).
 #[inline(always)]
-fn split(f: f64, last: usize) -> (usize, f64) {
+pub(super) fn split(f: f64, last: usize) -> (usize, f64) {
     debug_assert!(f >= 0.0 && f < last as f64 + 1.0, "f = {f}");
     // SAFETY: f is finite and within [0, last + 1) (buffer set-up, `Projector::new`), so it
     // fits an i32; the min keeps every index in bounds even so.
     let i = (unsafe { f.to_int_unchecked::<i32>() } as usize).min(last);
     (i, f - i as f64)
-}
-
-/// Forward projection of `G` views: a voxel's share of bin `i` goes to `lo[i]`, that of bin
-/// `i + 1` to `hi[i]` (summed as `lo[j] + hi[j − 1]` afterwards). Two neighbouring voxels of a
-/// row often meet the same bin; with one buffer the 16-byte add into `[i, i + 1]` after a
-/// store to `[i − 1, i]` cannot be forwarded and stalls, with two the loads match the stores.
-fn scatter_group<const G: usize>(
-    views: &[View],
-    lo: &mut [f64],
-    hi: &mut [f64],
-    len: usize,
-    x: &[f32],
-    n: usize,
-    support: &Support,
-) {
-    let mut il = lo.chunks_exact_mut(len);
-    let mut ih = hi.chunks_exact_mut(len);
-    let bl: [&mut [f64]; G] = std::array::from_fn(|_| il.next().expect("G buffers"));
-    let bh: [&mut [f64]; G] = std::array::from_fn(|_| ih.next().expect("G buffers"));
-    let last = len - 2;
-    for &(iy, a, e) in support.runs() {
-        let row = &x[iy as usize * n..][..n];
-        let (f0, df) = row_start::<G>(views, iy);
-        for (ix, &val) in row.iter().enumerate().take(e as usize).skip(a as usize) {
-            let m = val as f64;
-            let xf = ix as f64;
-            for g in 0..G {
-                let (i, w1) = split(f0[g] + xf * df[g], last);
-                let c1 = w1 * m;
-                bl[g][i] += m - c1;
-                bh[g][i] += c1;
-            }
-        }
-    }
 }
 
 /// Back projection of one view (`buf`: its `len` values) along the voxels `a..e` of a row,

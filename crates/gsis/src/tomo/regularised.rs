@@ -419,21 +419,15 @@ pub(crate) fn reconstruct_tv_into(
         }
     }
     let measured = measured.clamp(1, views);
-    let view_w: Vec<f32> =
-        (0..views).map(|k| if k < measured { 1.0 } else { p.filled_view_weight as f32 }).collect();
-    // The noise of the measured views only: the filled ones are blends, with less of it.
-    let noise = noise_estimate(sino.slice(ndarray::s![..measured, ..]));
-    let sign = p.sign.unwrap_or_else(|| data_sign(sino));
+    let view_w = view_weights(views, measured, p);
+    let mut b = std::mem::take(&mut work.b);
+    let SliceData { noise, sign, bmax } = slice_data(sino, p, measured, &mut b);
     let mut report = TvReport { sign, noise_kg_m2: noise, lambda_rel: p.lambda_rel, ..Default::default() };
     out.fill(0.0);
     if sign == 0.0 {
+        work.b = b;
         return Ok(report);
     }
-    // Data in kg/m³·mm, the projector's unit, with the plume made positive.
-    let mut b = std::mem::take(&mut work.b);
-    b.clear();
-    b.extend(sino.iter().map(|&v| (v as f64 * 1e3 * sign) as f32));
-    let bmax = b.iter().cloned().fold(0.0f32, f32::max) as f64;
     let mut x = std::mem::take(&mut work.x);
     let result =
         solve(proj, &b, bmax, noise * 1e3, p, init, sign, &view_w, measured, &mut x, &mut report, work);
@@ -446,6 +440,56 @@ pub(crate) fn reconstruct_tv_into(
     work.b = b;
     work.x = x;
     result.map(|()| report)
+}
+
+/// Each view's weight in the data term: 1 for the `measured` (the first), the filled views'
+/// weight for the others.
+pub(crate) fn view_weights(views: usize, measured: usize, p: &TvParams) -> Vec<f32> {
+    (0..views).map(|k| if k < measured { 1.0 } else { p.filled_view_weight as f32 }).collect()
+}
+
+/// What the solver needs to know of a slice's sinogram besides the data.
+pub(crate) struct SliceData {
+    /// Noise deviation of the measured views, kg/m².
+    pub(crate) noise: f64,
+    /// Sign of Δρ (0: an empty sinogram, and then no data).
+    pub(crate) sign: f64,
+    /// Largest value of the data, kg/m³·mm.
+    pub(crate) bmax: f64,
+}
+
+/// The data of `sino` (ρ*, kg/m²) in kg/m³·mm, the projector's unit, with the plume made
+/// positive, into `b`; with its noise (of the `measured` views only: the filled ones are blends,
+/// with less of it), sign and largest value.
+pub(crate) fn slice_data(
+    sino: ArrayView2<f32>,
+    p: &TvParams,
+    measured: usize,
+    b: &mut Vec<f32>,
+) -> SliceData {
+    let noise = noise_estimate(sino.slice(ndarray::s![..measured, ..]));
+    let sign = p.sign.unwrap_or_else(|| data_sign(sino));
+    b.clear();
+    if sign == 0.0 {
+        return SliceData { noise, sign, bmax: 0.0 };
+    }
+    b.extend(sino.iter().map(|&v| (v as f64 * 1e3 * sign) as f32));
+    let bmax = b.iter().cloned().fold(0.0f32, f32::max) as f64;
+    SliceData { noise, sign, bmax }
+}
+
+/// The visual hull's threshold (kg/m³·mm): a fraction of the largest projection, and three
+/// noise deviations `sigma` (kg/m³·mm).
+pub(crate) fn hull_threshold(p: &TvParams, bmax: f64, sigma: f64) -> f64 {
+    (p.hull_rel * bmax).max(3.0 * sigma)
+}
+
+/// `x` on `support` from the neighbouring slice `init` (Δρ, kg/m³), made positive by `sign` and
+/// clipped at 0; `x` is 0 elsewhere already.
+pub(crate) fn warm_start(support: &Support, init: ArrayView2<f32>, sign: f64, x: &mut [f32]) {
+    let n = support.n();
+    let s = sign as f32;
+    support.for_each(|q| x[q] = (init[[q / n, q % n]] * s).max(0.0));
 }
 
 /// The solve of [`reconstruct_tv_into`] on data `b` (kg/m³·mm, plume positive, largest
@@ -473,7 +517,7 @@ fn solve(
         return Ok(());
     }
     let b_arr = ArrayView2::from_shape((views, bins), b).expect("shape");
-    let threshold = (p.hull_rel * bmax).max(3.0 * sigma);
+    let threshold = hull_threshold(p, bmax, sigma);
     let support = visual_hull(proj, b_arr, threshold, p.hull_margin_px);
     report.support_voxels = support.len();
     if support.is_empty() {
@@ -492,8 +536,7 @@ fn solve(
     let mut fine_iterations = p.iterations;
     let mut fine_disc = disc;
     if let Some(init) = init {
-        let s = sign as f32;
-        support.for_each(|q| x[q] = (init[[q / n, q % n]] * s).max(0.0));
+        warm_start(&support, init, sign, x);
         fine_iterations = p.warm_iterations;
         fine_disc = None;
     } else if p.coarse_iterations > 0 && n >= 64 && bins >= 32 {

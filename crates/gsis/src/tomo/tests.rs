@@ -143,6 +143,58 @@ fn batch_matches_single_slices() {
 }
 
 #[test]
+fn lockstep_lanes_give_the_bits_of_one_slice_after_another() {
+    // Runs of unequal length, dense and light plumes that drift, grow and vanish, an empty
+    // slice, noise (so the cold starts' λ differs from run to run) and, in the second set of
+    // parameters, lanes that stop early at different iterations: the lockstep batch must give
+    // every slice exactly what the slice-by-slice batch gives it.
+    let g = geometry(64);
+    let nz = 23;
+    let mut stack = ndarray::Array3::<f32>::zeros((nz, g.views(), g.bins));
+    let mut seed = 11u64;
+    for iz in 0..nz {
+        if iz == 9 {
+            continue;
+        }
+        let z = iz as f64 / nz as f64;
+        let light = (12..16).contains(&iz);
+        let mut blobs = vec![super::phantom::Blob::Gaussian {
+            x_mm: -10.0 + 25.0 * z,
+            y_mm: 8.0 - 12.0 * z,
+            sigma_mm: 5.0 + 6.0 * z,
+            amp_kg_m3: if light { -0.3 } else { 0.6 },
+        }];
+        if iz % 5 == 2 {
+            blobs.push(super::phantom::Blob::Disc {
+                x_mm: 20.0,
+                y_mm: -15.0,
+                radius_mm: 6.0,
+                amp_kg_m3: 0.4,
+            });
+        }
+        let mut s = Phantom { blobs }.sinogram_kg_m2(&g);
+        s.iter_mut().for_each(|v| {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            *v += 2e-6 * ((seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32;
+        });
+        stack.index_axis_mut(Axis(0), iz).assign(&s);
+    }
+    let mut early = Params::default();
+    early.tv.warm_iterations = 35;
+    early.tv.tolerance = 2e-2;
+    for params in [Params::default(), early] {
+        let one_by_one = reconstruct_batch_by(stack.view(), &g, Method::Tv, &params, false).unwrap();
+        let lanes = reconstruct_batch_by(stack.view(), &g, Method::Tv, &params, true).unwrap();
+        for iz in 0..nz {
+            let (a, b) = (one_by_one.index_axis(Axis(0), iz), lanes.index_axis(Axis(0), iz));
+            let same = a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(same, "slice {iz} differs (warm iterations {})", params.tv.warm_iterations);
+        }
+        assert!(one_by_one.iter().any(|&v| v > 0.1) && one_by_one.iter().any(|&v| v < -0.05));
+    }
+}
+
+#[test]
 fn bad_input_is_an_error_not_a_panic() {
     let g = geometry(32);
     let wrong = Array2::<f32>::zeros((5, 32));

@@ -1,0 +1,145 @@
+//! Runs of warm-started TV slices, [`LANES`] runs at a time in lockstep: step `i` of every run
+//! of a group is solved together by [`super::lanes::pdhg_lanes`], each run's slice from that
+//! run's slice `i − 1`, so every slice sees exactly what it would see alone.
+
+use ndarray::{ArrayView2, ArrayView3, ArrayViewMut3, Axis};
+
+use super::lanes::{pdhg_lanes, Lane, LANES};
+use super::pdhg::Work;
+use super::projector::{Projector, Support};
+use super::regularised::{
+    hull_threshold, slice_data, view_weights, visual_hull, warm_start, SliceData, TvParams,
+};
+use super::{check_sino, tv_slice_into, wedge, Geometry};
+use crate::error::Result;
+
+/// One run of slices: where its results go and its sinograms (ρ*, kg/m², `(len, views, bins)`).
+pub(super) type Run<'a> = (ArrayViewMut3<'a, f32>, ArrayView3<'a, f32>);
+
+/// A run's state between two steps.
+struct RunState {
+    /// The TV weight relative to the largest projection that the run's last slice ended with.
+    lambda_rel: f64,
+    /// The solver's data of this step's slice (kg/m³·mm, plume positive).
+    b: Vec<f32>,
+    /// This step's slice as solved (plume positive).
+    x: Vec<f32>,
+}
+
+/// This step's slice of one run, once prepared: what is left is the solve.
+struct Ready {
+    run: usize,
+    support: Support,
+    sign: f64,
+    bmax: f64,
+    lambda: f32,
+}
+
+/// Every slice of up to [`LANES`] runs: the first of each from a cold start (coarse to fine,
+/// λ by the discrepancy rule, as [`super::reconstruct_batch`] does it alone), then each
+/// following step of all runs together in lanes. `ext`: the wedge-filled projector, if any;
+/// the solving projector (it, or `proj`) must have [`super::lanes::available`].
+pub(super) fn tv_runs_in_lanes(
+    proj: &Projector,
+    ext: Option<&Projector>,
+    geom: &Geometry,
+    p: &TvParams,
+    runs: &mut [Run],
+) -> Result<()> {
+    debug_assert!(runs.len() <= LANES);
+    let solver = ext.unwrap_or(proj);
+    let sg = solver.geometry();
+    let (n, views) = (sg.n, sg.views());
+    let measured = geom.views().clamp(1, views);
+    let view_w = view_weights(views, measured, p);
+    let mut work = Work::default();
+    work.skip_residual = true;
+    let mut states = Vec::with_capacity(runs.len());
+    for (dst, src) in runs.iter_mut() {
+        let s = src.index_axis(Axis(0), 0);
+        check_sino(&s, geom)?;
+        let mut first = dst.index_axis_mut(Axis(0), 0);
+        let first = first.as_slice_mut().expect("slices of a standard-layout stack are contiguous");
+        let report = tv_slice_into(proj, ext, s, p, None, first, &mut work)?;
+        let lambda_rel = if report.lambda_rel > 0.0 { report.lambda_rel } else { p.lambda_rel };
+        states.push(RunState { lambda_rel, b: Vec::new(), x: vec![0.0; n * n] });
+    }
+    let steps = runs.iter().map(|(_, src)| src.len_of(Axis(0))).max().unwrap_or(0);
+    let mut ready: Vec<Ready> = Vec::with_capacity(LANES);
+    for iz in 1..steps {
+        ready.clear();
+        for (r, ((dst, src), st)) in runs.iter_mut().zip(states.iter_mut()).enumerate() {
+            if iz >= src.len_of(Axis(0)) {
+                continue;
+            }
+            let s = src.index_axis(Axis(0), iz);
+            check_sino(&s, geom)?;
+            let filled;
+            let sino = match ext {
+                Some(_) => {
+                    filled = wedge::fill_sinogram(s, &geom.angles_deg, p.fill_gap_deg);
+                    filled.view()
+                }
+                None => s,
+            };
+            let (before, mut rest) = dst.view_mut().split_at(Axis(0), iz);
+            let mut cur = rest.index_axis_mut(Axis(0), 0);
+            let out = cur.as_slice_mut().expect("slices of a standard-layout stack are contiguous");
+            let prev = before.index_axis(Axis(0), iz - 1);
+            if let Some(rd) = prepare(solver, sino, p, st, measured, prev, out) {
+                ready.push(Ready { run: r, ..rd });
+            }
+        }
+        // Each run's state once, in run order (as `ready` lists them).
+        let mut lanes: Vec<Lane> = Vec::with_capacity(LANES);
+        let mut by_run = states.iter_mut().enumerate();
+        for rd in &ready {
+            let st = by_run.by_ref().find(|(r, _)| *r == rd.run).map(|(_, st)| st).expect("runs in order");
+            lanes.push(Lane { support: &rd.support, b: &st.b, x: &mut st.x, lambda: rd.lambda });
+        }
+        pdhg_lanes(solver, &mut lanes, p.warm_iterations, p, &view_w, &mut work);
+        drop(lanes);
+        for rd in &ready {
+            let st = &mut states[rd.run];
+            let (dst, _) = &mut runs[rd.run];
+            let mut cur = dst.index_axis_mut(Axis(0), iz);
+            let out = cur.as_slice_mut().expect("contiguous");
+            let s = rd.sign as f32;
+            for (o, &v) in out.iter_mut().zip(&st.x) {
+                *o = v * s;
+            }
+            st.lambda_rel = rd.lambda as f64 / rd.bmax;
+        }
+    }
+    Ok(())
+}
+
+/// One warm slice made ready as [`super::regularised::reconstruct_tv_into`] makes it with `init`
+/// = `prev`: `None` where nothing is left to solve (`out` then holds the result already).
+fn prepare(
+    solver: &Projector,
+    sino: ArrayView2<f32>,
+    p: &TvParams,
+    st: &mut RunState,
+    measured: usize,
+    prev: ArrayView2<f32>,
+    out: &mut [f32],
+) -> Option<Ready> {
+    let g = solver.geometry();
+    let SliceData { noise, sign, bmax } = slice_data(sino, p, measured, &mut st.b);
+    out.fill(0.0);
+    st.x.fill(0.0);
+    if sign == 0.0 || !(bmax > 0.0) {
+        return None;
+    }
+    let b = ArrayView2::from_shape((g.views(), g.bins), &st.b[..]).expect("shape");
+    let support = visual_hull(solver, b, hull_threshold(p, bmax, noise * 1e3), p.hull_margin_px);
+    if support.is_empty() {
+        // What the single-slice path returns: its zero slice times the sign.
+        let s = sign as f32;
+        out.iter_mut().for_each(|o| *o = 0.0 * s);
+        return None;
+    }
+    warm_start(&support, prev, sign, &mut st.x);
+    Some(Ready { run: 0, support, sign, bmax, lambda: (st.lambda_rel * bmax) as f32 })
+}

@@ -1,0 +1,330 @@
+//! Several slices solved in lockstep, one per lane: every array holds `LANES` slices
+//! interleaved (index `q·LANES + l`), so that the projector finds a voxel's bins and weights
+//! once per view for all of them (the geometry is the same for every Z) and moves the lanes'
+//! values with one vector load and store.
+//!
+//! Each lane computes exactly what [`super::pdhg::pdhg`] computes for its slice alone: the
+//! same operations in the same order, on a support that is the union of the lanes'. A voxel
+//! outside a lane's own support holds 0 there and keeps it (its step `τ` is 0), adds nothing
+//! to the lane's projections, and its TV dual stays 0 (the gradient of a zero slice is 0).
+//! So the results are the single-slice results to the last bit, which a test checks.
+
+use super::pdhg::Work;
+use super::projector::{row_start, split, Layout, Projector, Support, View, GROUP};
+use super::regularised::TvParams;
+use crate::simd::avx2_fn;
+
+/// Slices per lockstep batch: four f64 fill one AVX2 register.
+pub(crate) const LANES: usize = 4;
+
+/// Scratch length of [`forward_lanes`] and [`adjoint_lanes`].
+fn scratch_len(lay: &Layout) -> usize {
+    2 * lay.views.len() * lay.buf_len * LANES
+}
+
+/// `sino = A·x` for `L` interleaved slices over `support` (`x`: `n·n·L`, `sino`:
+/// `views·bins·L`) by the views `views` of the projector `lay`; `scratch`: `2·views·buf_len·L`.
+/// With `L = 1` this is [`Projector::forward`] itself (voxels no wider than bins), so every
+/// lane computes what the single slice does: groups of up to five views per pass over the
+/// voxels, the shares of the lower and upper bins in two buffers.
+#[inline(always)]
+pub(super) fn forward_interleaved<const L: usize>(
+    lay: &Layout,
+    views: &[View],
+    x: &[f32],
+    support: &Support,
+    sino: &mut [f32],
+    scratch: &mut [f64],
+) {
+    let (n, bins, len, nv) = (lay.n, lay.bins, lay.buf_len, views.len());
+    let w = len * L;
+    let (lo, hi) = scratch[..2 * nv * w].split_at_mut(nv * w);
+    lo.fill(0.0);
+    hi.fill(0.0);
+    for ((vg, lg), hg) in views.chunks(GROUP).zip(lo.chunks_mut(GROUP * w)).zip(hi.chunks_mut(GROUP * w)) {
+        match vg.len() {
+            5 => scatter_lanes::<5, L>(vg, lg, hg, len, x, n, support),
+            4 => scatter_lanes::<4, L>(vg, lg, hg, len, x, n, support),
+            3 => scatter_lanes::<3, L>(vg, lg, hg, len, x, n, support),
+            2 => scatter_lanes::<2, L>(vg, lg, hg, len, x, n, support),
+            _ => scatter_lanes::<1, L>(vg, lg, hg, len, x, n, support),
+        }
+    }
+    let o = lay.offset;
+    for k in 0..nv {
+        let l = &lo[(k * len + o) * L..][..bins * L];
+        let h = &hi[(k * len + o - 1) * L..][..bins * L];
+        for ((s, &a), &b) in sino[k * bins * L..][..bins * L].iter_mut().zip(l).zip(h) {
+            *s = ((a + b) * lay.weight) as f32;
+        }
+    }
+}
+
+/// The lanes' values of one bin.
+#[inline(always)]
+fn bin<const L: usize>(buf: &mut [f64], i: usize) -> &mut [f64; L] {
+    (&mut buf[i * L..i * L + L]).try_into().expect("L values")
+}
+
+/// Forward projection of `G` views over `L` interleaved slices: a voxel's share of bin `i`
+/// goes to `lo[i]`, that of bin `i + 1` to `hi[i]` (summed as `lo[j] + hi[j − 1]` afterwards).
+/// Two neighbouring voxels of a row often meet the same bin; with one buffer the add into
+/// `[i, i + 1]` after a store to `[i − 1, i]` cannot be forwarded and stalls, with two the
+/// loads match the stores. The bin and weights are found once per voxel and view for all lanes.
+#[inline(always)]
+fn scatter_lanes<const G: usize, const L: usize>(
+    views: &[View],
+    lo: &mut [f64],
+    hi: &mut [f64],
+    len: usize,
+    x: &[f32],
+    n: usize,
+    support: &Support,
+) {
+    let w = len * L;
+    let mut il = lo.chunks_exact_mut(w);
+    let mut ih = hi.chunks_exact_mut(w);
+    let bl: [&mut [f64]; G] = std::array::from_fn(|_| il.next().expect("G buffers"));
+    let bh: [&mut [f64]; G] = std::array::from_fn(|_| ih.next().expect("G buffers"));
+    let last = len - 2;
+    for &(iy, a, e) in support.runs() {
+        let row = &x[iy as usize * n * L..][..n * L];
+        let (f0, df) = row_start::<G>(views, iy);
+        for ix in a as usize..e as usize {
+            let m: [f64; L] = std::array::from_fn(|l| row[ix * L + l] as f64);
+            let xf = ix as f64;
+            for g in 0..G {
+                let (i, w1) = split(f0[g] + xf * df[g], last);
+                // Whole lanes read and written at once (one vector each).
+                let c1: [f64; L] = std::array::from_fn(|j| w1 * m[j]);
+                let l = bin::<L>(bl[g], i);
+                *l = std::array::from_fn(|j| l[j] + (m[j] - c1[j]));
+                let h = bin::<L>(bh[g], i);
+                *h = std::array::from_fn(|j| h[j] + c1[j]);
+            }
+        }
+    }
+}
+
+/// `x = Aᵀ·sino` for `LANES` interleaved slices on `support` (other voxels untouched), the
+/// arithmetic of [`Projector::adjoint`] in every lane.
+#[inline(always)]
+fn adjoint_lanes(lay: &Layout, sino: &[f32], support: &Support, x: &mut [f32], scratch: &mut [f64]) {
+    let (n, bins, len, nv, o) = (lay.n, lay.bins, lay.buf_len, lay.views.len(), lay.offset);
+    let buf = &mut scratch[..nv * len * LANES];
+    buf.fill(0.0);
+    for k in 0..nv {
+        let dst = &mut buf[(k * len + o) * LANES..][..bins * LANES];
+        for (b, &s) in dst.iter_mut().zip(&sino[k * bins * LANES..][..bins * LANES]) {
+            *b = s as f64 * lay.weight;
+        }
+    }
+    let last = len - 2;
+    for &(iy, a, e) in support.runs() {
+        let row = &mut x[iy as usize * n * LANES..][..n * LANES];
+        for ix in a as usize..e as usize {
+            // Views summed in order, as the single-slice gather does (one view after another
+            // into a row of accumulators).
+            let mut acc = [0.0f64; LANES];
+            for (v, vb) in lay.views.iter().zip(buf.chunks_exact(len * LANES)) {
+                let (f0, df) = row_start::<1>(std::slice::from_ref(v), iy);
+                let (i, w1) = split(f0[0] + ix as f64 * df[0], last);
+                let (p0, p1) = (&vb[i * LANES..][..LANES], &vb[(i + 1) * LANES..][..LANES]);
+                for j in 0..LANES {
+                    acc[j] += p0[j] + w1 * (p1[j] - p0[j]);
+                }
+            }
+            for (o, &s) in row[ix * LANES..][..LANES].iter_mut().zip(&acc) {
+                *o = 0.0 + s as f32;
+            }
+        }
+    }
+}
+
+avx2_fn!(fn forward_dispatch(lay: &Layout, views: &[View], x: &[f32], support: &Support, sino: &mut [f32], scratch: &mut [f64]) => forward_interleaved::<LANES>);
+avx2_fn!(fn adjoint_dispatch(lay: &Layout, sino: &[f32], support: &Support, x: &mut [f32], scratch: &mut [f64]) => adjoint_lanes);
+
+/// The lanes of voxel (or bin) `q·LANES`.
+#[inline(always)]
+fn lanes_at(v: &[f32], q: usize) -> [f32; LANES] {
+    v[q..q + LANES].try_into().expect("LANES values")
+}
+
+/// [`lanes_at`], to write.
+#[inline(always)]
+fn lanes_mut(v: &mut [f32], q: usize) -> &mut [f32; LANES] {
+    (&mut v[q..q + LANES]).try_into().expect("LANES values")
+}
+
+/// One lane's slice: its support, data (kg/m³·mm, plume positive, `(views, bins)` row-major),
+/// its start and result (`n × n`, 0 off the support) and its TV weight λ (kg/m³·mm).
+pub(crate) struct Lane<'a> {
+    pub(crate) support: &'a Support,
+    pub(crate) b: &'a [f32],
+    pub(crate) x: &'a mut [f32],
+    pub(crate) lambda: f32,
+}
+
+/// `v` resized to `len` and set to 0 everywhere, keeping its allocation.
+fn zeroed(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    v.clear();
+    v.resize(len, 0.0);
+    v
+}
+
+/// Whether [`pdhg_lanes`] can run on `proj` (voxels no wider than bins).
+pub(crate) fn available(proj: &Projector) -> bool {
+    proj.layout().is_some()
+}
+
+/// [`super::pdhg::pdhg`] with a fixed λ (no discrepancy rule: what a warm-started slice runs)
+/// for up to [`LANES`] slices in lockstep, `iterations` at most, each lane stopping where it
+/// alone would. `view_w`: each view's data weight.
+pub(crate) fn pdhg_lanes(
+    proj: &Projector,
+    lanes: &mut [Lane],
+    iterations: usize,
+    p: &TvParams,
+    view_w: &[f32],
+    work: &mut Work,
+) {
+    assert!(lanes.len() <= LANES, "at most {LANES} lanes");
+    let lay = proj.layout().expect("lanes need voxels no wider than bins");
+    let g = proj.geometry();
+    let (n, bins) = (g.n, g.bins);
+    let m = g.views() * bins;
+    let Work { union, x, xbar, b, y, zx, zy, ax, aty, tau, sigma_y, scratch, .. } = work;
+    scratch.resize(scratch_len(&lay).max(scratch.len()), 0.0);
+    union.clear();
+    union.resize(n * n, false);
+    for lane in lanes.iter() {
+        lane.support.for_each(|q| union[q] = true);
+    }
+    let support = Support::from_mask_within(union, proj.disc());
+    let gamma = p.tv_scale as f32;
+    let col = proj.column_sums();
+    // Each lane's preconditioners from its own support: the rows of A over it (the projection
+    // of its indicator) and the columns with the TV block; τ = 0 off the support.
+    let ones = zeroed(aty, n * n * LANES);
+    let tau = zeroed(tau, n * n * LANES);
+    let x = zeroed(x, n * n * LANES);
+    let b = zeroed(b, m * LANES);
+    for (l, lane) in lanes.iter().enumerate() {
+        lane.support.for_each(|q| {
+            ones[q * LANES + l] = 1.0;
+            tau[q * LANES + l] = 1.0 / (col[q] + 4.0 * gamma);
+        });
+        for (q, &v) in lane.x.iter().enumerate() {
+            x[q * LANES + l] = v;
+        }
+        for (j, &v) in lane.b.iter().enumerate() {
+            b[j * LANES + l] = v;
+        }
+    }
+    let sigma_y = zeroed(sigma_y, m * LANES);
+    forward_dispatch(&lay, lay.views, ones, &support, sigma_y, scratch);
+    sigma_y.iter_mut().for_each(|r| *r = if *r > 1e-6 { 1.0 / *r } else { 0.0 });
+    let sigma_z = 1.0 / (2.0 * gamma);
+    let bound: [f32; LANES] = std::array::from_fn(|l| lanes.get(l).map_or(1.0, |lane| lane.lambda / gamma));
+    // TV region: the union's bounding box grown by two voxels (each lane's own region lies
+    // within it, and beyond its own the lane's gradient, so its dual, is 0).
+    let Some((r0, r1, c0, c1)) = support.bounds_grown(2) else {
+        return;
+    };
+    xbar.clear();
+    xbar.extend_from_slice(x);
+    let y = zeroed(y, m * LANES);
+    let zx = zeroed(zx, n * n * LANES);
+    let zy = zeroed(zy, n * n * LANES);
+    let ax = zeroed(ax, m * LANES);
+    let aty = zeroed(aty, n * n * LANES);
+    let mut active = lanes.len();
+    let mut done = [false; LANES];
+    let mut it = 0;
+    while it < iterations && active > 0 {
+        it += 1;
+        forward_dispatch(&lay, lay.views, xbar, &support, ax, scratch);
+        for (k, &w) in view_w.iter().enumerate() {
+            let rows = k * bins * LANES..(k + 1) * bins * LANES;
+            let (yk, sk) = (&mut y[rows.clone()], &sigma_y[rows.clone()]);
+            if w > 0.0 {
+                for (((yj, &sj), &aj), &bj) in yk.iter_mut().zip(sk).zip(&ax[rows.clone()]).zip(&b[rows]) {
+                    *yj = (*yj + sj * (aj - bj)) / (1.0 + sj / w);
+                }
+            } else {
+                yk.fill(0.0);
+            }
+        }
+        let sg = sigma_z * gamma;
+        for iy in r0..r1 {
+            let row = iy * n * LANES;
+            // The gradient is 0 across the region's last row and column.
+            let down = if iy + 1 < r1 { n * LANES } else { 0 };
+            for ix in c0..c1 {
+                let q = row + ix * LANES;
+                let right = if ix + 1 < c1 { LANES } else { 0 };
+                let xq = lanes_at(xbar, q);
+                let (xr, xd) = (lanes_at(xbar, q + right), lanes_at(xbar, q + down));
+                let (zxq, zyq) = (lanes_mut(zx, q), lanes_mut(zy, q));
+                for l in 0..LANES {
+                    let ux = zxq[l] + sg * (xr[l] - xq[l]);
+                    let uy = zyq[l] + sg * (xd[l] - xq[l]);
+                    let norm = (ux * ux + uy * uy).sqrt();
+                    let s = if norm > bound[l] { bound[l] / norm } else { 1.0 };
+                    zxq[l] = ux * s;
+                    zyq[l] = uy * s;
+                }
+            }
+        }
+        adjoint_dispatch(&lay, y, &support, aty, scratch);
+        let check = it % 10 == 0;
+        let mut change = [0.0f64; LANES];
+        let mut norm = [0.0f64; LANES];
+        for &(iy, a, bb) in support.runs() {
+            let (iy, a, bb) = (iy as usize, a as usize, bb as usize);
+            for ix in a..bb {
+                let q = (iy * n + ix) * LANES;
+                let zup = if iy > r0 { lanes_at(zy, q - n * LANES) } else { [0.0; LANES] };
+                // No left neighbour at the grid's edge: the single-slice sum without that term.
+                let zleft = (ix > 0).then(|| lanes_at(zx, q - LANES));
+                let (zxq, zyq, t, at) =
+                    (lanes_at(zx, q), lanes_at(zy, q), lanes_at(tau, q), lanes_at(aty, q));
+                let (xq, xbq) = (lanes_mut(x, q), lanes_mut(xbar, q));
+                let old = *xq;
+                for l in 0..LANES {
+                    let div = match zleft {
+                        Some(zl) => zxq[l] - zl[l] + zyq[l] - zup[l],
+                        None => zxq[l] + zyq[l] - zup[l],
+                    };
+                    // Off the lane's support (τ = 0) the voxel keeps its value.
+                    let new = (old[l] - t[l] * (at[l] - gamma * div)).max(0.0);
+                    let on = t[l] > 0.0;
+                    xq[l] = if on { new } else { old[l] };
+                    xbq[l] = if on { 2.0 * new - old[l] } else { xbq[l] };
+                }
+                if check {
+                    for l in 0..LANES {
+                        // Off the support new = old = 0: the sums gain exact zeros.
+                        change[l] += ((xq[l] - old[l]) as f64).powi(2);
+                        norm[l] += (xq[l] as f64).powi(2);
+                    }
+                }
+            }
+        }
+        if check {
+            for l in 0..lanes.len() {
+                if !done[l] && norm[l] > 0.0 && (change[l] / norm[l]).sqrt() < p.tolerance {
+                    // This lane stops here, as its slice alone would: τ = 0 keeps it.
+                    done[l] = true;
+                    active -= 1;
+                    lanes[l].support.for_each(|q| tau[q * LANES + l] = 0.0);
+                }
+            }
+        }
+    }
+    for (l, lane) in lanes.iter_mut().enumerate() {
+        for (q, v) in lane.x.iter_mut().enumerate() {
+            *v = x[q * LANES + l];
+        }
+    }
+}
