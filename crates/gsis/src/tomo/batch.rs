@@ -52,8 +52,7 @@ pub(super) fn tv_runs_in_lanes(
     let (n, views) = (sg.n, sg.views());
     let measured = geom.views().clamp(1, views);
     let view_w = view_weights(views, measured, p);
-    let mut work = Work::default();
-    work.skip_residual = true;
+    let mut work = Work { skip_residual: true, ..Work::default() };
     let mut states = Vec::with_capacity(runs.len());
     for (dst, src) in runs.iter_mut() {
         let s = src.index_axis(Axis(0), 0);

@@ -60,10 +60,27 @@ pub(super) fn forward_interleaved<const L: usize>(
     }
 }
 
-/// The lanes' values of one bin.
+/// The lanes' values of bin `i` of a view's buffer (`len` bins of `L` lanes), `i ≤ len − 2`
+/// as [`split`] returns it.
 #[inline(always)]
 fn bin<const L: usize>(buf: &mut [f64], i: usize) -> &mut [f64; L] {
-    (&mut buf[i * L..i * L + L]).try_into().expect("L values")
+    assert!(buf.len() >= L);
+    debug_assert!(i * L + L <= buf.len());
+    // SAFETY: `split` clamps i to `len − 2`, so `i·L + L ≤ (len − 1)·L ≤ buf.len()`; the
+    // checked slice here cost 15 % of the projector.
+    unsafe { &mut *(buf.as_mut_ptr().add(i * L) as *mut [f64; L]) }
+}
+
+/// [`bin`], to read bins `i` and `i + 1`.
+#[inline(always)]
+fn bin_pair<const L: usize>(buf: &[f64], i: usize) -> (&[f64; L], &[f64; L]) {
+    assert!(buf.len() >= 2 * L);
+    debug_assert!(i * L + 2 * L <= buf.len());
+    // SAFETY: as in `bin`, `i + 1 ≤ len − 1`.
+    unsafe {
+        let p = buf.as_ptr().add(i * L);
+        (&*(p as *const [f64; L]), &*(p.add(L) as *const [f64; L]))
+    }
 }
 
 /// Forward projection of `G` views over `L` interleaved slices: a voxel's share of bin `i`
@@ -120,16 +137,19 @@ fn adjoint_lanes(lay: &Layout, sino: &[f32], support: &Support, x: &mut [f32], s
         }
     }
     let last = len - 2;
+    let mut f0s = vec![0.0f64; nv];
     for &(iy, a, e) in support.runs() {
         let row = &mut x[iy as usize * n * LANES..][..n * LANES];
+        for (f0, v) in f0s.iter_mut().zip(lay.views) {
+            *f0 = row_start::<1>(std::slice::from_ref(v), iy).0[0];
+        }
         for ix in a as usize..e as usize {
             // Views summed in order, as the single-slice gather does (one view after another
             // into a row of accumulators).
             let mut acc = [0.0f64; LANES];
-            for (v, vb) in lay.views.iter().zip(buf.chunks_exact(len * LANES)) {
-                let (f0, df) = row_start::<1>(std::slice::from_ref(v), iy);
-                let (i, w1) = split(f0[0] + ix as f64 * df[0], last);
-                let (p0, p1) = (&vb[i * LANES..][..LANES], &vb[(i + 1) * LANES..][..LANES]);
+            for ((v, vb), &f0) in lay.views.iter().zip(buf.chunks_exact(len * LANES)).zip(&f0s) {
+                let (i, w1) = split(f0 + ix as f64 * v.df_dx, last);
+                let (p0, p1) = bin_pair::<LANES>(vb, i);
                 for j in 0..LANES {
                     acc[j] += p0[j] + w1 * (p1[j] - p0[j]);
                 }
@@ -143,18 +163,6 @@ fn adjoint_lanes(lay: &Layout, sino: &[f32], support: &Support, x: &mut [f32], s
 
 avx2_fn!(fn forward_dispatch(lay: &Layout, views: &[View], x: &[f32], support: &Support, sino: &mut [f32], scratch: &mut [f64]) => forward_interleaved::<LANES>);
 avx2_fn!(fn adjoint_dispatch(lay: &Layout, sino: &[f32], support: &Support, x: &mut [f32], scratch: &mut [f64]) => adjoint_lanes);
-
-/// The lanes of voxel (or bin) `q·LANES`.
-#[inline(always)]
-fn lanes_at(v: &[f32], q: usize) -> [f32; LANES] {
-    v[q..q + LANES].try_into().expect("LANES values")
-}
-
-/// [`lanes_at`], to write.
-#[inline(always)]
-fn lanes_mut(v: &mut [f32], q: usize) -> &mut [f32; LANES] {
-    (&mut v[q..q + LANES]).try_into().expect("LANES values")
-}
 
 /// One lane's slice: its support, data (kg/m³·mm, plume positive, `(views, bins)` row-major),
 /// its start and result (`n × n`, 0 off the support) and its TV weight λ (kg/m³·mm).
@@ -193,7 +201,7 @@ pub(crate) fn pdhg_lanes(
     let g = proj.geometry();
     let (n, bins) = (g.n, g.bins);
     let m = g.views() * bins;
-    let Work { union, x, xbar, b, y, zx, zy, ax, aty, tau, sigma_y, scratch, .. } = work;
+    let Work { union, x, xbar, b, y, zx, zy, ax, aty, tau, sigma_y, scratch, ones, zeros, .. } = work;
     scratch.resize(scratch_len(&lay).max(scratch.len()), 0.0);
     union.clear();
     union.resize(n * n, false);
@@ -205,13 +213,13 @@ pub(crate) fn pdhg_lanes(
     let col = proj.column_sums();
     // Each lane's preconditioners from its own support: the rows of A over it (the projection
     // of its indicator) and the columns with the TV block; τ = 0 off the support.
-    let ones = zeroed(aty, n * n * LANES);
+    let indicator = zeroed(aty, n * n * LANES);
     let tau = zeroed(tau, n * n * LANES);
     let x = zeroed(x, n * n * LANES);
     let b = zeroed(b, m * LANES);
     for (l, lane) in lanes.iter().enumerate() {
         lane.support.for_each(|q| {
-            ones[q * LANES + l] = 1.0;
+            indicator[q * LANES + l] = 1.0;
             tau[q * LANES + l] = 1.0 / (col[q] + 4.0 * gamma);
         });
         for (q, &v) in lane.x.iter().enumerate() {
@@ -222,10 +230,18 @@ pub(crate) fn pdhg_lanes(
         }
     }
     let sigma_y = zeroed(sigma_y, m * LANES);
-    forward_dispatch(&lay, lay.views, ones, &support, sigma_y, scratch);
+    forward_dispatch(&lay, lay.views, indicator, &support, sigma_y, scratch);
     sigma_y.iter_mut().for_each(|r| *r = if *r > 1e-6 { 1.0 / *r } else { 0.0 });
     let sigma_z = 1.0 / (2.0 * gamma);
-    let bound: [f32; LANES] = std::array::from_fn(|l| lanes.get(l).map_or(1.0, |lane| lane.lambda / gamma));
+    // Each lane's bound λ/γ of the dual TV field, along a row (index `ix·LANES + l`).
+    let bound_row = zeroed(ones, n * LANES);
+    for (ix, bq) in bound_row.chunks_exact_mut(LANES).enumerate() {
+        let _ = ix;
+        for (l, bl) in bq.iter_mut().enumerate() {
+            *bl = lanes.get(l).map_or(1.0, |lane| lane.lambda / gamma);
+        }
+    }
+    let zeros = &*zeroed(zeros, n * LANES);
     // TV region: the union's bounding box grown by two voxels (each lane's own region lies
     // within it, and beyond its own the lane's gradient, so its dual, is 0).
     let Some((r0, r1, c0, c1)) = support.bounds_grown(2) else {
@@ -244,73 +260,17 @@ pub(crate) fn pdhg_lanes(
     while it < iterations && active > 0 {
         it += 1;
         forward_dispatch(&lay, lay.views, xbar, &support, ax, scratch);
-        for (k, &w) in view_w.iter().enumerate() {
-            let rows = k * bins * LANES..(k + 1) * bins * LANES;
-            let (yk, sk) = (&mut y[rows.clone()], &sigma_y[rows.clone()]);
-            if w > 0.0 {
-                for (((yj, &sj), &aj), &bj) in yk.iter_mut().zip(sk).zip(&ax[rows.clone()]).zip(&b[rows]) {
-                    *yj = (*yj + sj * (aj - bj)) / (1.0 + sj / w);
-                }
-            } else {
-                yk.fill(0.0);
-            }
-        }
-        let sg = sigma_z * gamma;
-        for iy in r0..r1 {
-            let row = iy * n * LANES;
-            // The gradient is 0 across the region's last row and column.
-            let down = if iy + 1 < r1 { n * LANES } else { 0 };
-            for ix in c0..c1 {
-                let q = row + ix * LANES;
-                let right = if ix + 1 < c1 { LANES } else { 0 };
-                let xq = lanes_at(xbar, q);
-                let (xr, xd) = (lanes_at(xbar, q + right), lanes_at(xbar, q + down));
-                let (zxq, zyq) = (lanes_mut(zx, q), lanes_mut(zy, q));
-                for l in 0..LANES {
-                    let ux = zxq[l] + sg * (xr[l] - xq[l]);
-                    let uy = zyq[l] + sg * (xd[l] - xq[l]);
-                    let norm = (ux * ux + uy * uy).sqrt();
-                    let s = if norm > bound[l] { bound[l] / norm } else { 1.0 };
-                    zxq[l] = ux * s;
-                    zyq[l] = uy * s;
-                }
-            }
-        }
+        dual_data_dispatch(y, sigma_y, ax, b, view_w, bins);
+        let reg = Region { n, r0, r1, c0, c1 };
+        tv_dual_dispatch(xbar, zx, zy, bound_row, reg, sigma_z * gamma);
         adjoint_dispatch(&lay, y, &support, aty, scratch);
         let check = it % 10 == 0;
-        let mut change = [0.0f64; LANES];
-        let mut norm = [0.0f64; LANES];
-        for &(iy, a, bb) in support.runs() {
-            let (iy, a, bb) = (iy as usize, a as usize, bb as usize);
-            for ix in a..bb {
-                let q = (iy * n + ix) * LANES;
-                let zup = if iy > r0 { lanes_at(zy, q - n * LANES) } else { [0.0; LANES] };
-                // No left neighbour at the grid's edge: the single-slice sum without that term.
-                let zleft = (ix > 0).then(|| lanes_at(zx, q - LANES));
-                let (zxq, zyq, t, at) =
-                    (lanes_at(zx, q), lanes_at(zy, q), lanes_at(tau, q), lanes_at(aty, q));
-                let (xq, xbq) = (lanes_mut(x, q), lanes_mut(xbar, q));
-                let old = *xq;
-                for l in 0..LANES {
-                    let div = match zleft {
-                        Some(zl) => zxq[l] - zl[l] + zyq[l] - zup[l],
-                        None => zxq[l] + zyq[l] - zup[l],
-                    };
-                    // Off the lane's support (τ = 0) the voxel keeps its value.
-                    let new = (old[l] - t[l] * (at[l] - gamma * div)).max(0.0);
-                    let on = t[l] > 0.0;
-                    xq[l] = if on { new } else { old[l] };
-                    xbq[l] = if on { 2.0 * new - old[l] } else { xbq[l] };
-                }
-                if check {
-                    for l in 0..LANES {
-                        // Off the support new = old = 0: the sums gain exact zeros.
-                        change[l] += ((xq[l] - old[l]) as f64).powi(2);
-                        norm[l] += (xq[l] as f64).powi(2);
-                    }
-                }
-            }
-        }
+        let mut f = Fields { x, xbar, zx, zy, tau, aty };
+        let (change, norm) = if check {
+            primal_dispatch_checked(&mut f, &support, reg, gamma, zeros)
+        } else {
+            primal_dispatch(&mut f, &support, reg, gamma, zeros)
+        };
         if check {
             for l in 0..lanes.len() {
                 if !done[l] && norm[l] > 0.0 && (change[l] / norm[l]).sqrt() < p.tolerance {
@@ -328,3 +288,138 @@ pub(crate) fn pdhg_lanes(
         }
     }
 }
+
+/// The TV region (rows `r0..r1`, columns `c0..c1` of an `n × n` slice).
+#[derive(Clone, Copy)]
+struct Region {
+    n: usize,
+    r0: usize,
+    r1: usize,
+    c0: usize,
+    c1: usize,
+}
+
+/// The lanes' primal and dual fields and the step's constants, `n·n·LANES` each.
+struct Fields<'a> {
+    x: &'a mut [f32],
+    xbar: &'a mut [f32],
+    zx: &'a mut [f32],
+    zy: &'a mut [f32],
+    tau: &'a [f32],
+    aty: &'a [f32],
+}
+
+/// The dual step of the data term, view by view with its weight `view_w` (0: the view is
+/// left out), as [`super::pdhg::pdhg`] does it per slice.
+#[inline(always)]
+fn dual_data(y: &mut [f32], sigma_y: &[f32], ax: &[f32], b: &[f32], view_w: &[f32], bins: usize) {
+    let w_rows = bins * LANES;
+    for (k, &w) in view_w.iter().enumerate() {
+        let rows = k * w_rows..(k + 1) * w_rows;
+        let yk = &mut y[rows.clone()];
+        if w > 0.0 {
+            let (sk, ak, bk) = (&sigma_y[rows.clone()], &ax[rows.clone()], &b[rows]);
+            for (((yj, &sj), &aj), &bj) in yk.iter_mut().zip(sk).zip(ak).zip(bk) {
+                *yj = (*yj + sj * (aj - bj)) / (1.0 + sj / w);
+            }
+        } else {
+            yk.fill(0.0);
+        }
+    }
+}
+
+/// The dual TV step over the region: `z ← proj_{|z| ≤ λ/γ}(z + σγ·∇x̄)`, the gradient 0 across
+/// the region's last column and row (`bound_row`: λ/γ per lane along a row).
+#[inline(always)]
+fn tv_dual(xbar: &[f32], zx: &mut [f32], zy: &mut [f32], bound_row: &[f32], reg: Region, sg: f32) {
+    let Region { n, r0, r1, c0, c1 } = reg;
+    let shrink = |zxq: &mut f32, zyq: &mut f32, gx: f32, gy: f32, bound: f32| {
+        let ux = *zxq + sg * gx;
+        let uy = *zyq + sg * gy;
+        let norm = (ux * ux + uy * uy).sqrt();
+        let s = if norm > bound { bound / norm } else { 1.0 };
+        *zxq = ux * s;
+        *zyq = uy * s;
+    };
+    for iy in r0..r1 {
+        let (s, e) = ((iy * n + c0) * LANES, (iy * n + c1) * LANES);
+        let down = if iy + 1 < r1 { n * LANES } else { 0 };
+        let (xq, xd) = (&xbar[s..e], &xbar[s + down..e + down]);
+        let (zxr, zyr, br) = (&mut zx[s..e], &mut zy[s..e], &bound_row[c0 * LANES..c1 * LANES]);
+        // Columns with a right neighbour in the region, then the last (no gradient across it).
+        let inner = e - s - LANES;
+        let xr = &xbar[s + LANES..e];
+        let (zx_in, zx_last) = zxr.split_at_mut(inner);
+        let (zy_in, zy_last) = zyr.split_at_mut(inner);
+        for (((((zxj, zyj), (&xj, &xrj)), &xdj), &bj), _) in
+            zx_in.iter_mut().zip(zy_in.iter_mut()).zip(xq.iter().zip(xr)).zip(xd).zip(br).zip(0..inner)
+        {
+            let gy = if down > 0 { xdj - xj } else { 0.0 };
+            shrink(zxj, zyj, xrj - xj, gy, bj);
+        }
+        let tail = xq[inner..].iter().zip(&xd[inner..]).zip(&br[inner..]);
+        for ((zxj, zyj), ((&xj, &xdj), &bj)) in zx_last.iter_mut().zip(zy_last.iter_mut()).zip(tail) {
+            let gy = if down > 0 { xdj - xj } else { 0.0 };
+            shrink(zxj, zyj, 0.0, gy, bj);
+        }
+    }
+}
+
+/// The primal step on the union of the supports, `x ← max(0, x − τ(Aᵀy − γ·div z))` where
+/// `τ > 0` (a lane's own support; elsewhere the voxel keeps its value), `x̄ = 2x − x_old`, with
+/// `−div z` summed in the single-slice order. With `CHECK`, each lane's `‖Δx‖²` and `‖x‖²`.
+#[inline(always)]
+fn primal<const CHECK: bool>(
+    f: &mut Fields,
+    support: &Support,
+    reg: Region,
+    gamma: f32,
+    zeros: &[f32],
+) -> ([f64; LANES], [f64; LANES]) {
+    let n = reg.n;
+    let mut change = [0.0f64; LANES];
+    let mut norm = [0.0f64; LANES];
+    for &(iy, a, bb) in support.runs() {
+        let (iy, a, bb) = (iy as usize, a as usize, bb as usize);
+        let (s, e) = ((iy * n + a) * LANES, (iy * n + bb) * LANES);
+        let len = e - s;
+        let (x, xbar) = (&mut f.x[s..e], &mut f.xbar[s..e]);
+        let (tau, aty, zx, zy) = (&f.tau[s..e], &f.aty[s..e], &f.zx[s..e], &f.zy[s..e]);
+        // The row above's dual field (0 above the region's first row), and the left
+        // neighbour's (none at the grid's edge: the single-slice sum then lacks that term).
+        let up = if iy > reg.r0 { &f.zy[s - n * LANES..e - n * LANES] } else { &zeros[..len] };
+        let first = if a == 0 { LANES } else { 0 };
+        let left = &f.zx[s + first - LANES..e - LANES];
+        let step = |j: usize, div: f32, x: &mut [f32], xbar: &mut [f32]| {
+            let (t, old) = (tau[j], x[j]);
+            let new = (old - t * (aty[j] - gamma * div)).max(0.0);
+            let on = t > 0.0;
+            x[j] = if on { new } else { old };
+            xbar[j] = if on { 2.0 * new - old } else { xbar[j] };
+            old
+        };
+        for j in 0..first {
+            let old = step(j, zx[j] + zy[j] - up[j], x, xbar);
+            if CHECK {
+                change[j] += ((x[j] - old) as f64).powi(2);
+                norm[j] += (x[j] as f64).powi(2);
+            }
+        }
+        let (x, xbar) = (&mut x[..len], &mut xbar[..len]);
+        let (zx, zy, up, left) = (&zx[..len], &zy[..len], &up[..len], &left[..len - first]);
+        for j in first..len {
+            let old = step(j, zx[j] - left[j - first] + zy[j] - up[j], x, xbar);
+            if CHECK {
+                // Off the support new = old = 0: the sums gain exact zeros.
+                change[j % LANES] += ((x[j] - old) as f64).powi(2);
+                norm[j % LANES] += (x[j] as f64).powi(2);
+            }
+        }
+    }
+    (change, norm)
+}
+
+avx2_fn!(fn dual_data_dispatch(y: &mut [f32], sigma_y: &[f32], ax: &[f32], b: &[f32], view_w: &[f32], bins: usize) => dual_data);
+avx2_fn!(fn tv_dual_dispatch(xbar: &[f32], zx: &mut [f32], zy: &mut [f32], bound_row: &[f32], reg: Region, sg: f32) => tv_dual);
+avx2_fn!(fn primal_dispatch(f: &mut Fields, support: &Support, reg: Region, gamma: f32, zeros: &[f32]) -> ([f64; LANES], [f64; LANES]) => primal::<false>);
+avx2_fn!(fn primal_dispatch_checked(f: &mut Fields, support: &Support, reg: Region, gamma: f32, zeros: &[f32]) -> ([f64; LANES], [f64; LANES]) => primal::<true>);

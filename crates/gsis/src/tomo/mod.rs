@@ -266,8 +266,7 @@ fn reconstruct_batch_by(
         .map(|(mut dst, src)| {
             // Buffers of this run of slices, reused by each; a warm-started slice keeps the
             // TV weight its predecessor chose.
-            let mut work = pdhg::Work::default();
-            work.skip_residual = true;
+            let mut work = pdhg::Work { skip_residual: true, ..pdhg::Work::default() };
             let mut warm_params = params.tv.clone();
             warm_params.lambda_auto = false;
             for iz in 0..src.len_of(Axis(0)) {

@@ -21,9 +21,9 @@ pub(crate) struct Work {
     pub(super) aty: Vec<f32>,
     pub(super) tau: Vec<f32>,
     pub(super) sigma_y: Vec<f32>,
-    ones: Vec<f32>,
+    pub(super) ones: Vec<f32>,
     /// A row of zeros (the dual field above the TV region's first row).
-    zeros: Vec<f32>,
+    pub(super) zeros: Vec<f32>,
     pub(super) scratch: Vec<f64>,
     /// The data of the finest level (kg/m³·mm, plume positive) and its slice.
     pub(crate) b: Vec<f32>,

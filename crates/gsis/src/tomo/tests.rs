@@ -145,8 +145,9 @@ fn batch_matches_single_slices() {
 #[test]
 fn lockstep_lanes_give_the_bits_of_one_slice_after_another() {
     // Runs of unequal length, dense and light plumes that drift, grow and vanish, an empty
-    // slice, noise (so the cold starts' λ differs from run to run) and, in the second set of
-    // parameters, lanes that stop early at different iterations: the lockstep batch must give
+    // slice, a plume at the grid's first column, noise (so the cold starts' λ differs from run
+    // to run) and, in the second set of parameters (no filled views), lanes that stop early at
+    // different iterations: the lockstep batch must give
     // every slice exactly what the slice-by-slice batch gives it.
     let g = geometry(64);
     let nz = 23;
@@ -172,6 +173,10 @@ fn lockstep_lanes_give_the_bits_of_one_slice_after_another() {
                 amp_kg_m3: 0.4,
             });
         }
+        if iz % 7 == 3 {
+            // At the grid's first column (a support run from column 0).
+            blobs.push(super::phantom::Blob::Disc { x_mm: -53.0, y_mm: 1.0, radius_mm: 7.0, amp_kg_m3: 1.0 });
+        }
         let mut s = Phantom { blobs }.sinogram_kg_m2(&g);
         s.iter_mut().for_each(|v| {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -182,6 +187,8 @@ fn lockstep_lanes_give_the_bits_of_one_slice_after_another() {
     let mut early = Params::default();
     early.tv.warm_iterations = 35;
     early.tv.tolerance = 2e-2;
+    // Without the filled views, whose blends in angle lose a plume this far off centre.
+    early.tv.fill_gap_deg = 0.0;
     for params in [Params::default(), early] {
         let one_by_one = reconstruct_batch_by(stack.view(), &g, Method::Tv, &params, false).unwrap();
         let lanes = reconstruct_batch_by(stack.view(), &g, Method::Tv, &params, true).unwrap();
