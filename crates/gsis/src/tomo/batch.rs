@@ -24,11 +24,12 @@ struct RunState {
     b: Vec<f32>,
     /// This step's slice as solved (plume positive).
     x: Vec<f32>,
+    /// This step's slice once prepared, where it has anything to solve.
+    ready: Option<Ready>,
 }
 
-/// This step's slice of one run, once prepared: what is left is the solve.
+/// A run's slice of this step, once prepared: what is left is the solve.
 struct Ready {
-    run: usize,
     support: Support,
     sign: f64,
     bmax: f64,
@@ -61,13 +62,12 @@ pub(super) fn tv_runs_in_lanes(
         let first = first.as_slice_mut().expect("slices of a standard-layout stack are contiguous");
         let report = tv_slice_into(proj, ext, s, p, None, first, &mut work)?;
         let lambda_rel = if report.lambda_rel > 0.0 { report.lambda_rel } else { p.lambda_rel };
-        states.push(RunState { lambda_rel, b: Vec::new(), x: vec![0.0; n * n] });
+        states.push(RunState { lambda_rel, b: Vec::new(), x: vec![0.0; n * n], ready: None });
     }
     let steps = runs.iter().map(|(_, src)| src.len_of(Axis(0))).max().unwrap_or(0);
-    let mut ready: Vec<Ready> = Vec::with_capacity(LANES);
     for iz in 1..steps {
-        ready.clear();
-        for (r, ((dst, src), st)) in runs.iter_mut().zip(states.iter_mut()).enumerate() {
+        for ((dst, src), st) in runs.iter_mut().zip(states.iter_mut()) {
+            st.ready = None;
             if iz >= src.len_of(Axis(0)) {
                 continue;
             }
@@ -85,22 +85,18 @@ pub(super) fn tv_runs_in_lanes(
             let mut cur = rest.index_axis_mut(Axis(0), 0);
             let out = cur.as_slice_mut().expect("slices of a standard-layout stack are contiguous");
             let prev = before.index_axis(Axis(0), iz - 1);
-            if let Some(rd) = prepare(solver, sino, p, st, measured, prev, out) {
-                ready.push(Ready { run: r, ..rd });
-            }
+            st.ready = prepare(solver, sino, p, st, measured, prev, out);
         }
-        // Each run's state once, in run order (as `ready` lists them).
-        let mut lanes: Vec<Lane> = Vec::with_capacity(LANES);
-        let mut by_run = states.iter_mut().enumerate();
-        for rd in &ready {
-            let st = by_run.by_ref().find(|(r, _)| *r == rd.run).map(|(_, st)| st).expect("runs in order");
-            lanes.push(Lane { support: &rd.support, b: &st.b, x: &mut st.x, lambda: rd.lambda });
-        }
+        let mut lanes: Vec<Lane> = states
+            .iter_mut()
+            .filter_map(|RunState { b, x, ready, .. }| {
+                ready.as_ref().map(|rd| Lane { support: &rd.support, b, x, lambda: rd.lambda })
+            })
+            .collect();
         pdhg_lanes(solver, &mut lanes, p.warm_iterations, p, &view_w, &mut work);
         drop(lanes);
-        for rd in &ready {
-            let st = &mut states[rd.run];
-            let (dst, _) = &mut runs[rd.run];
+        for ((dst, _), st) in runs.iter_mut().zip(&mut states) {
+            let Some(rd) = &st.ready else { continue };
             let mut cur = dst.index_axis_mut(Axis(0), iz);
             let out = cur.as_slice_mut().expect("contiguous");
             let s = rd.sign as f32;
@@ -140,5 +136,5 @@ fn prepare(
         return None;
     }
     warm_start(&support, prev, sign, &mut st.x);
-    Some(Ready { run: 0, support, sign, bmax, lambda: (st.lambda_rel * bmax) as f32 })
+    Some(Ready { support, sign, bmax, lambda: (st.lambda_rel * bmax) as f32 })
 }

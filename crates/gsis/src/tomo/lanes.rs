@@ -17,7 +17,7 @@ use crate::simd::avx2_fn;
 /// Slices per lockstep batch: four f64 fill one AVX2 register.
 pub(crate) const LANES: usize = 4;
 
-/// Scratch length of [`forward_lanes`] and [`adjoint_lanes`].
+/// Scratch length of [`forward_interleaved`] over [`LANES`] slices and of [`adjoint_lanes`].
 fn scratch_len(lay: &Layout) -> usize {
     2 * lay.views.len() * lay.buf_len * LANES
 }
@@ -234,12 +234,10 @@ pub(crate) fn pdhg_lanes(
     sigma_y.iter_mut().for_each(|r| *r = if *r > 1e-6 { 1.0 / *r } else { 0.0 });
     let sigma_z = 1.0 / (2.0 * gamma);
     // Each lane's bound λ/γ of the dual TV field, along a row (index `ix·LANES + l`).
+    let bound: [f32; LANES] = std::array::from_fn(|l| lanes.get(l).map_or(1.0, |lane| lane.lambda / gamma));
     let bound_row = zeroed(ones, n * LANES);
-    for (ix, bq) in bound_row.chunks_exact_mut(LANES).enumerate() {
-        let _ = ix;
-        for (l, bl) in bq.iter_mut().enumerate() {
-            *bl = lanes.get(l).map_or(1.0, |lane| lane.lambda / gamma);
-        }
+    for bq in bound_row.chunks_exact_mut(LANES) {
+        bq.copy_from_slice(&bound);
     }
     let zeros = &*zeroed(zeros, n * LANES);
     // TV region: the union's bounding box grown by two voxels (each lane's own region lies
@@ -247,6 +245,7 @@ pub(crate) fn pdhg_lanes(
     let Some((r0, r1, c0, c1)) = support.bounds_grown(2) else {
         return;
     };
+    let reg = Region { n, r0, r1, c0, c1 };
     xbar.clear();
     xbar.extend_from_slice(x);
     let y = zeroed(y, m * LANES);
@@ -254,14 +253,12 @@ pub(crate) fn pdhg_lanes(
     let zy = zeroed(zy, n * n * LANES);
     let ax = zeroed(ax, m * LANES);
     let aty = zeroed(aty, n * n * LANES);
-    let mut active = lanes.len();
     let mut done = [false; LANES];
     let mut it = 0;
-    while it < iterations && active > 0 {
+    while it < iterations && !done[..lanes.len()].iter().all(|&d| d) {
         it += 1;
         forward_dispatch(&lay, lay.views, xbar, &support, ax, scratch);
         dual_data_dispatch(y, sigma_y, ax, b, view_w, bins);
-        let reg = Region { n, r0, r1, c0, c1 };
         tv_dual_dispatch(xbar, zx, zy, bound_row, reg, sigma_z * gamma);
         adjoint_dispatch(&lay, y, &support, aty, scratch);
         let check = it % 10 == 0;
@@ -276,7 +273,6 @@ pub(crate) fn pdhg_lanes(
                 if !done[l] && norm[l] > 0.0 && (change[l] / norm[l]).sqrt() < p.tolerance {
                     // This lane stops here, as its slice alone would: τ = 0 keeps it.
                     done[l] = true;
-                    active -= 1;
                     lanes[l].support.for_each(|q| tau[q * LANES + l] = 0.0);
                 }
             }
@@ -351,8 +347,8 @@ fn tv_dual(xbar: &[f32], zx: &mut [f32], zy: &mut [f32], bound_row: &[f32], reg:
         let xr = &xbar[s + LANES..e];
         let (zx_in, zx_last) = zxr.split_at_mut(inner);
         let (zy_in, zy_last) = zyr.split_at_mut(inner);
-        for (((((zxj, zyj), (&xj, &xrj)), &xdj), &bj), _) in
-            zx_in.iter_mut().zip(zy_in.iter_mut()).zip(xq.iter().zip(xr)).zip(xd).zip(br).zip(0..inner)
+        for ((((zxj, zyj), (&xj, &xrj)), &xdj), &bj) in
+            zx_in.iter_mut().zip(zy_in.iter_mut()).zip(xq.iter().zip(xr)).zip(xd).zip(br)
         {
             let gy = if down > 0 { xdj - xj } else { 0.0 };
             shrink(zxj, zyj, xrj - xj, gy, bj);

@@ -446,7 +446,8 @@ impl Projector {
 pub(super) const GROUP: usize = 5;
 
 /// Fractional buffer positions `f = f0 + ix·df_dx` of `G` views along row `iy` (no sub-samples):
-/// the same arithmetic in the scatter of [`super::lanes`] and in [`gather_row`], so `A` and `Aᵀ` share weights.
+/// the same arithmetic in the scatter of [`super::lanes`] and in [`gather_row`], so `A` and
+/// `Aᵀ` share weights.
 #[inline(always)]
 pub(super) fn row_start<const G: usize>(views: &[View], iy: u32) -> ([f64; G], [f64; G]) {
     (
