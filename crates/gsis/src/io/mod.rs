@@ -4,6 +4,7 @@ pub mod dataset;
 mod direct;
 pub mod image;
 pub mod npy;
+pub mod pieces;
 pub mod rig;
 
 use std::path::{Path, PathBuf};
@@ -25,14 +26,13 @@ pub fn temp_path(path: &Path) -> PathBuf {
 /// Writes `bytes` to a temporary file beside `path` and renames it into place, so a reader
 /// never sees a half-written file.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    atomic_write_filled(path, bytes.len(), |b| b.copy_from_slice(bytes))
+    atomic_write_pieces(path, &[pieces::Piece::Bytes(bytes)])
 }
 
-/// [`atomic_write`] of `len` bytes that `fill` writes into a zeroed slice: large files are
-/// built once in an aligned buffer and written past the page cache where the filesystem
-/// allows it (see `io/direct.rs`).
-pub fn atomic_write_filled(path: &Path, len: usize, fill: impl FnOnce(&mut [u8])) -> Result<()> {
-    atomic_write_with(path, |tmp| direct::write_filled(tmp, len, fill).map_err(|e| Error::io(path, e)))
+/// [`atomic_write`] of the bytes of `pieces`: large files are filled block by block from the
+/// pieces and written past the page cache where the filesystem allows it (see `io/direct.rs`).
+pub fn atomic_write_pieces(path: &Path, pieces: &[pieces::Piece]) -> Result<()> {
+    atomic_write_with(path, |tmp| direct::write_pieces(tmp, pieces).map_err(|e| Error::io(path, e)))
 }
 
 /// Runs `write` on a temporary path beside `path`, then renames; on failure removes the

@@ -6,6 +6,7 @@ use std::path::Path;
 use ndarray::{ArrayD, IxDyn};
 
 use crate::error::{Error, Result};
+use crate::io::pieces::{fill_range, total_len, Piece};
 
 /// The `.npy` version 1.0 header of a little-endian float32 C-order array of `shape`, padded
 /// so that the data starts at a multiple of 64 bytes.
@@ -26,21 +27,18 @@ fn npy_header(shape: &[usize]) -> Vec<u8> {
     out
 }
 
-/// Writes `header` and then `data` (little-endian) into `out`, which holds exactly both.
-fn fill_npy(header: &[u8], data: &[f32], out: &mut [u8]) {
-    let (head, body) = out.split_at_mut(header.len());
-    head.copy_from_slice(header);
-    for (b, x) in body.chunks_exact_mut(4).zip(data) {
-        b.copy_from_slice(&x.to_le_bytes());
-    }
+/// The pieces of a `.npy` file: `header`, then `data` little-endian.
+fn npy_pieces<'a>(header: &'a [u8], data: &'a [f32]) -> [Piece<'a>; 2] {
+    [Piece::Bytes(header), Piece::F32 { values: data, add: None }]
 }
 
 /// Serialises `data` with `shape` into `.npy` bytes.
 pub fn npy_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
     debug_assert_eq!(shape.iter().product::<usize>(), data.len());
     let header = npy_header(shape);
-    let mut out = vec![0u8; header.len() + 4 * data.len()];
-    fill_npy(&header, data, &mut out);
+    let pieces = npy_pieces(&header, data);
+    let mut out = vec![0u8; total_len(&pieces)];
+    fill_range(&pieces, 0, &mut out);
     out
 }
 
@@ -49,7 +47,7 @@ pub fn write_npy<D: ndarray::Dimension>(path: &Path, array: &ndarray::Array<f32,
     let std = array.as_standard_layout();
     let data = std.as_slice().expect("standard layout");
     let header = npy_header(array.shape());
-    crate::io::atomic_write_filled(path, header.len() + 4 * data.len(), |out| fill_npy(&header, data, out))
+    crate::io::atomic_write_pieces(path, &npy_pieces(&header, data))
 }
 
 /// Reads a float32 (or float64, converted) C-order `.npy` file.

@@ -8,36 +8,19 @@ use ndarray::ArrayView3;
 use super::mesh::Mesh;
 use crate::error::{Error, Result};
 use crate::geometry::Grid;
+use crate::io::pieces::Piece;
 
-/// One array of the appended block: its XML attributes, its byte length and what writes its
-/// little-endian bytes, straight into the file's buffer (a volume's arrays are 45 MB each:
-/// no copy of them is made first).
+/// One array of the appended block: its XML attributes and its bytes, which go straight from
+/// the array into the file's blocks (a volume's arrays are 45 MB each: no copy of them is
+/// made first).
 struct Appended<'a> {
     xml_attrs: String,
-    len: usize,
-    fill: Fill<'a>,
+    piece: Piece<'a>,
 }
 
-/// Writes an array's bytes into a slice of exactly its length.
-type Fill<'a> = Box<dyn Fn(&mut [u8]) + 'a>;
-
 impl<'a> Appended<'a> {
-    fn bytes(xml_attrs: &str, bytes: Vec<u8>) -> Self {
-        Appended {
-            xml_attrs: xml_attrs.into(),
-            len: bytes.len(),
-            fill: Box::new(move |out| out.copy_from_slice(&bytes)),
-        }
-    }
-
-    /// `len` f32 values that `values` yields afresh on each call.
-    fn f32s<I: Iterator<Item = f32>>(xml_attrs: &str, len: usize, values: impl Fn() -> I + 'a) -> Self {
-        let fill = move |out: &mut [u8]| {
-            for (o, v) in out.chunks_exact_mut(4).zip(values()) {
-                o.copy_from_slice(&v.to_le_bytes());
-            }
-        };
-        Appended { xml_attrs: xml_attrs.into(), len: 4 * len, fill: Box::new(fill) }
+    fn new(xml_attrs: &str, piece: Piece<'a>) -> Self {
+        Appended { xml_attrs: xml_attrs.into(), piece }
     }
 }
 
@@ -49,31 +32,21 @@ fn appended_tags(arrays: &[&Appended], xml: &mut String, indent: &str, offset: &
             "{indent}<DataArray {} format=\"appended\" offset=\"{offset}\"/>\n",
             a.xml_attrs
         ));
-        *offset += 8 + a.len;
+        *offset += 8 + a.piece.len();
     }
 }
 
 fn write_file(path: &Path, xml: &str, arrays: &[&Appended]) -> Result<()> {
     const OPEN: &[u8] = b"  <AppendedData encoding=\"raw\">\n   _";
     const CLOSE: &[u8] = b"\n  </AppendedData>\n</VTKFile>\n";
-    let len = xml.len() + OPEN.len() + arrays.iter().map(|a| 8 + a.len).sum::<usize>() + CLOSE.len();
-    crate::io::atomic_write_filled(path, len, |mut out| {
-        take(&mut out, xml.len()).copy_from_slice(xml.as_bytes());
-        take(&mut out, OPEN.len()).copy_from_slice(OPEN);
-        for a in arrays {
-            take(&mut out, 8).copy_from_slice(&(a.len as u64).to_le_bytes());
-            (a.fill)(take(&mut out, a.len));
-        }
-        take(&mut out, CLOSE.len()).copy_from_slice(CLOSE);
-        debug_assert!(out.is_empty(), "the buffer holds exactly the file");
-    })
-}
-
-/// The first `n` bytes of `out`, which moves past them.
-fn take<'b>(out: &mut &'b mut [u8], n: usize) -> &'b mut [u8] {
-    let (head, tail) = std::mem::take(out).split_at_mut(n);
-    *out = tail;
-    head
+    let counts: Vec<[u8; 8]> = arrays.iter().map(|a| (a.piece.len() as u64).to_le_bytes()).collect();
+    let mut pieces = vec![Piece::Bytes(xml.as_bytes()), Piece::Bytes(OPEN)];
+    for (a, count) in arrays.iter().zip(&counts) {
+        pieces.push(Piece::Bytes(count));
+        pieces.push(a.piece);
+    }
+    pieces.push(Piece::Bytes(CLOSE));
+    crate::io::atomic_write_pieces(path, &pieces)
 }
 
 const HEADER: &str = "<?xml version=\"1.0\"?>\n";
@@ -93,16 +66,17 @@ pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_
             found: vec![nz, ny, nx],
         });
     }
-    let len = nz * ny * nx;
-    // `iter()` walks a view in logical (C) order whatever its strides.
-    let rho0 = rho0_kg_m3 as f32;
-    let density = Appended::f32s("type=\"Float32\" Name=\"density\" NumberOfComponents=\"1\"", len, || {
-        delta_density.iter().map(move |&d| rho0 + d)
-    });
-    let delta =
-        Appended::f32s("type=\"Float32\" Name=\"delta_density\" NumberOfComponents=\"1\"", len, || {
-            delta_density.iter().copied()
-        });
+    // The C order of `(nz, ny, nx)`, whatever the view's strides.
+    let values = delta_density.as_standard_layout();
+    let values = values.as_slice().expect("standard layout");
+    let density = Appended::new(
+        "type=\"Float32\" Name=\"density\" NumberOfComponents=\"1\"",
+        Piece::F32 { values, add: Some(rho0_kg_m3 as f32) },
+    );
+    let delta = Appended::new(
+        "type=\"Float32\" Name=\"delta_density\" NumberOfComponents=\"1\"",
+        Piece::F32 { values, add: None },
+    );
     let extent = format!("0 {} 0 {} 0 {}", nx - 1, ny - 1, nz - 1);
     // A single slice still needs a positive spacing for VTK.
     let dz = if grid.dz_mm > 0.0 { grid.dz_mm } else { grid.voxel_mm };
@@ -131,25 +105,26 @@ pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_
 pub fn write_vtp(path: &Path, mesh: &Mesh) -> Result<()> {
     let nv = mesh.vertices.len();
     let nt = mesh.triangles.len();
-    let points = Appended::f32s("type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"", 3 * nv, || {
-        mesh.vertices.iter().flatten().copied()
-    });
-    let normals =
-        Appended::f32s("type=\"Float32\" Name=\"Normals\" NumberOfComponents=\"3\"", 3 * nv, || {
-            mesh.normals.iter().flatten().copied()
-        });
+    let points = Appended::new(
+        "type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"",
+        Piece::F32 { values: mesh.vertices.as_flattened(), add: None },
+    );
+    let normals = Appended::new(
+        "type=\"Float32\" Name=\"Normals\" NumberOfComponents=\"3\"",
+        Piece::F32 { values: mesh.normals.as_flattened(), add: None },
+    );
     let mut conn = Vec::with_capacity(8 * 3 * nt);
     for t in &mesh.triangles {
         for &i in t {
             conn.extend_from_slice(&(i as i64).to_le_bytes());
         }
     }
-    let connectivity = Appended::bytes("type=\"Int64\" Name=\"connectivity\"", conn);
+    let connectivity = Appended::new("type=\"Int64\" Name=\"connectivity\"", Piece::Bytes(&conn));
     let mut offs = Vec::with_capacity(8 * nt);
     for k in 1..=nt {
         offs.extend_from_slice(&(3 * k as i64).to_le_bytes());
     }
-    let offsets = Appended::bytes("type=\"Int64\" Name=\"offsets\"", offs);
+    let offsets = Appended::new("type=\"Int64\" Name=\"offsets\"", Piece::Bytes(&offs));
 
     let mut xml = String::from(HEADER);
     xml.push_str(
