@@ -9,6 +9,7 @@ pub mod dic;
 pub mod farneback;
 pub mod filters;
 pub mod poly;
+mod ray;
 pub mod refine;
 
 use std::str::FromStr;
@@ -19,6 +20,7 @@ use crate::error::{Error, Result};
 pub use dic::DicParams;
 pub use farneback::{FarnebackParams, Interp};
 use filters::Plane;
+pub use ray::ray_from_measured;
 pub use refine::RefineParams;
 
 /// The estimator and its parameters.
@@ -192,44 +194,6 @@ pub fn ray_displacement(
 ) -> Result<Array3<f32>> {
     let w = displacement(reference, flow, method)?;
     Ok(ray_from_measured(&w))
-}
-
-/// `w_ray` from a measured `w` (both `(H, W, 2)`): `w_ray(p) = w(p − w_ray(p))`, `w` sampled
-/// bilinearly (edges clamped); converges where |∇w| < 1, i.e. wherever the images are one-to-one.
-pub fn ray_from_measured(w: &Array3<f32>) -> Array3<f32> {
-    use rayon::prelude::*;
-    let (h, wd, _) = w.dim();
-    let w = w.as_standard_layout();
-    let src = w.as_slice().expect("standard layout");
-    let sample = |x: f32, y: f32, c: usize| {
-        let x = x.clamp(0.0, (wd - 1) as f32);
-        let y = y.clamp(0.0, (h - 1) as f32);
-        let (x0, y0) = ((x as usize).min(wd.saturating_sub(2)), (y as usize).min(h.saturating_sub(2)));
-        let (x1, y1) = ((x0 + 1).min(wd - 1), (y0 + 1).min(h - 1));
-        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let at = |v: usize, u: usize| src[(v * wd + u) * 2 + c];
-        let a = at(y0, x0) * (1.0 - fx) + at(y0, x1) * fx;
-        let b = at(y1, x0) * (1.0 - fx) + at(y1, x1) * fx;
-        a * (1.0 - fy) + b * fy
-    };
-    let mut out = Array3::<f32>::zeros((h, wd, 2));
-    // Rows are independent fixed-point problems: they run in parallel.
-    out.as_slice_mut().expect("contiguous").par_chunks_mut(2 * wd).enumerate().for_each(|(v, row)| {
-        for (u, px) in row.chunks_exact_mut(2).enumerate() {
-            let (mut ru, mut rv) = (src[(v * wd + u) * 2], src[(v * wd + u) * 2 + 1]);
-            for _ in 0..30 {
-                let (x, y) = (u as f32 - ru, v as f32 - rv);
-                let (nu, nv) = (sample(x, y, 0), sample(x, y, 1));
-                let done = (nu - ru).abs() + (nv - rv).abs() < 1e-6;
-                (ru, rv) = (nu, nv);
-                if done {
-                    break;
-                }
-            }
-            (px[0], px[1]) = (ru, rv);
-        }
-    });
-    out
 }
 
 /// `w_ray` refined at pixel scale on the image equation `I_flow(p) = I_ref(p − w_ray(p))`
