@@ -106,9 +106,10 @@ pub fn frame_figures(
             format!("voxel_mm {} and dz_mm {} must be positive", grid.voxel_mm, grid.dz_mm),
         ));
     }
+    let disc = slice::disc_mask(grid.n, grid.n, grid);
     let slices: Vec<SliceFigures> = (0..grid.nz)
         .into_par_iter()
-        .map(|iz| slice_figures(volume.index_axis(ndarray::Axis(0), iz), grid, frac))
+        .map(|iz| slice::slice_figures_in(volume.index_axis(ndarray::Axis(0), iz), grid, frac, &disc))
         .collect();
     let plume: Vec<usize> = (0..grid.nz).filter(|&iz| slices[iz].plume).collect();
     let mut peak: Option<f64> = None;

@@ -35,29 +35,60 @@ pub struct SliceFigures {
     pub holes: Array2<bool>,
 }
 
-/// Median of `v` (mean of the two middle values for an even count); `v` is reordered.
-fn median(v: &mut [f64]) -> f64 {
-    let n = v.len();
+/// The integer whose order is [`f64::total_cmp`]'s order of `x` (negative values have all
+/// but the sign bit flipped); the map is its own inverse on the bits. Selecting on these keys
+/// compares integers, not floats re-ordered at each comparison.
+#[inline]
+fn order_key(x: f64) -> i64 {
+    let b = x.to_bits() as i64;
+    b ^ ((((b >> 63) as u64) >> 1) as i64)
+}
+
+/// The value of an [`order_key`].
+#[inline]
+fn from_key(k: i64) -> f64 {
+    f64::from_bits(order_key(f64::from_bits(k as u64)) as u64)
+}
+
+/// Median of the values whose [`order_key`]s are `keys` (mean of the two middle values for an
+/// even count); `keys` is reordered.
+fn median_of_keys(keys: &mut [i64]) -> f64 {
+    let n = keys.len();
     if n == 0 {
         return 0.0;
     }
-    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let (_, &mut hi, _) = keys.select_nth_unstable(n / 2);
+    let hi = from_key(hi);
     if n % 2 == 1 {
         hi
     } else {
         // The lower middle value is the largest of the lower half.
-        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let lo = keys[..n / 2].iter().map(|&k| from_key(k)).fold(f64::NEG_INFINITY, f64::max);
         0.5 * (lo + hi)
     }
 }
 
-/// Robust σ of the disc voxels: `1.4826·median|x − median x|`.
-fn robust_sigma(values: &mut [f64]) -> f64 {
-    let m = median(values);
-    for x in values.iter_mut() {
-        *x = (*x - m).abs();
+/// Median of `v` (mean of the two middle values for an even count).
+#[cfg(test)]
+fn median(v: &[f64]) -> f64 {
+    median_of_keys(&mut v.iter().map(|&x| order_key(x)).collect::<Vec<_>>())
+}
+
+/// Robust σ `1.4826·median|x − median x|` of the values whose [`order_key`]s are `keys`
+/// (finite values; `keys` is overwritten).
+fn robust_sigma_of_keys(keys: &mut [i64]) -> f64 {
+    let m = median_of_keys(keys);
+    for k in keys.iter_mut() {
+        // A value ≥ 0 is its own key.
+        *k = (from_key(*k) - m).abs().to_bits() as i64;
     }
-    MAD_TO_SIGMA * median(values)
+    MAD_TO_SIGMA * median_of_keys(keys)
+}
+
+/// Robust σ of the disc voxels: `1.4826·median|x − median x|`.
+#[cfg(test)]
+fn robust_sigma(values: &[f64]) -> f64 {
+    robust_sigma_of_keys(&mut values.iter().map(|&x| order_key(x)).collect::<Vec<_>>())
 }
 
 /// Fills the 2-D holes of `mask`: every non-mask voxel that the slice border cannot reach
@@ -144,14 +175,16 @@ fn bounding_box(mask: ArrayView2<bool>) -> Option<(usize, usize, usize, usize)> 
 /// `(n, n)` is read on its own shape with the grid's voxel size.
 pub fn slice_figures(slice: ArrayView2<f32>, grid: &Grid, frac: f64) -> SliceFigures {
     let (ny, nx) = slice.dim();
+    slice_figures_in(slice, grid, frac, &disc_mask(ny, nx, grid))
+}
+
+/// Row-major membership of the `(ny, nx)` voxels in the grid's reconstruction disc, each
+/// voxel's test evaluated once (shared by every slice of a volume).
+pub(super) fn disc_mask(ny: usize, nx: usize, grid: &Grid) -> Vec<bool> {
     let h = grid.voxel_mm;
-    let cx = (nx as f64 - 1.0) / 2.0;
-    let cy = (ny as f64 - 1.0) / 2.0;
+    let (cx, cy) = ((nx as f64 - 1.0) / 2.0, (ny as f64 - 1.0) / 2.0);
     let r2 = (0.5 * grid.diameter_mm).powi(2);
-    // Row-major values and disc membership, each voxel's test evaluated once.
-    let values = slice.as_standard_layout();
-    let values = values.as_slice().expect("standard layout");
-    let disc: Vec<bool> = (0..ny)
+    (0..ny)
         .flat_map(|iy| {
             let y = (iy as f64 - cy) * h;
             (0..nx).map(move |ix| {
@@ -159,27 +192,43 @@ pub fn slice_figures(slice: ArrayView2<f32>, grid: &Grid, frac: f64) -> SliceFig
                 x * x + y * y <= r2
             })
         })
-        .collect();
+        .collect()
+}
 
-    let mut disc_values = Vec::with_capacity(nx * ny);
+/// [`slice_figures`] with the slice's [`disc_mask`] given.
+pub(super) fn slice_figures_in(
+    slice: ArrayView2<f32>,
+    grid: &Grid,
+    frac: f64,
+    disc: &[bool],
+) -> SliceFigures {
+    let (ny, nx) = slice.dim();
+    debug_assert_eq!(disc.len(), ny * nx);
+    let h = grid.voxel_mm;
+    let cx = (nx as f64 - 1.0) / 2.0;
+    let cy = (ny as f64 - 1.0) / 2.0;
+    let values = slice.as_standard_layout();
+    let values = values.as_slice().expect("standard layout");
+
+    let mut disc_keys = Vec::with_capacity(nx * ny);
     let mut peak = 0.0f64;
-    for (&v, &d) in values.iter().zip(&disc) {
+    for (&v, &d) in values.iter().zip(disc) {
         if d && v.is_finite() {
             let v = v as f64;
-            disc_values.push(v);
+            disc_keys.push(order_key(v));
             if v.abs() > peak.abs() {
                 peak = v;
             }
         }
     }
-    let sigma = robust_sigma(&mut disc_values);
+    let sigma = robust_sigma_of_keys(&mut disc_keys);
     let plume = peak != 0.0 && peak.abs() >= PLUME_SIGMA * sigma;
 
     let mut mask = vec![false; nx * ny];
     if peak != 0.0 {
         let sign = peak.signum();
         let level = frac * peak.abs();
-        for ((m, &v), &d) in mask.iter_mut().zip(values).zip(&disc) {
+        for ((m, &v), &d) in mask.iter_mut().zip(values).zip(disc) {
             *m = v.is_finite() && d && sign * v as f64 >= level;
         }
     }
@@ -236,12 +285,30 @@ mod tests {
         })
     }
 
+    proptest! {
+        /// The median selected on order keys is the median of the sorted values, for values of
+        /// either sign (negative keys flip their bits) and of any count.
+        #[test]
+        fn key_median_is_the_sorted_median(v in proptest::collection::vec(-1e6f64..1e6, 1..200)) {
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            let n = sorted.len();
+            let want = if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) };
+            prop_assert_eq!(median(&v), want);
+            for &x in &v {
+                prop_assert_eq!(from_key(order_key(x)).to_bits(), x.to_bits());
+            }
+        }
+    }
+
     #[test]
     fn median_and_sigma_of_known_values() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&[-3.0, -1.0, -2.0]), -2.0);
+        assert_eq!(median(&[-0.5, 7.0, -9.0, 0.25]), -0.125);
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
         // |x - 3| = 2,1,0,1,2 -> median 1.
-        assert!((robust_sigma(&mut [1.0, 2.0, 3.0, 4.0, 5.0]) - 1.4826).abs() < 1e-12);
+        assert!((robust_sigma(&[1.0, 2.0, 3.0, 4.0, 5.0]) - 1.4826).abs() < 1e-12);
     }
 
     #[test]
