@@ -110,8 +110,7 @@ impl Field<'_> {
         let mut u0 = 0;
         while u0 + 8 <= wd {
             // The start w(u, v) of eight pixels, de-interleaved into u and v components.
-            let mut start = [0.0f32; 16];
-            start.copy_from_slice(&src[(v * wd + u0) * 2..][..16]);
+            let start = &src[(v * wd + u0) * 2..][..16];
             let (mut ru, mut rv) = ([0.0f32; 8], [0.0f32; 8]);
             for l in 0..8 {
                 (ru[l], rv[l]) = (start[2 * l], start[2 * l + 1]);

@@ -40,14 +40,19 @@ pub struct SliceFigures {
 /// compares integers, not floats re-ordered at each comparison.
 #[inline]
 fn order_key(x: f64) -> i64 {
-    let b = x.to_bits() as i64;
-    b ^ ((((b >> 63) as u64) >> 1) as i64)
+    flip_negative(x.to_bits() as i64)
 }
 
 /// The value of an [`order_key`].
 #[inline]
 fn from_key(k: i64) -> f64 {
-    f64::from_bits(order_key(f64::from_bits(k as u64)) as u64)
+    f64::from_bits(flip_negative(k) as u64)
+}
+
+/// `b` with all but the sign bit flipped when the sign bit is set.
+#[inline]
+fn flip_negative(b: i64) -> i64 {
+    b ^ ((((b >> 63) as u64) >> 1) as i64)
 }
 
 /// Median of the values whose [`order_key`]s are `keys` (mean of the two middle values for an
