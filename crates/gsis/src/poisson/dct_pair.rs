@@ -14,6 +14,8 @@ use rustfft::num_complex::Complex;
 use rustfft::num_traits::Float;
 use rustfft::{Fft, FftNum, FftPlanner};
 
+use super::pack::Pack;
+
 /// A planned pair transform of length `n`.
 pub(crate) struct DctPair<T: FftNum = f64> {
     n: usize,
@@ -24,7 +26,7 @@ pub(crate) struct DctPair<T: FftNum = f64> {
     scratch_len: usize,
 }
 
-impl<T: FftNum + Float> DctPair<T> {
+impl<T: FftNum + Float + Pack> DctPair<T> {
     pub(crate) fn new(planner: &mut FftPlanner<T>, n: usize) -> Self {
         let forward = planner.plan_fft_forward(n);
         let inverse = planner.plan_fft_inverse(n);
@@ -69,14 +71,7 @@ impl<T: FftNum + Float> DctPair<T> {
     /// The packed FFT input: even samples first, then the odd ones reversed.
     #[inline(always)]
     fn load(a: &[T], b: &[T], z: &mut [Complex<T>]) {
-        let n = z.len();
-        let half = n.div_ceil(2);
-        for (i, zi) in z[..half].iter_mut().enumerate() {
-            *zi = Complex::new(a[2 * i], b[2 * i]);
-        }
-        for (i, zi) in z[half..].iter_mut().rev().enumerate() {
-            *zi = Complex::new(a[2 * i + 1], b[2 * i + 1]);
-        }
+        T::pack(a, b, z);
     }
 
     /// The FFT of the packed `z` and the two lines' DCT-II from it into `a` and `b`.
@@ -121,14 +116,6 @@ impl<T: FftNum + Float> DctPair<T> {
             *zk = pre(*xa, *xa_n, *xb, *xb_n, *t);
         }
         self.inverse.process_with_scratch(z, fs);
-        let half = n.div_ceil(2);
-        for (i, zi) in z[..half].iter().enumerate() {
-            a[2 * i] = zi.re;
-            b[2 * i] = zi.im;
-        }
-        for (i, zi) in z[half..].iter().rev().enumerate() {
-            a[2 * i + 1] = zi.re;
-            b[2 * i + 1] = zi.im;
-        }
+        T::unpack(z, a, b);
     }
 }

@@ -24,6 +24,7 @@ mod dct_pair;
 pub mod fast;
 pub mod masked;
 pub mod neumann32;
+mod pack;
 mod pin;
 mod resample;
 pub mod rhs;
