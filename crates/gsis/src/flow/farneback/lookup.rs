@@ -82,6 +82,15 @@ pub(super) fn sample<const N: usize>(
 /// Resamples the flow image (its samples or B-spline coefficients in `coef`) at `q + d(q)`.
 pub(super) fn warp_image(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, out: &mut Plane) {
     let w = out.w;
+    #[cfg(target_arch = "x86_64")]
+    if interp == Interp::Spline && std::is_x86_feature_detected!("avx2") {
+        let flat = coef.as_flattened();
+        out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
+            // SAFETY: AVX2 was just detected.
+            unsafe { lanes::warp_row_spline(flat, f, v, o) }
+        });
+        return;
+    }
     out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| warp_row(coef, f, interp, v, o));
 }
 
@@ -141,6 +150,118 @@ fn warp_row_body(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o:
     }
 }
 
+/// The B-spline warp of a row eight pixels at a time in AVX2 lanes: the 16 taps of each
+/// pixel gathered, then the arithmetic of [`bspline_at`] lane by lane (the same operations in
+/// the same order, no fused multiply-adds: the same bits). A block with a pixel whose taps
+/// leave the image, or a non-finite position, takes the one-pixel path.
+#[cfg(target_arch = "x86_64")]
+mod lanes {
+    use std::arch::x86_64::*;
+
+    use super::{bspline_at, coef_rows, FlowPlanes};
+
+    /// Row `v` of the warp of the cubic B-spline coefficients `coef` along `f` into `o`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn warp_row_spline(coef: &[f32], f: &FlowPlanes, v: usize, o: &mut [f32]) {
+        let (w, h) = (f.u.w, f.u.h);
+        let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+        let row = v * w..(v + 1) * w;
+        let (fu, fv, o) = (&f.u.data[row.clone()], &f.v.data[row], &mut o[..w]);
+        assert!(coef.len() >= w * h && w * h < i32::MAX as usize);
+        let one_pixel = |u: usize, o: &mut [f32]| {
+            let (x, y) = ((u as f32 + fu[u]).clamp(0.0, wm), (v as f32 + fv[u]).clamp(0.0, hm));
+            o[u] = bspline_at(coef_rows(coef), w, h, x, y);
+        };
+        let s6 = _mm256_set1_ps(1.0 / 6.0);
+        let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+        let (three, six, four, minus_three) =
+            (_mm256_set1_ps(3.0), _mm256_set1_ps(6.0), _mm256_set1_ps(4.0), _mm256_set1_ps(-3.0));
+        let (wmv, hmv, vv) = (_mm256_set1_ps(wm), _mm256_set1_ps(hm), _mm256_set1_ps(v as f32));
+        // ix ∈ 1..=w−3 and iy ∈ 1..=h−3: all 16 taps inside.
+        let (x_hi, y_hi) = (_mm256_set1_epi32(w as i32 - 2), _mm256_set1_epi32(h as i32 - 2));
+        let (ones_i, wi) = (_mm256_set1_epi32(1), _mm256_set1_epi32(w as i32));
+        let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        // The weights of `bspline_taps`, operation for operation.
+        let taps = |t: __m256| -> [__m256; 4] {
+            let s = _mm256_sub_ps(one, t);
+            let t2 = _mm256_mul_ps(t, t);
+            let t3 = _mm256_mul_ps(t2, t);
+            let w0 = _mm256_mul_ps(_mm256_mul_ps(_mm256_mul_ps(s6, s), s), s);
+            let w1 = _mm256_mul_ps(
+                s6,
+                _mm256_add_ps(_mm256_sub_ps(_mm256_mul_ps(three, t3), _mm256_mul_ps(six, t2)), four),
+            );
+            let w2 = _mm256_mul_ps(
+                s6,
+                _mm256_add_ps(
+                    _mm256_add_ps(
+                        _mm256_add_ps(_mm256_mul_ps(minus_three, t3), _mm256_mul_ps(three, t2)),
+                        _mm256_mul_ps(three, t),
+                    ),
+                    one,
+                ),
+            );
+            [w0, w1, w2, _mm256_mul_ps(s6, t3)]
+        };
+        let pc = coef.as_ptr();
+        let mut u0 = 0;
+        while u0 + 8 <= w {
+            let xs = _mm256_add_ps(
+                _mm256_add_ps(_mm256_set1_ps(u0 as f32), lane),
+                _mm256_loadu_ps(fu.as_ptr().add(u0)),
+            );
+            let ys = _mm256_add_ps(vv, _mm256_loadu_ps(fv.as_ptr().add(u0)));
+            // Finite lanes only: `clamp` keeps a NaN, max/min would not.
+            let finite =
+                _mm256_and_ps(_mm256_cmp_ps::<_CMP_ORD_Q>(xs, xs), _mm256_cmp_ps::<_CMP_ORD_Q>(ys, ys));
+            let xs = _mm256_min_ps(_mm256_max_ps(xs, zero), wmv);
+            let ys = _mm256_min_ps(_mm256_max_ps(ys, zero), hmv);
+            let (ix, iy) = (_mm256_cvttps_epi32(xs), _mm256_cvttps_epi32(ys));
+            let inside = _mm256_and_si256(
+                _mm256_and_si256(
+                    _mm256_cmpgt_epi32(ix, _mm256_setzero_si256()),
+                    _mm256_cmpgt_epi32(x_hi, ix),
+                ),
+                _mm256_and_si256(
+                    _mm256_cmpgt_epi32(iy, _mm256_setzero_si256()),
+                    _mm256_cmpgt_epi32(y_hi, iy),
+                ),
+            );
+            let ok = _mm256_and_si256(inside, _mm256_castps_si256(finite));
+            if _mm256_movemask_ps(_mm256_castsi256_ps(ok)) != 0xFF {
+                for u in u0..u0 + 8 {
+                    one_pixel(u, o);
+                }
+                u0 += 8;
+                continue;
+            }
+            let cx = taps(_mm256_sub_ps(xs, _mm256_cvtepi32_ps(ix)));
+            let cy = taps(_mm256_sub_ps(ys, _mm256_cvtepi32_ps(iy)));
+            let base = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_sub_epi32(iy, ones_i), wi),
+                _mm256_sub_epi32(ix, ones_i),
+            );
+            let mut out = zero;
+            for (j, &wy) in cy.iter().enumerate() {
+                let rb = _mm256_add_epi32(base, _mm256_set1_epi32((j * w) as i32));
+                let r = |i: i32| _mm256_i32gather_ps::<4>(pc, _mm256_add_epi32(rb, _mm256_set1_epi32(i)));
+                let d = _mm256_add_ps(_mm256_mul_ps(cx[0], r(0)), _mm256_mul_ps(cx[1], r(1)));
+                let d =
+                    _mm256_add_ps(_mm256_add_ps(d, _mm256_mul_ps(cx[2], r(2))), _mm256_mul_ps(cx[3], r(3)));
+                out = _mm256_add_ps(out, _mm256_mul_ps(wy, d));
+            }
+            _mm256_storeu_ps(o.as_mut_ptr().add(u0), out);
+            u0 += 8;
+        }
+        for u in u0..w {
+            one_pixel(u, o);
+        }
+    }
+}
+
 /// The flat coefficients as one-channel pixels again.
 #[inline(always)]
 fn coef_rows(c: &[f32]) -> &[[f32; 1]] {
@@ -175,5 +296,38 @@ fn bspline_at(coef: &[[f32; 1]], w: usize, h: usize, x: f32, y: f32) -> f32 {
         out
     } else {
         sample(coef, w, h, x, y, Interp::Spline)[0]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The warp of [`warp_image`] (AVX2 lanes where the CPU has them) has the bits of the
+    /// one-pixel row loop everywhere: interior blocks, blocks that touch the border, a ragged
+    /// row end, positions pushed outside the image and non-finite flow.
+    #[test]
+    fn spline_warp_lanes_give_the_bits_of_the_row_loop() {
+        let (w, h) = (45usize, 29usize);
+        let mut coef: Vec<[f32; 1]> = (0..w * h).map(|i| [((i * 7919) % 1009) as f32 / 97.0 - 5.0]).collect();
+        crate::flow::filters::bspline_prefilter(&mut coef, w, h);
+        let wave = |i: usize, a: f32| a * ((i as f32 * 0.37).sin() + 0.3 * (i as f32 * 1.91).cos());
+        let mut f = FlowPlanes {
+            u: Plane { w, h, data: (0..w * h).map(|i| wave(i, 2.5)).collect() },
+            v: Plane { w, h, data: (0..w * h).map(|i| wave(i + 11, 1.5)).collect() },
+        };
+        f.u.data[5 * w + 20] = f32::NAN;
+        f.v.data[9 * w + 12] = f32::INFINITY;
+        f.u.data[14 * w + 30] = -40.0;
+        let mut lanes = Plane::zeros(w, h);
+        warp_image(&coef, &f, Interp::Spline, &mut lanes);
+        for v in 0..h {
+            let mut row = vec![0.0f32; w];
+            warp_row(&coef, &f, Interp::Spline, v, &mut row);
+            for u in 0..w {
+                let (a, b) = (lanes.data[v * w + u], row[u]);
+                assert!(a.to_bits() == b.to_bits(), "({u}, {v}): lanes {a} row loop {b}");
+            }
+        }
     }
 }
