@@ -552,14 +552,16 @@ fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_no
     let mut rz = spectral.apply_symbol_dot(r, z, symbol);
     q.copy_from_slice(z);
     let stop = p.cg_tolerance * b_norm;
-    for _ in 0..p.cg_iterations {
+    for it in 0..p.cg_iterations {
         let qaq = op.apply(q, aq, apply);
         if !(qaq > 0.0) {
             break;
         }
         let alpha = (rz / qaq) as f32;
         let rr = ops::cg_update(x, r, q, aq, alpha);
-        if rr.sqrt() < stop {
+        // After the last update x is final: the next direction (a preconditioner application,
+        // an eighth of the solve) would go unused.
+        if rr.sqrt() < stop || it + 1 == p.cg_iterations {
             break;
         }
         let rz_new = spectral.apply_symbol_dot(r, z, symbol);
