@@ -273,28 +273,15 @@ fn tap_block<const B: usize>(lo: &[&[f32]], hi: &[&[f32]], x0: usize, k: &[f32],
 /// row mixes two of those rows; each value is the same expression as interpolating x within
 /// both rows and then y, so the result does not depend on the split.
 pub fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
-    let (sx, sy) = (src.w as f64 / w as f64, src.h as f64 / h as f64);
     // The column taps are the same on every row: computed once.
-    let cols: Vec<(usize, usize, f32)> = (0..w)
-        .map(|u| {
-            let x = ((u as f64 + 0.5) * sx - 0.5).clamp(0.0, (src.w - 1) as f64);
-            let x0 = (x.floor() as usize).min(src.w.saturating_sub(2));
-            ((x0), (x0 + 1).min(src.w - 1), (x - x0 as f64) as f32)
-        })
-        .collect();
-    let rows: Vec<(usize, usize, f32)> = (0..h)
-        .map(|v| {
-            let y = ((v as f64 + 0.5) * sy - 0.5).clamp(0.0, (src.h - 1) as f64);
-            let y0 = (y.floor() as usize).min(src.h.saturating_sub(2));
-            (y0, (y0 + 1).min(src.h - 1), (y - y0 as f64) as f32)
-        })
-        .collect();
+    let cols = bilinear_taps(src.w, w);
+    let rows = bilinear_taps(src.h, h);
     let mut along_x = Plane::zeros(w, src.h);
-    along_x.data.par_chunks_mut(w.max(1)).zip(src.data.par_chunks(src.w.max(1))).for_each(|(o, r)| {
-        for (px, &(x0, x1, fx)) in o.iter_mut().zip(&cols) {
-            *px = r[x0] * (1.0 - fx) + r[x1] * fx;
-        }
-    });
+    along_x
+        .data
+        .par_chunks_mut(w.max(1))
+        .zip(src.data.par_chunks(src.w.max(1)))
+        .for_each(|(o, r)| lerp_row(r, &cols, o));
     let mut out = Plane::zeros(w, h);
     out.data.par_chunks_mut(w.max(1)).zip(&rows).for_each(|(o, &(y0, y1, fy))| {
         let (a, b) = (&along_x.data[y0 * w..(y0 + 1) * w], &along_x.data[y1 * w..(y1 + 1) * w]);
@@ -303,9 +290,31 @@ pub fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
     out
 }
 
+/// The taps of [`resize_bilinear`] along an axis of `n_src` samples resampled to `n`: per output
+/// index the two source indices and the weight of the second (pixel centres aligned).
+pub(crate) fn bilinear_taps(n_src: usize, n: usize) -> Vec<(usize, usize, f32)> {
+    let s = n_src as f64 / n as f64;
+    (0..n)
+        .map(|i| {
+            let x = ((i as f64 + 0.5) * s - 0.5).clamp(0.0, (n_src - 1) as f64);
+            let x0 = (x.floor() as usize).min(n_src.saturating_sub(2));
+            (x0, (x0 + 1).min(n_src - 1), (x - x0 as f64) as f32)
+        })
+        .collect()
+}
+
+/// One source row `r` interpolated along x at the taps `cols` into `o` (the first pass of
+/// [`resize_bilinear`]).
+#[inline]
+pub(crate) fn lerp_row(r: &[f32], cols: &[(usize, usize, f32)], o: &mut [f32]) {
+    for (px, &(x0, x1, fx)) in o.iter_mut().zip(cols) {
+        *px = r[x0] * (1.0 - fx) + r[x1] * fx;
+    }
+}
+
 dispatch!(
     /// `out = a·(1 − t) + b·t`, element-wise.
-    fn mix_rows(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) => mix_rows_body
+    pub(crate) fn mix_rows(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) => mix_rows_body
 );
 
 #[inline(always)]

@@ -5,7 +5,9 @@
 
 use rayon::prelude::*;
 
-use super::super::filters::{gaussian_half, resize_bilinear, smooth, Plane};
+use super::super::filters::{
+    bilinear_taps, gaussian_half, lerp_row, mix_rows, resize_bilinear, smooth, Plane,
+};
 use super::{FarnebackParams, FlowPlanes};
 
 /// The axis steps' test noise in units of the fine noise (see [`final_smoothing`]): measured
@@ -108,17 +110,39 @@ fn gated_step(f: &mut FlowPlanes, st: &Step, fine: &mut Option<f32>, p: &Farneba
         let inv = 1.0 / (p.final_gate as f32 * sd * std::f32::consts::SQRT_2).max(1e-12);
         alpha.data.iter_mut().zip(&r.data).for_each(|(a, &r)| *a = (2.0 - r * inv).clamp(0.0, 1.0));
     }
-    let up = |pl: &Plane| if (wc, hc) == (w, h) { pl.clone() } else { resize_bilinear(pl, w, h) };
-    let ((su_full, sv_full), alpha) = rayon::join(|| rayon::join(|| up(&sm_u), || up(&sm_v)), || up(&alpha));
-    f.u.data
-        .par_iter_mut()
-        .zip(f.v.data.par_iter_mut())
-        .zip(su_full.data.par_iter().zip(&sv_full.data))
-        .zip(alpha.data.par_iter())
-        .for_each(|(((u, v), (&a, &b)), &al)| {
-            *u += al * (a - *u);
-            *v += al * (b - *v);
-        });
+    blend_upsampled(f, [&sm_u, &sm_v, &alpha]);
+}
+
+/// `f ← f + α·(s − f)` per component, with the smoothed components `s` and the weight `α`
+/// brought from the step's grid to `f`'s by [`resize_bilinear`]'s expressions, row by row
+/// (the same bits as resampling the three planes whole, without them).
+fn blend_upsampled(f: &mut FlowPlanes, [su, sv, alpha]: [&Plane; 3]) {
+    let (w, h) = (f.u.w, f.u.h);
+    let (wc, hc) = (su.w, su.h);
+    let (cols, rows) = (bilinear_taps(wc, w), bilinear_taps(hc, h));
+    let same = (wc, hc) == (w, h);
+    f.u.data.par_chunks_mut(w).zip(f.v.data.par_chunks_mut(w)).zip(&rows).enumerate().for_each_init(
+        || vec![0.0f32; 5 * w],
+        |buf, (v, ((fu, fv), &(y0, y1, fy)))| {
+            let (lines, rest) = buf.split_at_mut(3 * w);
+            let (a, b) = rest.split_at_mut(w);
+            for (pl, line) in [su, sv, alpha].into_iter().zip(lines.chunks_mut(w)) {
+                if same {
+                    line.copy_from_slice(&pl.data[v * w..(v + 1) * w]);
+                } else {
+                    lerp_row(&pl.data[y0 * wc..(y0 + 1) * wc], &cols, a);
+                    lerp_row(&pl.data[y1 * wc..(y1 + 1) * wc], &cols, b);
+                    mix_rows(a, b, fy, line);
+                }
+            }
+            let (s_u, rest) = lines.split_at(w);
+            let (s_v, al) = rest.split_at(w);
+            for u in 0..w {
+                fu[u] += al[u] * (s_u[u] - fu[u]);
+                fv[u] += al[u] * (s_v[u] - fv[u]);
+            }
+        },
+    );
 }
 
 /// Gaussian half kernels of σ `sx` and `sy` (coarse pixels; 0: the identity).
