@@ -114,28 +114,38 @@ fn gated_step(f: &mut FlowPlanes, st: &Step, fine: &mut Option<f32>, p: &Farneba
 }
 
 /// `f ← f + α·(s − f)` per component, with the smoothed components `s` and the weight `α`
-/// brought from the step's grid to `f`'s by [`resize_bilinear`]'s expressions, row by row
-/// (the same bits as resampling the three planes whole, without them).
-fn blend_upsampled(f: &mut FlowPlanes, [su, sv, alpha]: [&Plane; 3]) {
+/// brought from the step's grid to `f`'s by [`resize_bilinear`]'s two passes: each coarse row
+/// interpolated along x once, then every output row mixed from two of those and blended at
+/// once (the same bits as resampling the three planes whole, without the full-size planes).
+fn blend_upsampled(f: &mut FlowPlanes, planes: [&Plane; 3]) {
     let (w, h) = (f.u.w, f.u.h);
-    let (wc, hc) = (su.w, su.h);
-    let (cols, rows) = (bilinear_taps(wc, w), bilinear_taps(hc, h));
+    let (wc, hc) = (planes[0].w, planes[0].h);
     let same = (wc, hc) == (w, h);
+    let (cols, rows) = (bilinear_taps(wc, w), bilinear_taps(hc, h));
+    let along: Vec<Plane> = if same {
+        Vec::new()
+    } else {
+        planes
+            .iter()
+            .map(|pl| {
+                let mut a = Plane::zeros(w, hc);
+                a.data.par_chunks_mut(w).zip(pl.data.par_chunks(wc)).for_each(|(o, r)| lerp_row(r, &cols, o));
+                a
+            })
+            .collect()
+    };
     f.u.data.par_chunks_mut(w).zip(f.v.data.par_chunks_mut(w)).zip(&rows).enumerate().for_each_init(
-        || vec![0.0f32; 5 * w],
+        || vec![0.0f32; 3 * w],
         |buf, (v, ((fu, fv), &(y0, y1, fy)))| {
-            let (lines, rest) = buf.split_at_mut(3 * w);
-            let (a, b) = rest.split_at_mut(w);
-            for (pl, line) in [su, sv, alpha].into_iter().zip(lines.chunks_mut(w)) {
+            for (k, line) in buf.chunks_mut(w).enumerate() {
                 if same {
-                    line.copy_from_slice(&pl.data[v * w..(v + 1) * w]);
+                    line.copy_from_slice(&planes[k].data[v * w..(v + 1) * w]);
                 } else {
-                    lerp_row(&pl.data[y0 * wc..(y0 + 1) * wc], &cols, a);
-                    lerp_row(&pl.data[y1 * wc..(y1 + 1) * wc], &cols, b);
-                    mix_rows(a, b, fy, line);
+                    let a = &along[k].data;
+                    mix_rows(&a[y0 * w..(y0 + 1) * w], &a[y1 * w..(y1 + 1) * w], fy, line);
                 }
             }
-            let (s_u, rest) = lines.split_at(w);
+            let (s_u, rest) = buf.split_at(w);
             let (s_v, al) = rest.split_at(w);
             for u in 0..w {
                 fu[u] += al[u] * (s_u[u] - fu[u]);
