@@ -154,11 +154,20 @@ fn fill_padded(src: &[f32], r: usize, pad: &mut Vec<f32>) {
 pub fn smooth(src: &Plane, dst: &mut Plane, kx: &[f32], ky: &[f32], tmp: &mut Plane) {
     let w = src.w;
     debug_assert!(dst.w == w && dst.h == src.h && tmp.w == w && tmp.h == src.h);
-    tmp.data
+    // A one-tap unit kernel passes every value unchanged (1·x = x): that pass is skipped.
+    let unit = |k: &[f32]| k == [1.0];
+    if unit(kx) {
+        column_symmetric(src, dst, ky);
+        return;
+    }
+    let rows = if unit(ky) { &mut *dst } else { &mut *tmp };
+    rows.data
         .par_chunks_mut(w)
         .zip(src.data.par_chunks(w))
         .for_each_init(Vec::new, |pad, (t, s)| row_symmetric(s, t, kx, pad));
-    column_symmetric(tmp, dst, ky);
+    if !unit(ky) {
+        column_symmetric(tmp, dst, ky);
+    }
 }
 
 /// Width (pixels) of the column strips of [`column_symmetric`]: the 2r+1 input rows of a
@@ -517,6 +526,44 @@ mod tests {
                         acc += k[i] * (at(-(i as isize)) + at(i as isize));
                     }
                     assert_eq!(out.data[v * w + u].to_bits(), acc.to_bits(), "({u}, {v}) of {w}×{h}");
+                }
+            }
+        }
+    }
+
+    /// A unit kernel on one axis (its pass skipped) leaves the other axis's pass alone: the
+    /// bits of the direct sum along that axis.
+    #[test]
+    fn unit_kernel_axis_is_skipped_exactly() {
+        let (w, h, r) = (70, 23, 6);
+        let mut p = Plane::zeros(w, h);
+        for (i, x) in p.data.iter_mut().enumerate() {
+            *x = ((i * 7919) % 1013) as f32 / 101.0 - 4.0;
+        }
+        let k = gaussian_half(0.4 * r as f64, r);
+        let (mut out, mut tmp) = (Plane::zeros(w, h), Plane::zeros(w, h));
+        for along_u in [true, false] {
+            let unit = vec![1.0f32];
+            let (kx, ky) = if along_u { (&k, &unit) } else { (&unit, &k) };
+            smooth(&p, &mut out, kx, ky, &mut tmp);
+            for v in 0..h {
+                for u in 0..w {
+                    let at = |d: isize| {
+                        if along_u {
+                            p.at_clamped(u as isize + d, v as isize)
+                        } else {
+                            p.at_clamped(u as isize, v as isize + d)
+                        }
+                    };
+                    let mut acc = k[0] * at(0);
+                    for i in 1..=r {
+                        acc += k[i] * (at(-(i as isize)) + at(i as isize));
+                    }
+                    assert_eq!(
+                        out.data[v * w + u].to_bits(),
+                        acc.to_bits(),
+                        "({u}, {v}), along u: {along_u}"
+                    );
                 }
             }
         }
