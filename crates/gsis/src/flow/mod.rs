@@ -117,13 +117,21 @@ impl Reference {
     /// `w` from this reference to `flow` (see [`displacement`]). Errors: a flow image of
     /// another size (`Shape`), flat or non-finite (`Param`).
     pub fn displacement(&self, flow: ArrayView2<f32>) -> Result<Array3<f32>> {
+        Ok(self.displacement_and_plane(flow)?.0)
+    }
+
+    /// [`Self::displacement`] and the checked, normalised flow image it was measured on, for a
+    /// [`refine::RefineReference`] of the same reference to take over
+    /// ([`refine::RefineReference::refine_ray_normalised`]) instead of checking and
+    /// normalising the image again.
+    pub fn displacement_and_plane(&self, flow: ArrayView2<f32>) -> Result<(Array3<f32>, NormalisedFlow)> {
         // The whole estimate on one worker of the pool: called from outside it (the command
         // line, a benchmark), each of its many short parallel loops would otherwise hand the
         // work over to the pool and put the caller to sleep, a pair of context switches apiece.
         rayon::scope(|_| self.displacement_in_pool(flow))
     }
 
-    fn displacement_in_pool(&self, flow: ArrayView2<f32>) -> Result<Array3<f32>> {
+    fn displacement_in_pool(&self, flow: ArrayView2<f32>) -> Result<(Array3<f32>, NormalisedFlow)> {
         let (h, w) = (self.image.h, self.image.w);
         if flow.dim() != (h, w) {
             return Err(flow_shape_error(&[h, w], flow.shape()));
@@ -135,8 +143,17 @@ impl Reference {
             (Method::Dic(p), _) => dic::dic(&self.image, &b, p)?.flow,
             (Method::Farneback(_), None) => unreachable!("a Farnebäck reference has its pyramid"),
         };
-        Ok(to_array(&f))
+        Ok((to_array(&f), NormalisedFlow { plane: b, mean: self.mean, inv_sd: self.inv_sd }))
     }
+}
+
+/// A flow image checked (finite, not flat) and normalised with a reference's offset and scale
+/// (`(I − mean)·inv_sd`), as [`Reference::displacement_and_plane`] leaves it.
+#[derive(Debug, Clone)]
+pub struct NormalisedFlow {
+    plane: Plane,
+    mean: f32,
+    inv_sd: f32,
 }
 
 /// The estimators need a reference of at least 16×16 pixels.

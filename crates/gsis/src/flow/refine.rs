@@ -244,10 +244,44 @@ impl RefineReference {
             });
         }
         super::image_stats(flow, "flow image")?;
-        let plane = super::normalised(flow, self.mean, self.inv_sd);
+        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init)
+    }
+
+    /// [`Self::refine_ray`] of a flow image that [`super::Reference::displacement_and_plane`]
+    /// has already checked and normalised: it must have been normalised as this reference
+    /// normalises (the same reference image, whole), else a `Param` error.
+    pub fn refine_ray_normalised(
+        &self,
+        flow: &super::NormalisedFlow,
+        w_ray_init: ArrayView3<f32>,
+    ) -> Result<Array3<f32>> {
+        let (h, w) = (self.h, self.w);
+        let plane = &flow.plane;
+        if (plane.h, plane.w) != (h, w) {
+            return Err(super::flow_shape_error(&[h, w], &[plane.h, plane.w]));
+        }
+        if flow.mean.to_bits() != self.mean.to_bits() || flow.inv_sd.to_bits() != self.inv_sd.to_bits() {
+            return Err(Error::param(
+                "flow image",
+                "was normalised for another reference than the refinement's",
+            ));
+        }
+        self.refine_checked(plane, w_ray_init)
+    }
+
+    /// The refinement of a checked, normalised flow plane.
+    fn refine_checked(&self, plane: &Plane, w_ray_init: ArrayView3<f32>) -> Result<Array3<f32>> {
+        let (h, w) = (self.h, self.w);
+        if w_ray_init.dim() != (h, w, 2) {
+            return Err(Error::Shape {
+                what: "initial w_ray".into(),
+                expected: vec![h, w, 2],
+                found: w_ray_init.shape().to_vec(),
+            });
+        }
         let mut ws = self.workspace()?;
         let phi = initial_potential(w_ray_init, &mut ws.poisson)?;
-        let phi = self.refine_in(&plane, phi, &mut ws);
+        let phi = self.refine_in(plane, phi, &mut ws);
         self.pool.lock().map(|mut p| p.push(ws)).ok();
         Ok(ray_from_potential(&phi?))
     }
@@ -617,6 +651,26 @@ mod tests {
     use super::*;
     use crate::flow::cases::{render_pair, Field};
     use crate::simulate::background::DotPattern;
+
+    /// The flow image checked and normalised by the windowed estimate's reference gives the
+    /// bits of [`RefineReference::refine_ray`] on the raw image; one normalised for another
+    /// reference is refused.
+    #[test]
+    fn normalised_flow_is_taken_over() {
+        let p =
+            render_pair(Field::Translation { du_px: 0.3, dv_px: -0.2 }, 64, 48, &DotPattern::default(), 3);
+        let init = Array3::<f32>::zeros((48, 64, 2));
+        let params = RefineParams { steps: 1, ..Default::default() };
+        let prepared = RefineReference::new(p.reference.view(), &params).unwrap();
+        let windowed = crate::flow::Reference::new(p.reference.view(), &Default::default()).unwrap();
+        let (_, plane) = windowed.displacement_and_plane(p.flow.view()).unwrap();
+        let a = prepared.refine_ray_normalised(&plane, init.view()).unwrap();
+        let b = prepared.refine_ray(p.flow.view(), init.view()).unwrap();
+        assert!(a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        let other = crate::flow::Reference::new(p.flow.view(), &Default::default()).unwrap();
+        let (_, foreign) = other.displacement_and_plane(p.flow.view()).unwrap();
+        assert!(prepared.refine_ray_normalised(&foreign, init.view()).is_err());
+    }
 
     /// From no prior estimate at all, a sub-pixel translation (w_ray = w) is found to a few
     /// thousandths of a pixel: the fit follows the image equation, not its initial value.

@@ -263,9 +263,9 @@ fn process_camera(
     timings: &mut BTreeMap<String, f64>,
 ) -> Result<CameraFrame> {
     let cam_name = &rig.cameras[k].name;
-    let wref = timed(timings, "flow", || {
+    let (wref, plane) = timed(timings, "flow", || {
         st.flow_refs[k]
-            .displacement(img.view())
+            .displacement_and_plane(img.view())
             .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame})"), e.to_string()))
     })?;
     // w_ray: the windowed flow carried to the flow-image grid, then refined at pixel scale
@@ -287,7 +287,9 @@ fn process_camera(
                 band::paste(&mut full, part.view(), a);
                 Ok(full)
             }
-            None => prepared.refine_ray(img.view(), init.view()).map_err(failed),
+            // The whole image: the refinement's reference is the flow reference's, so the
+            // flow image checked and normalised for the windowed estimate is taken over.
+            None => prepared.refine_ray_normalised(&plane, init.view()).map_err(failed),
         }
     })?;
     let (w_meas, w_ray) = timed(timings, "align", || {
