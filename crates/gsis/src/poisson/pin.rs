@@ -6,12 +6,18 @@
 use ndarray::Array2;
 use rustdct::DctPlanner;
 
-/// `sinh(μx)/sinh(μL)` for `0 ≤ x ≤ L`, written with decaying exponentials (`x/L` at `μ = 0`).
-fn sinh_ratio(mu: f64, x: f64, l: f64) -> f64 {
+/// `sinh(μx)/sinh(μL)` for `0 ≤ x ≤ L`, written with decaying exponentials (`x/L` at `μ = 0`);
+/// `den` is [`sinh_denominator`]`(μ, L)`, the same for every x.
+fn sinh_ratio(mu: f64, x: f64, l: f64, den: f64) -> f64 {
     if mu == 0.0 {
         return x / l;
     }
-    (-mu * (l - x)).exp() * (1.0 - (-2.0 * mu * x).exp()) / (1.0 - (-2.0 * mu * l).exp())
+    (-mu * (l - x)).exp() * (1.0 - (-2.0 * mu * x).exp()) / den
+}
+
+/// The denominator `1 − e^{−2μL}` of [`sinh_ratio`].
+fn sinh_denominator(mu: f64, l: f64) -> f64 {
+    1.0 - (-2.0 * mu * l).exp()
 }
 
 /// Turns a measured-flux solution into the solution with ρ* = 0 on rows 0 and `H−1` (the
@@ -40,15 +46,17 @@ pub(crate) fn pin_rows(rho: &mut Array2<f32>) {
     // A mode's profile falls below e⁻¹⁸ (1.5e-8 of its edge value) beyond 18/μ rows from its
     // edge: skipped there, so only the low modes are evaluated over the whole height.
     let reach: Vec<f64> = mu.iter().map(|&m| if m > 0.0 { 18.0 / m } else { f64::INFINITY }).collect();
-    let mut line = vec![0.0f64; w];
+    let den: Vec<f64> = mu.iter().map(|&m| sinh_denominator(m, l)).collect();
+    let (mut line, mut scratch) = (vec![0.0f64; w], vec![0.0f64; plan.get_scratch_len()]);
     for v in 0..h {
         let x = v as f64;
         for k in 0..w {
-            let from_top = if x < reach[k] { top[k] * sinh_ratio(mu[k], l - x, l) } else { 0.0 };
-            let from_bottom = if l - x < reach[k] { bottom[k] * sinh_ratio(mu[k], x, l) } else { 0.0 };
+            let from_top = if x < reach[k] { top[k] * sinh_ratio(mu[k], l - x, l, den[k]) } else { 0.0 };
+            let from_bottom =
+                if l - x < reach[k] { bottom[k] * sinh_ratio(mu[k], x, l, den[k]) } else { 0.0 };
             line[k] = from_top + from_bottom;
         }
-        plan.process_dct3(&mut line);
+        plan.process_dct3_with_scratch(&mut line, &mut scratch);
         rho.row_mut(v).iter_mut().zip(&line).for_each(|(r, d)| *r -= *d as f32);
     }
 }

@@ -214,11 +214,12 @@ mod lanes {
                 _mm256_loadu_ps(fu.as_ptr().add(u0)),
             );
             let ys = _mm256_add_ps(vv, _mm256_loadu_ps(fv.as_ptr().add(u0)));
-            // Finite lanes only: `clamp` keeps a NaN, max/min would not.
+            // Finite lanes only: `clamp` keeps a NaN, max/min would not. The bounds come first:
+            // on equal operands max/min return the second, so −0.0 stays −0.0 as in `clamp`.
             let finite =
                 _mm256_and_ps(_mm256_cmp_ps::<_CMP_ORD_Q>(xs, xs), _mm256_cmp_ps::<_CMP_ORD_Q>(ys, ys));
-            let xs = _mm256_min_ps(_mm256_max_ps(xs, zero), wmv);
-            let ys = _mm256_min_ps(_mm256_max_ps(ys, zero), hmv);
+            let xs = _mm256_min_ps(wmv, _mm256_max_ps(zero, xs));
+            let ys = _mm256_min_ps(hmv, _mm256_max_ps(zero, ys));
             let (ix, iy) = (_mm256_cvttps_epi32(xs), _mm256_cvttps_epi32(ys));
             let inside = _mm256_and_si256(
                 _mm256_and_si256(
