@@ -54,7 +54,6 @@ pub fn apply_to_displacements(fields: &[ArrayView3<f32>], al: &Alignment) -> Res
     let srcs: Vec<&[f32]> = raws.iter().map(|r| r.as_slice().expect("standard layout")).collect();
     let (rot_a, rot_b) = ((al.scale * c) as f32, (al.scale * s) as f32);
     let mut outs: Vec<Array3<f32>> = fields.iter().map(|_| Array3::<f32>::zeros((h, w, 2))).collect();
-    let (wm, hm) = ((w - 1) as f64, (h - 1) as f64);
     // Rows in parallel; each row computes its pixels' taps once and applies them to every field.
     let mut rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(fields.len())).collect();
     for out in outs.iter_mut() {
@@ -63,34 +62,84 @@ pub fn apply_to_displacements(fields: &[ArrayView3<f32>], al: &Alignment) -> Res
             rows[v].push(row);
         }
     }
+    let map =
+        InverseMap { m: [m00, m01, m10, m11], centre: [cu, cv], origin: [ou, ov], rot: [rot_a, rot_b], w, h };
     rows.par_iter_mut().enumerate().for_each_init(
-        Vec::new,
-        |taps: &mut Vec<(usize, f32, f32)>, (v, dsts)| {
-            let dv = v as f64 - ov;
-            taps.clear();
-            taps.extend((0..w).map(|u| {
-                let du = u as f64 - ou;
-                let x = (m00 * du + m01 * dv + cu).clamp(0.0, wm);
-                let y = (m10 * du + m11 * dv + cv).clamp(0.0, hm);
-                let (u0, v0) = ((x as usize).min(w - 2), (y as usize).min(h - 2));
-                (2 * (v0 * w + u0), (x - u0 as f64) as f32, (y - v0 as f64) as f32)
-            }));
-            for (src, row) in srcs.iter().zip(dsts.iter_mut()) {
-                for (u, &(i00, fu, fv)) in taps.iter().enumerate() {
-                    let i10 = i00 + 2 * w;
-                    let lerp = |k: usize| {
-                        let top = src[i00 + k] + (src[i00 + 2 + k] - src[i00 + k]) * fu;
-                        let bot = src[i10 + k] + (src[i10 + 2 + k] - src[i10 + k]) * fu;
-                        top + (bot - top) * fv
-                    };
-                    let (a, b) = (lerp(0), lerp(1));
-                    row[2 * u] = rot_a * a - rot_b * b;
-                    row[2 * u + 1] = rot_b * a + rot_a * b;
-                }
-            }
+        || (vec![0usize; w], vec![0.0f32; w], vec![0.0f32; w]),
+        |(idx, fu, fv), (v, dsts)| {
+            aligned_row(&map, v, &srcs, &mut dsts[..], idx, fu, fv);
         },
     );
     Ok(outs)
+}
+
+/// The inverse map of [`apply_to_displacements`]: `x = M·(q − origin) + centre`, and the vector
+/// turn `scale·R(a)` as `(cos, sin)·scale`.
+struct InverseMap {
+    m: [f64; 4],
+    centre: [f64; 2],
+    origin: [f64; 2],
+    rot: [f32; 2],
+    w: usize,
+    h: usize,
+}
+
+crate::flow::filters::dispatch!(
+    /// Aligned row `v` of every field (`srcs` → `dsts`): each pixel's raw position and bilinear
+    /// weights (into the scratch `idx`, `fu`, `fv`) once, then applied to every field. Compiled
+    /// for the CPU's widest lanes (the same arithmetic: the same bits).
+    fn aligned_row(
+        map: &InverseMap,
+        v: usize,
+        srcs: &[&[f32]],
+        dsts: &mut [&mut [f32]],
+        idx: &mut [usize],
+        fu: &mut [f32],
+        fv: &mut [f32]
+    ) => aligned_row_body
+);
+
+#[inline(always)]
+fn aligned_row_body(
+    map: &InverseMap,
+    v: usize,
+    srcs: &[&[f32]],
+    dsts: &mut [&mut [f32]],
+    idx: &mut [usize],
+    fu: &mut [f32],
+    fv: &mut [f32],
+) {
+    let (w, h) = (map.w, map.h);
+    let [m00, m01, m10, m11] = map.m;
+    let [cu, cv] = map.centre;
+    let [ou, ov] = map.origin;
+    let [rot_a, rot_b] = map.rot;
+    let (wm, hm) = ((w - 1) as f64, (h - 1) as f64);
+    let (idx, fu, fv) = (&mut idx[..w], &mut fu[..w], &mut fv[..w]);
+    let dv = v as f64 - ov;
+    for u in 0..w {
+        let du = u as f64 - ou;
+        let x = (m00 * du + m01 * dv + cu).clamp(0.0, wm);
+        let y = (m10 * du + m11 * dv + cv).clamp(0.0, hm);
+        let (u0, v0) = ((x as usize).min(w - 2), (y as usize).min(h - 2));
+        idx[u] = 2 * (v0 * w + u0);
+        fu[u] = (x - u0 as f64) as f32;
+        fv[u] = (y - v0 as f64) as f32;
+    }
+    for (src, row) in srcs.iter().zip(dsts.iter_mut()) {
+        for u in 0..w {
+            let (i00, fu, fv) = (idx[u], fu[u], fv[u]);
+            let i10 = i00 + 2 * w;
+            let lerp = |k: usize| {
+                let top = src[i00 + k] + (src[i00 + 2 + k] - src[i00 + k]) * fu;
+                let bot = src[i10 + k] + (src[i10 + 2 + k] - src[i10 + k]) * fu;
+                top + (bot - top) * fv
+            };
+            let (a, b) = (lerp(0), lerp(1));
+            row[2 * u] = rot_a * a - rot_b * b;
+            row[2 * u + 1] = rot_b * a + rot_a * b;
+        }
+    }
 }
 
 /// A scalar image `(H, W)` carried to the aligned frame (resampled, no vector turn), e.g. to
