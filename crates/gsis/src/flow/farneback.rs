@@ -552,6 +552,70 @@ fn smooth_flow(f: &mut FlowPlanes, k: &[f32], tmp: &mut Plane, scratch: &mut Pla
     }
 }
 
+super::filters::dispatch!(
+    /// One row of [`solve`]: the flow updated in place, the squared changes into `d2`, their
+    /// sum (in pixel order) into `sq[0]`. In the CPU's widest lanes (the same bits).
+    fn solve_row_into(
+        m: [&[f32]; 5],
+        fu: &mut [f32],
+        fv: &mut [f32],
+        d2: &mut [f32],
+        lambda: f32,
+        increment: bool,
+        sq: &mut f32
+    ) => solve_row_body
+);
+
+/// [`solve_row_into`] returning the sum.
+fn solve_row(
+    m: [&[f32]; 5],
+    fu: &mut [f32],
+    fv: &mut [f32],
+    d2: &mut [f32],
+    lambda: f32,
+    increment: bool,
+) -> f32 {
+    let mut sq = 0.0;
+    solve_row_into(m, fu, fv, d2, lambda, increment, &mut sq);
+    sq
+}
+
+#[inline(always)]
+fn solve_row_body(
+    m: [&[f32]; 5],
+    fu: &mut [f32],
+    fv: &mut [f32],
+    d2: &mut [f32],
+    lambda: f32,
+    increment: bool,
+    sq_out: &mut f32,
+) {
+    let w = fu.len();
+    let [m0, m1, m2, m3, m4] = m;
+    let (m0, m1, m2, m3, m4) = (&m0[..w], &m1[..w], &m2[..w], &m3[..w], &m4[..w]);
+    let (fv, d2) = (&mut fv[..w], &mut d2[..w]);
+    // Per pixel first (a loop that vectorises), then the squared changes summed in
+    // pixel order as before.
+    for u in 0..w {
+        let (g11, g12, g22) = (m0[u] + lambda, m1[u], m2[u] + lambda);
+        let inv = 1.0 / (g11 * g22 - g12 * g12);
+        let (nu, nv) = if increment {
+            let (h1, h2) = (m3[u], m4[u]);
+            (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
+        } else {
+            let (h1, h2) = (m3[u] + lambda * fu[u], m4[u] + lambda * fv[u]);
+            ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
+        };
+        d2[u] = (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
+        (fu[u], fv[u]) = (nu, nv);
+    }
+    let mut sq = 0.0f32;
+    for &x in d2.iter() {
+        sq += x;
+    }
+    *sq_out = sq;
+}
+
 /// Solves the window-averaged 2×2 systems, regularised toward the current flow so that
 /// textureless windows keep it instead of jumping to zero; `increment`: the systems hold the
 /// residual motion, added to the flow.
@@ -571,30 +635,8 @@ fn solve(m: &[Plane], f: &mut FlowPlanes, increment: bool) -> f64 {
                 || vec![0.0f32; w],
                 |d2, (v, (fu, fv))| {
                     let row = v * w..(v + 1) * w;
-                    let (m0, m1, m2) =
-                        (&m[0].data[row.clone()], &m[1].data[row.clone()], &m[2].data[row.clone()]);
-                    let (m3, m4) = (&m[3].data[row.clone()], &m[4].data[row]);
-                    let (fu, fv, d2) = (&mut fu[..w], &mut fv[..w], &mut d2[..w]);
-                    // Per pixel first (a loop that vectorises), then the squared changes summed in
-                    // pixel order as before.
-                    for u in 0..w {
-                        let (g11, g12, g22) = (m0[u] + lambda, m1[u], m2[u] + lambda);
-                        let inv = 1.0 / (g11 * g22 - g12 * g12);
-                        let (nu, nv) = if increment {
-                            let (h1, h2) = (m3[u], m4[u]);
-                            (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
-                        } else {
-                            let (h1, h2) = (m3[u] + lambda * fu[u], m4[u] + lambda * fv[u]);
-                            ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
-                        };
-                        d2[u] = (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
-                        (fu[u], fv[u]) = (nu, nv);
-                    }
-                    let mut sq = 0.0f32;
-                    for &x in d2.iter() {
-                        sq += x;
-                    }
-                    sq as f64
+                    let rows = [0, 1, 2, 3, 4].map(|c| &m[c].data[row.clone()]);
+                    solve_row(rows, fu, fv, &mut d2[..], lambda, increment) as f64
                 },
             )
             .sum();

@@ -99,6 +99,18 @@ crate::simd::avx2_fn!(
     fn inverse(t: &DctPair<f32>, a: &mut [f32], b: &mut [f32], s: &mut [Complex<f32>]) => DctPair::<f32>::inverse
 );
 
+crate::simd::avx2_fn!(
+    /// `line[i] *= norm·symbol[i]`, in AVX2 lanes where the CPU has them (the same bits).
+    fn scale_line(line: &mut [f32], symbol: &[f32], norm: f32) => scale_line_body
+);
+
+#[inline(always)]
+fn scale_line_body(line: &mut [f32], symbol: &[f32], norm: f32) {
+    for (x, &m) in line.iter_mut().zip(symbol) {
+        *x *= norm * m;
+    }
+}
+
 /// Columns per strip of the column pass (a multiple of 2: the pair transform takes two).
 const STRIP: usize = 16;
 
@@ -128,11 +140,7 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
             let cols = c1 - c0;
             // SAFETY: the strip's own columns of rows 0..h, and `block` holds cols·h.
             unsafe { transpose(field.ptr().add(c0), w, block.as_mut_ptr(), h, h, cols) };
-            let scale = |ku: usize, line: &mut [f32]| {
-                for (x, &m) in line.iter_mut().zip(&symbol[ku * h..(ku + 1) * h]) {
-                    *x *= norm * m;
-                }
-            };
+            let scale = |ku: usize, line: &mut [f32]| scale_line(line, &symbol[ku * h..(ku + 1) * h], norm);
             for (i, pair) in block[..cols * h].chunks_mut(2 * h).enumerate() {
                 let ku = c0 + 2 * i;
                 if pair.len() == 2 * h {
