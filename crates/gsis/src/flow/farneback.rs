@@ -553,32 +553,17 @@ fn smooth_flow(f: &mut FlowPlanes, k: &[f32], tmp: &mut Plane, scratch: &mut Pla
 }
 
 super::filters::dispatch!(
-    /// One row of [`solve`]: the flow updated in place, the squared changes into `d2`, their
-    /// sum (in pixel order) into `sq[0]`. In the CPU's widest lanes (the same bits).
-    fn solve_row_into(
+    /// One row of [`solve`]: the flow updated in place, the squared changes into the scratch
+    /// `d2`; returns their sum (in pixel order). In the CPU's widest lanes (the same bits).
+    fn solve_row(
         m: [&[f32]; 5],
         fu: &mut [f32],
         fv: &mut [f32],
         d2: &mut [f32],
         lambda: f32,
         increment: bool,
-        sq: &mut f32
-    ) => solve_row_body
+    ) -> f32 => solve_row_body
 );
-
-/// [`solve_row_into`] returning the sum.
-fn solve_row(
-    m: [&[f32]; 5],
-    fu: &mut [f32],
-    fv: &mut [f32],
-    d2: &mut [f32],
-    lambda: f32,
-    increment: bool,
-) -> f32 {
-    let mut sq = 0.0;
-    solve_row_into(m, fu, fv, d2, lambda, increment, &mut sq);
-    sq
-}
 
 #[inline(always)]
 fn solve_row_body(
@@ -588,8 +573,7 @@ fn solve_row_body(
     d2: &mut [f32],
     lambda: f32,
     increment: bool,
-    sq_out: &mut f32,
-) {
+) -> f32 {
     let w = fu.len();
     let [m0, m1, m2, m3, m4] = m;
     let (m0, m1, m2, m3, m4) = (&m0[..w], &m1[..w], &m2[..w], &m3[..w], &m4[..w]);
@@ -613,7 +597,7 @@ fn solve_row_body(
     for &x in d2.iter() {
         sq += x;
     }
-    *sq_out = sq;
+    sq
 }
 
 /// Solves the window-averaged 2×2 systems, regularised toward the current flow so that

@@ -35,29 +35,27 @@ pub fn wider() -> bool {
 /// The bodies never ask for fused multiply-adds (Rust does not contract `a * b + c`), so
 /// every copy computes the same bits: only the vector width differs.
 macro_rules! dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),*) => $body:ident) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? => $body:ident) => {
         $(#[$m])*
         #[inline]
-        $vis fn $name($($arg: $ty),*) {
+        $vis fn $name($($arg: $ty),*) $(-> $ret)? {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-                unsafe fn wider_copy($($arg: $ty),*) {
+                unsafe fn wider_copy($($arg: $ty),*) $(-> $ret)? {
                     $body($($arg),*)
                 }
                 #[target_feature(enable = "avx2,fma")]
-                unsafe fn wide_copy($($arg: $ty),*) {
+                unsafe fn wide_copy($($arg: $ty),*) $(-> $ret)? {
                     $body($($arg),*)
                 }
                 if $crate::flow::filters::wider() {
                     // SAFETY: the CPU was just checked to have AVX-512 F and VL.
-                    unsafe { wider_copy($($arg),*) };
-                    return;
+                    return unsafe { wider_copy($($arg),*) };
                 }
                 if $crate::flow::filters::wide() {
                     // SAFETY: the CPU was just checked to have AVX2 and FMA.
-                    unsafe { wide_copy($($arg),*) };
-                    return;
+                    return unsafe { wide_copy($($arg),*) };
                 }
             }
             $body($($arg),*)

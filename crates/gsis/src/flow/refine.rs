@@ -236,13 +236,7 @@ impl RefineReference {
         if flow.dim() != (h, w) {
             return Err(super::flow_shape_error(&[h, w], flow.shape()));
         }
-        if w_ray_init.dim() != (h, w, 2) {
-            return Err(Error::Shape {
-                what: "initial w_ray".into(),
-                expected: vec![h, w, 2],
-                found: w_ray_init.shape().to_vec(),
-            });
-        }
+        self.check_init(w_ray_init)?;
         super::image_stats(flow, "flow image")?;
         self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init)
     }
@@ -266,19 +260,24 @@ impl RefineReference {
                 "was normalised for another reference than the refinement's",
             ));
         }
+        self.check_init(w_ray_init)?;
         self.refine_checked(plane, w_ray_init)
     }
 
-    /// The refinement of a checked, normalised flow plane.
-    fn refine_checked(&self, plane: &Plane, w_ray_init: ArrayView3<f32>) -> Result<Array3<f32>> {
-        let (h, w) = (self.h, self.w);
-        if w_ray_init.dim() != (h, w, 2) {
+    /// `w_ray_init` must be `(H, W, 2)` of the reference.
+    fn check_init(&self, w_ray_init: ArrayView3<f32>) -> Result<()> {
+        if w_ray_init.dim() != (self.h, self.w, 2) {
             return Err(Error::Shape {
                 what: "initial w_ray".into(),
-                expected: vec![h, w, 2],
+                expected: vec![self.h, self.w, 2],
                 found: w_ray_init.shape().to_vec(),
             });
         }
+        Ok(())
+    }
+
+    /// The refinement of a checked, normalised flow plane from a checked first estimate.
+    fn refine_checked(&self, plane: &Plane, w_ray_init: ArrayView3<f32>) -> Result<Array3<f32>> {
         let mut ws = self.workspace()?;
         let phi = initial_potential(w_ray_init, &mut ws.poisson)?;
         let phi = self.refine_in(plane, phi, &mut ws);

@@ -9,9 +9,30 @@ use rustfft::num_complex::Complex;
 /// Packing and unpacking of a line pair, for the float types of the transforms.
 pub(crate) trait Pack: Copy {
     /// `z[i] = a[2i] + i·b[2i]` for `i < ⌈n/2⌉`, `z[n−1−i] = a[2i+1] + i·b[2i+1]` for the rest.
-    fn pack(a: &[Self], b: &[Self], z: &mut [Complex<Self>]);
+    fn pack(a: &[Self], b: &[Self], z: &mut [Complex<Self>]) {
+        // SAFETY: `lanes` checked AVX2, an even n and a, b of n samples.
+        let from = if lanes(z.len(), a.len(), b.len()) { unsafe { Self::pack_lanes(a, b, z) } } else { 0 };
+        pack_scalar(a, b, z, from)
+    }
+
     /// The inverse of [`Pack::pack`]: `a`, `b` from `z`.
-    fn unpack(z: &[Complex<Self>], a: &mut [Self], b: &mut [Self]);
+    fn unpack(z: &[Complex<Self>], a: &mut [Self], b: &mut [Self]) {
+        // SAFETY: as for `pack`.
+        let from = if lanes(z.len(), a.len(), b.len()) { unsafe { Self::unpack_lanes(z, a, b) } } else { 0 };
+        unpack_scalar(z, a, b, from)
+    }
+
+    /// The AVX2 path of [`Pack::pack`] (see [`avx`]): the pairs it did.
+    ///
+    /// # Safety
+    /// [`lanes`] must hold for the lengths.
+    unsafe fn pack_lanes(a: &[Self], b: &[Self], z: &mut [Complex<Self>]) -> usize;
+
+    /// The AVX2 path of [`Pack::unpack`]: the pairs it did.
+    ///
+    /// # Safety
+    /// As for [`Pack::pack_lanes`].
+    unsafe fn unpack_lanes(z: &[Complex<Self>], a: &mut [Self], b: &mut [Self]) -> usize;
 }
 
 /// [`Pack::pack`] of the pairs `i ≥ from` (all of them from 0), one sample at a time.
@@ -53,61 +74,34 @@ fn lanes(n: usize, a: usize, b: usize) -> bool {
     }
 }
 
-impl Pack for f32 {
-    fn pack(a: &[f32], b: &[f32], z: &mut [Complex<f32>]) {
-        let n = z.len();
-        if lanes(n, a.len(), b.len()) {
-            // SAFETY: AVX2 was just detected, n is even and a, b hold n samples.
-            #[cfg(target_arch = "x86_64")]
-            unsafe {
-                let from = avx::pack_f32(a, b, z);
-                return pack_scalar(a, b, z, from);
+/// The lane paths of one float type (none off x86-64, where [`lanes`] never holds).
+macro_rules! lane_paths {
+    ($t:ty, $pack:ident, $unpack:ident) => {
+        impl Pack for $t {
+            unsafe fn pack_lanes(a: &[$t], b: &[$t], z: &mut [Complex<$t>]) -> usize {
+                #[cfg(target_arch = "x86_64")]
+                return avx::$pack(a, b, z);
+                #[cfg(not(target_arch = "x86_64"))]
+                {
+                    let _ = (a, b, z);
+                    0
+                }
             }
-        }
-        pack_scalar(a, b, z, 0)
-    }
 
-    fn unpack(z: &[Complex<f32>], a: &mut [f32], b: &mut [f32]) {
-        let n = z.len();
-        if lanes(n, a.len(), b.len()) {
-            // SAFETY: as for `pack`.
-            #[cfg(target_arch = "x86_64")]
-            unsafe {
-                let from = avx::unpack_f32(z, a, b);
-                return unpack_scalar(z, a, b, from);
+            unsafe fn unpack_lanes(z: &[Complex<$t>], a: &mut [$t], b: &mut [$t]) -> usize {
+                #[cfg(target_arch = "x86_64")]
+                return avx::$unpack(z, a, b);
+                #[cfg(not(target_arch = "x86_64"))]
+                {
+                    let _ = (z, a, b);
+                    0
+                }
             }
         }
-        unpack_scalar(z, a, b, 0)
-    }
+    };
 }
-
-impl Pack for f64 {
-    fn pack(a: &[f64], b: &[f64], z: &mut [Complex<f64>]) {
-        let n = z.len();
-        if lanes(n, a.len(), b.len()) {
-            // SAFETY: as for f32.
-            #[cfg(target_arch = "x86_64")]
-            unsafe {
-                let from = avx::pack_f64(a, b, z);
-                return pack_scalar(a, b, z, from);
-            }
-        }
-        pack_scalar(a, b, z, 0)
-    }
-
-    fn unpack(z: &[Complex<f64>], a: &mut [f64], b: &mut [f64]) {
-        let n = z.len();
-        if lanes(n, a.len(), b.len()) {
-            // SAFETY: as for f32.
-            #[cfg(target_arch = "x86_64")]
-            unsafe {
-                let from = avx::unpack_f64(z, a, b);
-                return unpack_scalar(z, a, b, from);
-            }
-        }
-        unpack_scalar(z, a, b, 0)
-    }
-}
+lane_paths!(f32, pack_f32, unpack_f32);
+lane_paths!(f64, pack_f64, unpack_f64);
 
 /// The AVX2 paths: each does the pairs `i < k` for the largest `k ≤ n/2` that its block divides
 /// and returns `k`. Callers guarantee AVX2, an even `n = z.len()` and `a`, `b` of at least `n`.
