@@ -268,13 +268,13 @@ impl Normal<'_> {
         let at = |k: usize| &self.gg[k * n + v * w..k * n + (v + 1) * w];
         let (g00, g01, g11) = (at(0), at(1), at(2));
         let (up, cur, down, sv) = dv_rows(x, w, h, v);
-        let mut put = |u: usize, du: f32| {
+        // The two end pixels (one-sided u differences) written out, not through a closure: a
+        // closure is compiled apart from this AVX2 caller and was called, not inlined.
+        for (u, du) in [(0, cur[1] - cur[0]), (w - 1, cur[w - 1] - cur[w - 2])] {
             let dv = sv * (down[u] - up[u]);
             au[u] = g00[u] * du + g01[u] * dv;
             av[u] = g01[u] * du + g11[u] * dv;
-        };
-        put(0, cur[1] - cur[0]);
-        put(w - 1, cur[w - 1] - cur[w - 2]);
+        }
         {
             // Equal-length slices: no bounds checks, so the loop vectorises.
             let m = w - 2;
