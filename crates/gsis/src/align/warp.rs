@@ -95,52 +95,41 @@ crate::flow::filters::dispatch!(
         dsts: &mut [&mut [f32]],
         idx: &mut [usize],
         fu: &mut [f32],
-        fv: &mut [f32]
-    ) => aligned_row_body
-);
-
-#[inline(always)]
-fn aligned_row_body(
-    map: &InverseMap,
-    v: usize,
-    srcs: &[&[f32]],
-    dsts: &mut [&mut [f32]],
-    idx: &mut [usize],
-    fu: &mut [f32],
-    fv: &mut [f32],
-) {
-    let (w, h) = (map.w, map.h);
-    let [m00, m01, m10, m11] = map.m;
-    let [cu, cv] = map.centre;
-    let [ou, ov] = map.origin;
-    let [rot_a, rot_b] = map.rot;
-    let (wm, hm) = ((w - 1) as f64, (h - 1) as f64);
-    let (idx, fu, fv) = (&mut idx[..w], &mut fu[..w], &mut fv[..w]);
-    let dv = v as f64 - ov;
-    for u in 0..w {
-        let du = u as f64 - ou;
-        let x = (m00 * du + m01 * dv + cu).clamp(0.0, wm);
-        let y = (m10 * du + m11 * dv + cv).clamp(0.0, hm);
-        let (u0, v0) = ((x as usize).min(w - 2), (y as usize).min(h - 2));
-        idx[u] = 2 * (v0 * w + u0);
-        fu[u] = (x - u0 as f64) as f32;
-        fv[u] = (y - v0 as f64) as f32;
-    }
-    for (src, row) in srcs.iter().zip(dsts.iter_mut()) {
+        fv: &mut [f32],
+    ) {
+        let (w, h) = (map.w, map.h);
+        let [m00, m01, m10, m11] = map.m;
+        let [cu, cv] = map.centre;
+        let [ou, ov] = map.origin;
+        let [rot_a, rot_b] = map.rot;
+        let (wm, hm) = ((w - 1) as f64, (h - 1) as f64);
+        let (idx, fu, fv) = (&mut idx[..w], &mut fu[..w], &mut fv[..w]);
+        let dv = v as f64 - ov;
         for u in 0..w {
-            let (i00, fu, fv) = (idx[u], fu[u], fv[u]);
-            let i10 = i00 + 2 * w;
-            let lerp = |k: usize| {
-                let top = src[i00 + k] + (src[i00 + 2 + k] - src[i00 + k]) * fu;
-                let bot = src[i10 + k] + (src[i10 + 2 + k] - src[i10 + k]) * fu;
-                top + (bot - top) * fv
-            };
-            let (a, b) = (lerp(0), lerp(1));
-            row[2 * u] = rot_a * a - rot_b * b;
-            row[2 * u + 1] = rot_b * a + rot_a * b;
+            let du = u as f64 - ou;
+            let x = (m00 * du + m01 * dv + cu).clamp(0.0, wm);
+            let y = (m10 * du + m11 * dv + cv).clamp(0.0, hm);
+            let (u0, v0) = ((x as usize).min(w - 2), (y as usize).min(h - 2));
+            idx[u] = 2 * (v0 * w + u0);
+            fu[u] = (x - u0 as f64) as f32;
+            fv[u] = (y - v0 as f64) as f32;
+        }
+        for (src, row) in srcs.iter().zip(dsts.iter_mut()) {
+            for u in 0..w {
+                let (i00, fu, fv) = (idx[u], fu[u], fv[u]);
+                let i10 = i00 + 2 * w;
+                let lerp = |k: usize| {
+                    let top = src[i00 + k] + (src[i00 + 2 + k] - src[i00 + k]) * fu;
+                    let bot = src[i10 + k] + (src[i10 + 2 + k] - src[i10 + k]) * fu;
+                    top + (bot - top) * fv
+                };
+                let (a, b) = (lerp(0), lerp(1));
+                row[2 * u] = rot_a * a - rot_b * b;
+                row[2 * u + 1] = rot_b * a + rot_a * b;
+            }
         }
     }
-}
+);
 
 /// A scalar image `(H, W)` carried to the aligned frame (resampled, no vector turn), e.g. to
 /// align reference and flow images before the displacement is measured.

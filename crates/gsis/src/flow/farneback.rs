@@ -477,72 +477,69 @@ struct Rows<'a> {
 
 super::filters::dispatch!(
     /// Row `v` of the normal-equation fields.
-    fn update_row(rows: &Rows, v: usize, out: [&mut [f32]; 5]) => update_row_body
-);
-
-#[inline(always)]
-fn update_row_body(rows: &Rows, v: usize, out: [&mut [f32]; 5]) {
-    let Rows { ra, rb, f, n, interp, warped } = *rows;
-    let [o0, o1, o2, o3, o4] = out;
-    let (w, h) = (f.u.w, f.u.h);
-    let inv_ramp = 1.0 / (n + 1) as f32;
-    let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
-    // Weight falling linearly to zero over the last n + 1 pixels, where the expansion sees
-    // replicated pixels; zero outside the image (branch-free so the loop vectorises).
-    let edge = |x: f32, last: f32| ((x.min(last - x) + 1.0) * inv_ramp).clamp(0.0, 1.0);
-    let ey = edge(v as f32, hm);
-    let row = v * w..(v + 1) * w;
-    let (fu, fv, r1s) = (&f.u.data[row.clone()], &f.v.data[row.clone()], &ra[row.clone()]);
-    let r2s = if warped { &rb[row] } else { &rb[..0] };
-    let (o0, o1, o2, o3, o4) = (&mut o0[..w], &mut o1[..w], &mut o2[..w], &mut o3[..w], &mut o4[..w]);
-    let (fu, fv, r1s) = (&fu[..w], &fv[..w], &r1s[..w]);
-    if warped {
-        // The warped flow image already holds its content from x + d at x: no look-up, and
-        // the systems hold the residual motion only (added to the flow after the window, so
-        // the window does not re-smooth the flow already found).
+    fn update_row(rows: &Rows, v: usize, out: [&mut [f32]; 5]) {
+        let Rows { ra, rb, f, n, interp, warped } = *rows;
+        let [o0, o1, o2, o3, o4] = out;
+        let (w, h) = (f.u.w, f.u.h);
+        let inv_ramp = 1.0 / (n + 1) as f32;
+        let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+        // Weight falling linearly to zero over the last n + 1 pixels, where the expansion sees
+        // replicated pixels; zero outside the image (branch-free so the loop vectorises).
+        let edge = |x: f32, last: f32| ((x.min(last - x) + 1.0) * inv_ramp).clamp(0.0, 1.0);
+        let ey = edge(v as f32, hm);
+        let row = v * w..(v + 1) * w;
+        let (fu, fv, r1s) = (&f.u.data[row.clone()], &f.v.data[row.clone()], &ra[row.clone()]);
+        let r2s = if warped { &rb[row] } else { &rb[..0] };
+        let (o0, o1, o2, o3, o4) = (&mut o0[..w], &mut o1[..w], &mut o2[..w], &mut o3[..w], &mut o4[..w]);
+        let (fu, fv, r1s) = (&fu[..w], &fv[..w], &r1s[..w]);
+        if warped {
+            // The warped flow image already holds its content from x + d at x: no look-up, and
+            // the systems hold the residual motion only (added to the flow after the window, so
+            // the window does not re-smooth the flow already found).
+            for u in 0..w {
+                let (x, y) = (u as f32 + fu[u], v as f32 + fv[u]);
+                let inside = x >= 0.0 && y >= 0.0 && x <= wm && y <= hm;
+                let wt = ey.min(edge(u as f32, wm)).min(edge(x, wm)).min(edge(y, hm));
+                let wt = if inside { wt } else { 0.0 };
+                let (r1, r2) = (&r1s[u], &r2s[u]);
+                let a11 = 0.5 * wt * (r1[2] + r2[2]);
+                let a22 = 0.5 * wt * (r1[3] + r2[3]);
+                let a12 = 0.5 * wt * (r1[4] + r2[4]);
+                let db1 = 0.5 * wt * (r1[0] - r2[0]);
+                let db2 = 0.5 * wt * (r1[1] - r2[1]);
+                o0[u] = a11 * a11 + a12 * a12;
+                o1[u] = a12 * (a11 + a22);
+                o2[u] = a22 * a22 + a12 * a12;
+                o3[u] = a11 * db1 + a12 * db2;
+                o4[u] = a12 * db1 + a22 * db2;
+            }
+            return;
+        }
         for u in 0..w {
-            let (x, y) = (u as f32 + fu[u], v as f32 + fv[u]);
+            let (du, dv) = (fu[u], fv[u]);
+            let (x, y) = (u as f32 + du, v as f32 + dv);
             let inside = x >= 0.0 && y >= 0.0 && x <= wm && y <= hm;
             let wt = ey.min(edge(u as f32, wm)).min(edge(x, wm)).min(edge(y, hm));
-            let wt = if inside { wt } else { 0.0 };
-            let (r1, r2) = (&r1s[u], &r2s[u]);
-            let a11 = 0.5 * wt * (r1[2] + r2[2]);
-            let a22 = 0.5 * wt * (r1[3] + r2[3]);
-            let a12 = 0.5 * wt * (r1[4] + r2[4]);
-            let db1 = 0.5 * wt * (r1[0] - r2[0]);
-            let db2 = 0.5 * wt * (r1[1] - r2[1]);
+            if !inside || wt <= 0.0 {
+                (o0[u], o1[u], o2[u], o3[u], o4[u]) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                continue;
+            }
+            let r1 = &r1s[u];
+            let r2 = sample(rb, w, h, x, y, interp);
+            let a11 = 0.5 * (r1[2] + r2[2]);
+            let a22 = 0.5 * (r1[3] + r2[3]);
+            let a12 = 0.5 * (r1[4] + r2[4]);
+            let db1 = 0.5 * (r1[0] - r2[0]) + a11 * du + a12 * dv;
+            let db2 = 0.5 * (r1[1] - r2[1]) + a12 * du + a22 * dv;
+            let (a11, a12, a22, db1, db2) = (wt * a11, wt * a12, wt * a22, wt * db1, wt * db2);
             o0[u] = a11 * a11 + a12 * a12;
             o1[u] = a12 * (a11 + a22);
             o2[u] = a22 * a22 + a12 * a12;
             o3[u] = a11 * db1 + a12 * db2;
             o4[u] = a12 * db1 + a22 * db2;
         }
-        return;
     }
-    for u in 0..w {
-        let (du, dv) = (fu[u], fv[u]);
-        let (x, y) = (u as f32 + du, v as f32 + dv);
-        let inside = x >= 0.0 && y >= 0.0 && x <= wm && y <= hm;
-        let wt = ey.min(edge(u as f32, wm)).min(edge(x, wm)).min(edge(y, hm));
-        if !inside || wt <= 0.0 {
-            (o0[u], o1[u], o2[u], o3[u], o4[u]) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            continue;
-        }
-        let r1 = &r1s[u];
-        let r2 = sample(rb, w, h, x, y, interp);
-        let a11 = 0.5 * (r1[2] + r2[2]);
-        let a22 = 0.5 * (r1[3] + r2[3]);
-        let a12 = 0.5 * (r1[4] + r2[4]);
-        let db1 = 0.5 * (r1[0] - r2[0]) + a11 * du + a12 * dv;
-        let db2 = 0.5 * (r1[1] - r2[1]) + a12 * du + a22 * dv;
-        let (a11, a12, a22, db1, db2) = (wt * a11, wt * a12, wt * a22, wt * db1, wt * db2);
-        o0[u] = a11 * a11 + a12 * a12;
-        o1[u] = a12 * (a11 + a22);
-        o2[u] = a22 * a22 + a12 * a12;
-        o3[u] = a11 * db1 + a12 * db2;
-        o4[u] = a12 * db1 + a22 * db2;
-    }
-}
+);
 
 /// Smooths both flow components with the half kernel `k`, through the scratch planes.
 fn smooth_flow(f: &mut FlowPlanes, k: &[f32], tmp: &mut Plane, scratch: &mut Plane) {
@@ -562,43 +559,33 @@ super::filters::dispatch!(
         d2: &mut [f32],
         lambda: f32,
         increment: bool,
-    ) -> f32 => solve_row_body
+    ) -> f32 {
+        let w = fu.len();
+        let [m0, m1, m2, m3, m4] = m;
+        let (m0, m1, m2, m3, m4) = (&m0[..w], &m1[..w], &m2[..w], &m3[..w], &m4[..w]);
+        let (fv, d2) = (&mut fv[..w], &mut d2[..w]);
+        // Per pixel first (a loop that vectorises), then the squared changes summed in
+        // pixel order as before.
+        for u in 0..w {
+            let (g11, g12, g22) = (m0[u] + lambda, m1[u], m2[u] + lambda);
+            let inv = 1.0 / (g11 * g22 - g12 * g12);
+            let (nu, nv) = if increment {
+                let (h1, h2) = (m3[u], m4[u]);
+                (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
+            } else {
+                let (h1, h2) = (m3[u] + lambda * fu[u], m4[u] + lambda * fv[u]);
+                ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
+            };
+            d2[u] = (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
+            (fu[u], fv[u]) = (nu, nv);
+        }
+        let mut sq = 0.0f32;
+        for &x in d2.iter() {
+            sq += x;
+        }
+        sq
+    }
 );
-
-#[inline(always)]
-fn solve_row_body(
-    m: [&[f32]; 5],
-    fu: &mut [f32],
-    fv: &mut [f32],
-    d2: &mut [f32],
-    lambda: f32,
-    increment: bool,
-) -> f32 {
-    let w = fu.len();
-    let [m0, m1, m2, m3, m4] = m;
-    let (m0, m1, m2, m3, m4) = (&m0[..w], &m1[..w], &m2[..w], &m3[..w], &m4[..w]);
-    let (fv, d2) = (&mut fv[..w], &mut d2[..w]);
-    // Per pixel first (a loop that vectorises), then the squared changes summed in
-    // pixel order as before.
-    for u in 0..w {
-        let (g11, g12, g22) = (m0[u] + lambda, m1[u], m2[u] + lambda);
-        let inv = 1.0 / (g11 * g22 - g12 * g12);
-        let (nu, nv) = if increment {
-            let (h1, h2) = (m3[u], m4[u]);
-            (fu[u] + (g22 * h1 - g12 * h2) * inv, fv[u] + (g11 * h2 - g12 * h1) * inv)
-        } else {
-            let (h1, h2) = (m3[u] + lambda * fu[u], m4[u] + lambda * fv[u]);
-            ((g22 * h1 - g12 * h2) * inv, (g11 * h2 - g12 * h1) * inv)
-        };
-        d2[u] = (nu - fu[u]).powi(2) + (nv - fv[u]).powi(2);
-        (fu[u], fv[u]) = (nu, nv);
-    }
-    let mut sq = 0.0f32;
-    for &x in d2.iter() {
-        sq += x;
-    }
-    sq
-}
 
 /// Solves the window-averaged 2×2 systems, regularised toward the current flow so that
 /// textureless windows keep it instead of jumping to zero; `increment`: the systems hold the

@@ -30,24 +30,27 @@ pub fn wider() -> bool {
     }
 }
 
-/// Defines `$name` calling the `#[inline(always)]` body `$body` through an AVX-512 or
-/// AVX2+FMA-enabled copy when [`wider`] or [`wide`] says so, else through the baseline one.
+/// Defines `$name` with the given body, which is compiled as an `#[inline(always)]` inner
+/// function and called through an AVX-512 or AVX2+FMA-enabled copy when [`wider`] or [`wide`]
+/// says so, else through the baseline one.
 /// The bodies never ask for fused multiply-adds (Rust does not contract `a * b + c`), so
 /// every copy computes the same bits: only the vector width differs.
 macro_rules! dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? => $body:ident) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
         $(#[$m])*
         #[inline]
         $vis fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[inline(always)]
+            fn body($($arg: $ty),*) $(-> $ret)? $body
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
                 unsafe fn wider_copy($($arg: $ty),*) $(-> $ret)? {
-                    $body($($arg),*)
+                    body($($arg),*)
                 }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn wide_copy($($arg: $ty),*) $(-> $ret)? {
-                    $body($($arg),*)
+                    body($($arg),*)
                 }
                 if $crate::flow::filters::wider() {
                     // SAFETY: the CPU was just checked to have AVX-512 F and VL.
@@ -58,7 +61,7 @@ macro_rules! dispatch {
                     return unsafe { wide_copy($($arg),*) };
                 }
             }
-            $body($($arg),*)
+            body($($arg),*)
         }
     };
 }
@@ -109,33 +112,30 @@ pub fn box_half(radius: usize) -> HalfKernel {
 dispatch!(
     /// Correlates one row with the symmetric half kernel `k` (edges replicated), into `dst`;
     /// `pad` is scratch.
-    fn row_symmetric(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) => row_symmetric_body
-);
-
-#[inline(always)]
-fn row_symmetric_body(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) {
-    let r = k.len() - 1;
-    let w = src.len();
-    fill_padded(src, r, pad);
-    let dst = &mut dst[..w];
-    if r > MAX_TAPS {
-        for x in 0..w {
-            let mut acc = k[0] * pad[r + x];
-            for (i, &ki) in k.iter().enumerate().skip(1) {
-                acc += ki * (pad[r + x - i] + pad[r + x + i]);
+    fn row_symmetric(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) {
+        let r = k.len() - 1;
+        let w = src.len();
+        fill_padded(src, r, pad);
+        let dst = &mut dst[..w];
+        if r > MAX_TAPS {
+            for x in 0..w {
+                let mut acc = k[0] * pad[r + x];
+                for (i, &ki) in k.iter().enumerate().skip(1) {
+                    acc += ki * (pad[r + x - i] + pad[r + x + i]);
+                }
+                dst[x] = acc;
             }
-            dst[x] = acc;
+            return;
         }
-        return;
+        // The taps at −i and +i of output x are entries x of the row shifted by ∓i.
+        let empty: &[f32] = &[];
+        let (mut lo, mut hi) = ([empty; MAX_TAPS + 1], [empty; MAX_TAPS + 1]);
+        for i in 0..=r {
+            (lo[i], hi[i]) = (&pad[r - i..r - i + w], &pad[r + i..r + i + w]);
+        }
+        symmetric_taps(&lo[..=r], &hi[..=r], k, dst);
     }
-    // The taps at −i and +i of output x are entries x of the row shifted by ∓i.
-    let empty: &[f32] = &[];
-    let (mut lo, mut hi) = ([empty; MAX_TAPS + 1], [empty; MAX_TAPS + 1]);
-    for i in 0..=r {
-        (lo[i], hi[i]) = (&pad[r - i..r - i + w], &pad[r + i..r + i + w]);
-    }
-    symmetric_taps(&lo[..=r], &hi[..=r], k, dst);
-}
+);
 
 /// Copies `src` into `pad` with `r` replicated values each side.
 #[inline]
@@ -194,37 +194,34 @@ pub fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
 
 dispatch!(
     /// Output row `v` of the column correlation, columns `x0..x0 + o.len()`.
-    fn column_row(src: &Plane, v: usize, x0: usize, o: &mut [f32], k: &[f32]) => column_row_body
-);
-
-#[inline(always)]
-fn column_row_body(src: &Plane, v: usize, x0: usize, o: &mut [f32], k: &[f32]) {
-    let (w, h) = (src.w, src.h);
-    let r = k.len() - 1;
-    let n = o.len();
-    let row = |j: isize| {
-        let j = j.clamp(0, h as isize - 1) as usize;
-        &src.data[j * w + x0..j * w + x0 + n]
-    };
-    let vi = v as isize;
-    // The rows of the taps, resolved (clamped) once per output row rather than per block.
-    if r > MAX_TAPS {
-        for x in 0..n {
-            let mut acc = k[0] * row(vi)[x];
-            for (i, &ki) in k.iter().enumerate().skip(1) {
-                acc += ki * (row(vi - i as isize)[x] + row(vi + i as isize)[x]);
+    fn column_row(src: &Plane, v: usize, x0: usize, o: &mut [f32], k: &[f32]) {
+        let (w, h) = (src.w, src.h);
+        let r = k.len() - 1;
+        let n = o.len();
+        let row = |j: isize| {
+            let j = j.clamp(0, h as isize - 1) as usize;
+            &src.data[j * w + x0..j * w + x0 + n]
+        };
+        let vi = v as isize;
+        // The rows of the taps, resolved (clamped) once per output row rather than per block.
+        if r > MAX_TAPS {
+            for x in 0..n {
+                let mut acc = k[0] * row(vi)[x];
+                for (i, &ki) in k.iter().enumerate().skip(1) {
+                    acc += ki * (row(vi - i as isize)[x] + row(vi + i as isize)[x]);
+                }
+                o[x] = acc;
             }
-            o[x] = acc;
+            return;
         }
-        return;
+        let empty: &[f32] = &[];
+        let (mut lo, mut hi) = ([empty; MAX_TAPS + 1], [empty; MAX_TAPS + 1]);
+        for i in 0..=r {
+            (lo[i], hi[i]) = (row(vi - i as isize), row(vi + i as isize));
+        }
+        symmetric_taps(&lo[..=r], &hi[..=r], k, o);
     }
-    let empty: &[f32] = &[];
-    let (mut lo, mut hi) = ([empty; MAX_TAPS + 1], [empty; MAX_TAPS + 1]);
-    for i in 0..=r {
-        (lo[i], hi[i]) = (row(vi - i as isize), row(vi + i as isize));
-    }
-    symmetric_taps(&lo[..=r], &hi[..=r], k, o);
-}
+);
 
 /// Largest half-kernel radius with its tap lines resolved once per output line.
 const MAX_TAPS: usize = 48;
@@ -321,15 +318,12 @@ pub(crate) fn lerp_row(r: &[f32], cols: &[(usize, usize, f32)], o: &mut [f32]) {
 
 dispatch!(
     /// `out = a·(1 − t) + b·t`, element-wise.
-    pub(crate) fn mix_rows(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) => mix_rows_body
-);
-
-#[inline(always)]
-fn mix_rows_body(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) {
-    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
-        *o = a * (1.0 - t) + b * t;
+    pub(crate) fn mix_rows(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) {
+        for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+            *o = a * (1.0 - t) + b * t;
+        }
     }
-}
+);
 
 /// Weights of the Catmull–Rom cubic (Keys, a = −½) for the taps at −1, 0, 1, 2 around a
 /// fractional offset `t ∈ [0, 1)`: exact for quadratics, far less biased toward integer

@@ -73,77 +73,71 @@ impl PolyBasis {
 
 super::filters::dispatch!(
     /// Pass 1 of the expansion on one row: the three moment rows `[Σg, Σxg, Σx²g]` into `o`.
-    fn expand_row_u(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) => expand_row_u_body
-);
-
-#[inline(always)]
-fn expand_row_u_body(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) {
-    let w = row.len();
-    let n = g.len() - 1;
-    pad.clear();
-    pad.extend(std::iter::repeat_n(row[0], n));
-    pad.extend_from_slice(row);
-    pad.extend(std::iter::repeat_n(row[w - 1], n));
-    let (h0, rest) = o.split_at_mut(w);
-    let (h1, h2) = rest.split_at_mut(w);
-    let (h1, h2) = (&mut h1[..w], &mut h2[..w]);
-    for ((a, (b, c)), &p) in h0.iter_mut().zip(h1.iter_mut().zip(h2.iter_mut())).zip(&pad[n..n + w]) {
-        *a = g[0] * p;
-        *b = 0.0;
-        *c = 0.0;
-    }
-    for k in 1..=n {
-        let (gk, xg, xxg) = (g[k], k as f32 * g[k], (k * k) as f32 * g[k]);
-        let (lo, hi) = (&pad[n - k..n - k + w], &pad[n + k..n + k + w]);
-        for ((a, (b, c)), (&l, &r)) in
-            h0.iter_mut().zip(h1.iter_mut().zip(h2.iter_mut())).zip(lo.iter().zip(hi))
-        {
-            let (s, d) = (r + l, r - l);
-            *a += gk * s;
-            *b += xg * d;
-            *c += xxg * s;
+    fn expand_row_u(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) {
+        let w = row.len();
+        let n = g.len() - 1;
+        pad.clear();
+        pad.extend(std::iter::repeat_n(row[0], n));
+        pad.extend_from_slice(row);
+        pad.extend(std::iter::repeat_n(row[w - 1], n));
+        let (h0, rest) = o.split_at_mut(w);
+        let (h1, h2) = rest.split_at_mut(w);
+        let (h1, h2) = (&mut h1[..w], &mut h2[..w]);
+        for ((a, (b, c)), &p) in h0.iter_mut().zip(h1.iter_mut().zip(h2.iter_mut())).zip(&pad[n..n + w]) {
+            *a = g[0] * p;
+            *b = 0.0;
+            *c = 0.0;
+        }
+        for k in 1..=n {
+            let (gk, xg, xxg) = (g[k], k as f32 * g[k], (k * k) as f32 * g[k]);
+            let (lo, hi) = (&pad[n - k..n - k + w], &pad[n + k..n + k + w]);
+            for ((a, (b, c)), (&l, &r)) in
+                h0.iter_mut().zip(h1.iter_mut().zip(h2.iter_mut())).zip(lo.iter().zip(hi))
+            {
+                let (s, d) = (r + l, r - l);
+                *a += gk * s;
+                *b += xg * d;
+                *c += xxg * s;
+            }
         }
     }
-}
+);
 
 super::filters::dispatch!(
     /// Pass 2 of the expansion: output row `v` from the pass-1 rows `hz`.
-    fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs]) => expand_row_v_body
+    fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs]) {
+        let n = basis.g.len() - 1;
+        // Where the pass-1 rows at v − k and v + k start (edges replicated), resolved once per row.
+        const MAX_N: usize = 16;
+        let start = |j: isize| 3 * w * j.clamp(0, h as isize - 1) as usize;
+        let (mut lo, mut hi) = ([0usize; MAX_N], [0usize; MAX_N]);
+        let (mut lo_big, mut hi_big): (Vec<usize>, Vec<usize>);
+        let (lo, hi) = if n < MAX_N {
+            (&mut lo[..=n], &mut hi[..=n])
+        } else {
+            // Wider than any validated poly_n: the offsets on the heap.
+            (lo_big, hi_big) = (vec![0; n + 1], vec![0; n + 1]);
+            (&mut lo_big[..], &mut hi_big[..])
+        };
+        for k in 0..=n {
+            (lo[k], hi[k]) = (start(v as isize - k as isize), start(v as isize + k as isize));
+        }
+        let (lo, hi) = (&*lo, &*hi);
+        let o = &mut o[..w];
+        // Blocks of B columns keep the six moments in registers over all taps.
+        let mut x0 = 0;
+        while x0 + 16 <= w {
+            expand_block::<16>(basis, hz, w, lo, hi, x0, &mut o[x0..x0 + 16]);
+            x0 += 16;
+        }
+        while x0 < w {
+            expand_block::<1>(basis, hz, w, lo, hi, x0, &mut o[x0..x0 + 1]);
+            x0 += 1;
+        }
+    }
 );
 
-#[inline(always)]
-fn expand_row_v_body(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs]) {
-    let n = basis.g.len() - 1;
-    // Where the pass-1 rows at v − k and v + k start (edges replicated), resolved once per row.
-    const MAX_N: usize = 16;
-    let start = |j: isize| 3 * w * j.clamp(0, h as isize - 1) as usize;
-    let (mut lo, mut hi) = ([0usize; MAX_N], [0usize; MAX_N]);
-    let (mut lo_big, mut hi_big): (Vec<usize>, Vec<usize>);
-    let (lo, hi) = if n < MAX_N {
-        (&mut lo[..=n], &mut hi[..=n])
-    } else {
-        // Wider than any validated poly_n: the offsets on the heap.
-        (lo_big, hi_big) = (vec![0; n + 1], vec![0; n + 1]);
-        (&mut lo_big[..], &mut hi_big[..])
-    };
-    for k in 0..=n {
-        (lo[k], hi[k]) = (start(v as isize - k as isize), start(v as isize + k as isize));
-    }
-    let (lo, hi) = (&*lo, &*hi);
-    let o = &mut o[..w];
-    // Blocks of B columns keep the six moments in registers over all taps.
-    let mut x0 = 0;
-    while x0 + 16 <= w {
-        expand_block::<16>(basis, hz, w, lo, hi, x0, &mut o[x0..x0 + 16]);
-        x0 += 16;
-    }
-    while x0 < w {
-        expand_block::<1>(basis, hz, w, lo, hi, x0, &mut o[x0..x0 + 1]);
-        x0 += 1;
-    }
-}
-
-/// `B` columns from `x0` of [`expand_row_v_body`]: the six moments `Σg`, `Σxg`, `Σx²g`,
+/// `B` columns from `x0` of [`expand_row_v`]: the six moments `Σg`, `Σxg`, `Σx²g`,
 /// `Σyg`, `Σy²g`, `Σxyg`, then the closed-form least-squares solution.
 #[inline(always)]
 fn expand_block<const B: usize>(

@@ -573,18 +573,16 @@ fn build_symbol(symbol: &mut [f32], (eu, ev): (&[f64], &[f64]), sig_u: f64, sig_
 super::filters::dispatch!(
     /// Line `ku` of [`build_symbol`] (`e_u` its eigenvalue; `s`: σ_u², σ_v², λw̄), in the CPU's
     /// widest lanes (the same arithmetic: the same bits).
-    fn symbol_line(line: &mut [f32], ku: usize, e_u: f64, ev: &[f64], s: [f64; 3]) => symbol_line_body
-);
-
-#[inline(always)]
-fn symbol_line_body(line: &mut [f32], ku: usize, e_u: f64, ev: &[f64], [sig_u, sig_v, lw]: [f64; 3]) {
-    let s_u = -e_u * (1.0 + 0.25 * e_u);
-    for (kv, (o, &e_v)) in line.iter_mut().zip(ev).enumerate() {
-        let s_v = -e_v * (1.0 + 0.25 * e_v);
-        let d = sig_u * s_u + sig_v * s_v + lw * (e_u + e_v).powi(2);
-        *o = if ku == 0 && kv == 0 || d <= 0.0 { 0.0 } else { (1.0 / d) as f32 };
+    fn symbol_line(line: &mut [f32], ku: usize, e_u: f64, ev: &[f64], s: [f64; 3]) {
+        let [sig_u, sig_v, lw] = s;
+        let s_u = -e_u * (1.0 + 0.25 * e_u);
+        for (kv, (o, &e_v)) in line.iter_mut().zip(ev).enumerate() {
+            let s_v = -e_v * (1.0 + 0.25 * e_v);
+            let d = sig_u * s_u + sig_v * s_v + lw * (e_u + e_v).powi(2);
+            *o = if ku == 0 && kv == 0 || d <= 0.0 { 0.0 } else { (1.0 / d) as f32 };
+        }
     }
-}
+);
 
 /// Preconditioned conjugate gradients on `A x = b` from `x = 0` (all in `ws`).
 fn conjugate_gradients(w: usize, h: usize, lambda: f64, ws: &mut Workspace, b_norm: f64, p: &RefineParams) {

@@ -155,18 +155,15 @@ fn blend_upsampled(f: &mut FlowPlanes, planes: [&Plane; 3]) {
 crate::flow::filters::dispatch!(
     /// `f ← f + α·(s − f)` along one row of both components, in the CPU's widest lanes (the
     /// same bits).
-    fn blend_row(fu: &mut [f32], fv: &mut [f32], s_u: &[f32], s_v: &[f32], al: &[f32]) => blend_row_body
-);
-
-#[inline(always)]
-fn blend_row_body(fu: &mut [f32], fv: &mut [f32], s_u: &[f32], s_v: &[f32], al: &[f32]) {
-    let w = fu.len();
-    let (fv, s_u, s_v, al) = (&mut fv[..w], &s_u[..w], &s_v[..w], &al[..w]);
-    for u in 0..w {
-        fu[u] += al[u] * (s_u[u] - fu[u]);
-        fv[u] += al[u] * (s_v[u] - fv[u]);
+    fn blend_row(fu: &mut [f32], fv: &mut [f32], s_u: &[f32], s_v: &[f32], al: &[f32]) {
+        let w = fu.len();
+        let (fv, s_u, s_v, al) = (&mut fv[..w], &s_u[..w], &s_v[..w], &al[..w]);
+        for u in 0..w {
+            fu[u] += al[u] * (s_u[u] - fu[u]);
+            fv[u] += al[u] * (s_v[u] - fv[u]);
+        }
     }
-}
+);
 
 /// Gaussian half kernels of σ `sx` and `sy` (coarse pixels; 0: the identity).
 fn half(sx: f64, sy: f64) -> (Vec<f32>, Vec<f32>) {

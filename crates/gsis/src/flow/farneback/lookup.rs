@@ -96,59 +96,56 @@ pub(super) fn warp_image(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, out:
 
 crate::flow::filters::dispatch!(
     /// Row `v` of [`warp_image`].
-    fn warp_row(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o: &mut [f32]) => warp_row_body
+    fn warp_row(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o: &mut [f32]) {
+        let (w, h) = (f.u.w, f.u.h);
+        let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+        let row = v * w..(v + 1) * w;
+        let (fu, fv, o) = (&f.u.data[row.clone()], &f.v.data[row], &mut o[..w]);
+        if interp != Interp::Spline {
+            for (u, (px, (&du, &dv))) in o.iter_mut().zip(fu.iter().zip(fv)).enumerate() {
+                let (x, y) = ((u as f32 + du).clamp(0.0, wm), (v as f32 + dv).clamp(0.0, hm));
+                *px = sample(coef, w, h, x, y, interp)[0];
+            }
+            return;
+        }
+        // Blocks of B pixels: positions and weights first (loops that vectorise), then the 4×4
+        // taps of each pixel; the arithmetic per pixel is that of `bspline_at`.
+        const B: usize = 16;
+        let coef: &[f32] = coef.as_flattened();
+        let mut u0 = 0;
+        while u0 < w {
+            let n = B.min(w - u0);
+            let (mut xs, mut ys) = ([0.0f32; B], [0.0f32; B]);
+            for l in 0..n {
+                xs[l] = ((u0 + l) as f32 + fu[u0 + l]).clamp(0.0, wm);
+                ys[l] = (v as f32 + fv[u0 + l]).clamp(0.0, hm);
+            }
+            let (mut ix, mut iy) = ([0usize; B], [0usize; B]);
+            let (mut cx, mut cy) = ([[0.0f32; 4]; B], [[0.0f32; 4]; B]);
+            for l in 0..B {
+                (ix[l], iy[l]) = (xs[l] as usize, ys[l] as usize);
+                cx[l] = bspline_taps(xs[l] - ix[l] as f32);
+                cy[l] = bspline_taps(ys[l] - iy[l] as f32);
+            }
+            for l in 0..n {
+                let (ix, iy) = (ix[l], iy[l]);
+                o[u0 + l] = if ix >= 1 && iy >= 1 && ix + 3 <= w && iy + 3 <= h {
+                    let base = (iy - 1) * w + ix - 1;
+                    let (cx, cy) = (&cx[l], &cy[l]);
+                    let mut out = 0.0;
+                    for (j, &wy) in cy.iter().enumerate() {
+                        let r: &[f32; 4] = coef[base + j * w..base + j * w + 4].try_into().expect("4 taps");
+                        out += wy * (cx[0] * r[0] + cx[1] * r[1] + cx[2] * r[2] + cx[3] * r[3]);
+                    }
+                    out
+                } else {
+                    bspline_at(coef_rows(coef), w, h, xs[l], ys[l])
+                };
+            }
+            u0 += n;
+        }
+    }
 );
-
-#[inline(always)]
-fn warp_row_body(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o: &mut [f32]) {
-    let (w, h) = (f.u.w, f.u.h);
-    let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
-    let row = v * w..(v + 1) * w;
-    let (fu, fv, o) = (&f.u.data[row.clone()], &f.v.data[row], &mut o[..w]);
-    if interp != Interp::Spline {
-        for (u, (px, (&du, &dv))) in o.iter_mut().zip(fu.iter().zip(fv)).enumerate() {
-            let (x, y) = ((u as f32 + du).clamp(0.0, wm), (v as f32 + dv).clamp(0.0, hm));
-            *px = sample(coef, w, h, x, y, interp)[0];
-        }
-        return;
-    }
-    // Blocks of B pixels: positions and weights first (loops that vectorise), then the 4×4
-    // taps of each pixel; the arithmetic per pixel is that of `bspline_at`.
-    const B: usize = 16;
-    let coef: &[f32] = coef.as_flattened();
-    let mut u0 = 0;
-    while u0 < w {
-        let n = B.min(w - u0);
-        let (mut xs, mut ys) = ([0.0f32; B], [0.0f32; B]);
-        for l in 0..n {
-            xs[l] = ((u0 + l) as f32 + fu[u0 + l]).clamp(0.0, wm);
-            ys[l] = (v as f32 + fv[u0 + l]).clamp(0.0, hm);
-        }
-        let (mut ix, mut iy) = ([0usize; B], [0usize; B]);
-        let (mut cx, mut cy) = ([[0.0f32; 4]; B], [[0.0f32; 4]; B]);
-        for l in 0..B {
-            (ix[l], iy[l]) = (xs[l] as usize, ys[l] as usize);
-            cx[l] = bspline_taps(xs[l] - ix[l] as f32);
-            cy[l] = bspline_taps(ys[l] - iy[l] as f32);
-        }
-        for l in 0..n {
-            let (ix, iy) = (ix[l], iy[l]);
-            o[u0 + l] = if ix >= 1 && iy >= 1 && ix + 3 <= w && iy + 3 <= h {
-                let base = (iy - 1) * w + ix - 1;
-                let (cx, cy) = (&cx[l], &cy[l]);
-                let mut out = 0.0;
-                for (j, &wy) in cy.iter().enumerate() {
-                    let r: &[f32; 4] = coef[base + j * w..base + j * w + 4].try_into().expect("4 taps");
-                    out += wy * (cx[0] * r[0] + cx[1] * r[1] + cx[2] * r[2] + cx[3] * r[3]);
-                }
-                out
-            } else {
-                bspline_at(coef_rows(coef), w, h, xs[l], ys[l])
-            };
-        }
-        u0 += n;
-    }
-}
 
 /// The B-spline warp of a row eight pixels at a time in AVX2 lanes: the 16 taps of each
 /// pixel gathered, then the arithmetic of [`bspline_at`] lane by lane (the same operations in
