@@ -81,6 +81,17 @@ PY
 echo "peer chain output (stages, figures):"
 "$VENV/bin/python" bench/pipeline/peer_chain.py "$DS" "$CACHE/rt-summary.json"
 echo
+echo "## the floor under point 3 (100x the peer chain), one thread"
+# What any Farneback chain must do for one frame, timed alone: 100x the peer chain leaves
+# (peer median)/100 for all of it, on two cores.
+cargo build --release --example flow_floor -q
+RAYON_NUM_THREADS=1 target/release/examples/flow_floor "$DS" 11
+python3 - "$CACHE/rt-hyperfine.json" <<'PY'
+import json, sys
+r = {x["command"]: x["median"] for x in json.load(open(sys.argv[1]))["results"]}
+print(f"100x the peer chain: {r['peer chain'] * 10:.1f} ms a lab-pipe frame (6 pairs), two cores")
+PY
+echo
 echo "## $FRAMES-frame sequence, --stream --no-pictures"
 rm -rf "$CACHE/rt-seq"
 /usr/bin/time -v "$GSIS" run "$SEQ" --out "$CACHE/rt-seq" --stream --no-pictures 2> "$CACHE/rt-seq-time.txt" | tail -1
