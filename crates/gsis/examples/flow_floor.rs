@@ -1,9 +1,10 @@
 //! The least work any Farnebäck chain must do for one `lab-pipe` frame, timed on one thread:
 //! decoding a camera's two PNGs, one polynomial expansion of a 640×480 image, and the cheapest
 //! Farnebäck there is (the original level only, one iteration, no warp, no smoothing), beside
-//! the default method. `flow_floor DATASET [REPS]` prints the medians (ms, wall, one thread
+//! the default Farnebäck (without the pixel-scale refinement the pipeline runs after it).
+//! `flow_floor DATASET [REPS]` prints the medians (ms, wall, one thread
 //! when run with `RAYON_NUM_THREADS=1`). It bounds what issue 7's point 3 (100× the peer chain,
-//! about 21 ms a frame on two cores) leaves for everything else.
+//! about 20–30 ms a frame on two cores, as the host runs) leaves for everything else.
 
 use std::path::Path;
 use std::time::Instant;
