@@ -13,7 +13,7 @@ FRAMES=${2:-100}
 CACHE=${CACHE:-/tmp/gsis-bench-scenes}
 VENV=bench/pipeline/.venv
 [ -x "$VENV/bin/python" ] || { python3 -m venv "$VENV" && "$VENV/bin/pip" install -q numpy scipy scikit-image opencv-python-headless; }
-cargo build --release --bin gsis -q
+cargo build --release --bin gsis --example flow_floor -q
 GSIS=$PWD/target/release/gsis
 mkdir -p "$CACHE"
 DS=$CACHE/lab-pipe
@@ -77,20 +77,15 @@ for k, v in r.items():
 print(f"\npeer chain / gsis run (pictures): {med['peer chain'] / med['gsis run (pictures)']:.1f}x;"
       f" / --no-pictures: {med['peer chain'] / med['gsis run --no-pictures']:.1f}x;"
       f" every column: {med['peer chain every column'] / med['gsis run every column --no-pictures']:.1f}x")
+print(f"100x the peer chain: {med['peer chain'] * 10:.1f} ms a lab-pipe frame (6 pairs), two cores")
 PY
 echo "peer chain output (stages, figures):"
 "$VENV/bin/python" bench/pipeline/peer_chain.py "$DS" "$CACHE/rt-summary.json"
 echo
 echo "## the floor under point 3 (100x the peer chain), one thread"
 # What any Farneback chain must do for one frame, timed alone: 100x the peer chain leaves
-# (peer median)/100 for all of it, on two cores.
-cargo build --release --example flow_floor -q
+# (peer median)/100 for all of it, on two cores (printed with the ratios above).
 RAYON_NUM_THREADS=1 target/release/examples/flow_floor "$DS" 11
-python3 - "$CACHE/rt-hyperfine.json" <<'PY'
-import json, sys
-r = {x["command"]: x["median"] for x in json.load(open(sys.argv[1]))["results"]}
-print(f"100x the peer chain: {r['peer chain'] * 10:.1f} ms a lab-pipe frame (6 pairs), two cores")
-PY
 echo
 echo "## $FRAMES-frame sequence, --stream --no-pictures"
 rm -rf "$CACHE/rt-seq"

@@ -139,7 +139,7 @@ dispatch!(
 
 /// Copies `src` into `pad` with `r` replicated values each side.
 #[inline]
-fn fill_padded(src: &[f32], r: usize, pad: &mut Vec<f32>) {
+pub(super) fn fill_padded(src: &[f32], r: usize, pad: &mut Vec<f32>) {
     let w = src.len();
     pad.clear();
     pad.extend(std::iter::repeat_n(src[0], r));

@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use super::filters::Plane;
+use super::filters::{fill_padded, Plane};
 
 /// Per-pixel expansion coefficients `[b_x, b_y, A_xx, A_yy, A_xy]` (x along u, y along v;
 /// `A_xy` is the off-diagonal element of the symmetric `A`, half the coefficient of `x·y`).
@@ -76,10 +76,7 @@ super::filters::dispatch!(
     fn expand_row_u(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) {
         let w = row.len();
         let n = g.len() - 1;
-        pad.clear();
-        pad.extend(std::iter::repeat_n(row[0], n));
-        pad.extend_from_slice(row);
-        pad.extend(std::iter::repeat_n(row[w - 1], n));
+        fill_padded(row, n, pad);
         let (h0, rest) = o.split_at_mut(w);
         let (h1, h2) = rest.split_at_mut(w);
         let (h1, h2) = (&mut h1[..w], &mut h2[..w]);
