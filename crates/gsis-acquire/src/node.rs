@@ -98,6 +98,9 @@ impl Node {
 /// returned task stops the node at once, dropping every open connection (a crash, as far as
 /// the coordinator can tell); the store keeps its frames for a restart.
 pub fn spawn(listener: TcpListener, cfg: NodeConfig) -> Result<tokio::task::JoinHandle<()>> {
+    if let Some(src) = cfg.backend.source_dir() {
+        crate::store::check_apart(&cfg.store_dir, src)?;
+    }
     let store = Store::open(&cfg.store_dir)?;
     let verifier = Verifier::new(cfg.key.clone(), cfg.window_ms);
     let node = Arc::new(Node { cfg, store, verifier, capture_lock: Arc::new(tokio::sync::Mutex::new(())) });
@@ -372,7 +375,13 @@ fn burst(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMet
             let mut metas = Vec::new();
             for (i, at, fired) in rx {
                 let (frame, ext) = (&req.frames[i], &exts[i]);
-                let staged = n.store.staging_path(frame, ext);
+                let staged = match n.store.stage(frame, ext) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                        return Err(e);
+                    }
+                };
                 if let Err(e) = n.cfg.backend.capture(frame, &req.settings, &staged) {
                     let _ = std::fs::remove_file(&staged);
                     stop.store(true, std::sync::atomic::Ordering::Relaxed);

@@ -109,6 +109,11 @@ fn files_in(dir: &Path) -> Vec<String> {
     v
 }
 
+/// The files of a node's store other than its manifest.
+fn held_files(dir: &Path) -> Vec<String> {
+    files_in(dir).into_iter().filter(|n| n != gsis_acquire::store::MANIFEST).collect()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn six_sim_nodes_hundred_frames_into_a_dataset_gsis_runs() {
     let _one = SERIAL.lock().await;
@@ -165,7 +170,7 @@ async fn six_sim_nodes_hundred_frames_into_a_dataset_gsis_runs() {
             n += 1;
         }
         assert!(
-            files_in(&tmp.path().join(format!("node{k}"))).is_empty(),
+            held_files(&tmp.path().join(format!("node{k}"))).is_empty(),
             "node {k} still holds acknowledged frames"
         );
     }
@@ -350,7 +355,7 @@ async fn node_killed_mid_transfer_and_restarted_loses_nothing() {
             let got = std::fs::read(dir.join(format!("frame_{:04}.png", i + 1))).unwrap();
             assert!(got == std::fs::read(source.join(format!("{n}.png"))).unwrap(), "cam{k} frame {}", i + 1);
         }
-        assert!(files_in(&tmp.path().join(format!("node{k}"))).is_empty());
+        assert!(held_files(&tmp.path().join(format!("node{k}"))).is_empty());
     }
     assert!(files_in(&ds.join(".gsis-capture/cam1")).is_empty());
 
@@ -372,7 +377,7 @@ async fn node_killed_mid_transfer_and_restarted_loses_nothing() {
     for (k, source) in sources.iter().enumerate() {
         let got = std::fs::read(ds.join(format!("cam{k}/frame_0004.png"))).unwrap();
         assert!(got == std::fs::read(source.join("a.png")).unwrap());
-        assert!(files_in(&tmp.path().join(format!("node{k}"))).is_empty());
+        assert!(held_files(&tmp.path().join(format!("node{k}"))).is_empty());
     }
 }
 

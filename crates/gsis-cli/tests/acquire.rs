@@ -182,3 +182,52 @@ fn nodes_and_capture_as_processes_into_a_dataset_gsis_runs() {
     assert!(log.contains("refused GET /v1/status"), "{log}");
     assert!(!log.contains(&key_hex) && !log.contains("00112233445566778899"), "{log}");
 }
+
+/// Issue 21, point 2: `gsis node` never deletes what it did not write. A store that is the
+/// replayed recording (or lies inside it, or holds it), or a folder holding someone's files,
+/// is refused with the file named, and every file is left as it was.
+#[test]
+fn node_refuses_a_store_it_did_not_write_and_deletes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let ok = gsis().args(["node", "--generate-key"]).arg(d.join("rig.key")).output().unwrap();
+    assert!(ok.status.success());
+    let rec = d.join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    for n in ["a.png", "b.png", "notes.txt"] {
+        std::fs::write(rec.join(n), n).unwrap();
+    }
+    let user = d.join("mine");
+    std::fs::create_dir_all(user.join("src")).unwrap();
+    std::fs::write(user.join("thesis.tex"), "thesis").unwrap();
+    std::fs::write(user.join("src/main.rs"), "fn main() {}").unwrap();
+    let node = |store: &Path| {
+        gsis()
+            .args(["node", "--listen", "127.0.0.1:0", "--backend", "dir", "--camera", "cam0"])
+            .arg("--key")
+            .arg(d.join("rig.key"))
+            .arg("--replay")
+            .arg(&rec)
+            .arg("--store")
+            .arg(store)
+            .output()
+            .unwrap()
+    };
+    for (store, says) in [
+        (rec.clone(), "is the folder the backend reads"),
+        (rec.join("store"), "inside the folder the backend reads"),
+        (d.to_path_buf(), "holds the folder the backend reads"),
+        (user.clone(), "mine/src: store: was not written by a gsis node"),
+    ] {
+        let r = node(&store);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success(), "{} was accepted as a store: {err}", store.display());
+        assert!(err.contains(says), "{err}");
+    }
+    for n in ["a.png", "b.png", "notes.txt"] {
+        assert_eq!(std::fs::read(rec.join(n)).unwrap(), n.as_bytes());
+    }
+    assert!(!rec.join("store").exists());
+    assert_eq!(std::fs::read(user.join("thesis.tex")).unwrap(), b"thesis");
+    assert_eq!(std::fs::read(user.join("src/main.rs")).unwrap(), b"fn main() {}");
+}

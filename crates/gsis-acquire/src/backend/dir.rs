@@ -78,6 +78,10 @@ impl Backend for Dir {
         let p = self.source(frame)?;
         std::fs::copy(&p, out).map(|_| ()).map_err(|e| Error::io(&p, e))
     }
+
+    fn source_dir(&self) -> Option<&Path> {
+        Some(&self.root)
+    }
 }
 
 #[cfg(test)]

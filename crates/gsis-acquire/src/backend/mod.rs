@@ -19,6 +19,11 @@ pub trait Backend: Send + Sync {
     fn extension(&self, frame: &str, settings: &Settings) -> Result<String>;
     /// Takes the picture now and writes it to `out` (blocking; runs off the async threads).
     fn capture(&self, frame: &str, settings: &Settings, out: &Path) -> Result<()>;
+    /// A folder the backend reads its frames from (a recording), which the node's store
+    /// must stay apart from; `None` if there is none.
+    fn source_dir(&self) -> Option<&Path> {
+        None
+    }
 }
 
 /// The number at the end of a frame name (`frame_0007` → 7), if any.
