@@ -3,11 +3,17 @@
 //! the accepted time window so a captured request cannot be replayed.
 //!
 //! ```text
-//! x-gsis-time:      <unix ms of the sender>
-//! x-gsis-nonce:     <32 hex digits, random>
-//! x-gsis-signature: hex(HMAC-SHA256(key, "GSIS-HMAC-SHA256\n" method "\n" path "\n"
-//!                                         hex(SHA-256(body)) "\n" time "\n" nonce))
+//! x-gsis-time:        <unix ms of the sender>
+//! x-gsis-nonce:       <32 hex digits, random>
+//! x-gsis-body-sha256: hex(SHA-256(body))
+//! x-gsis-signature:   hex(HMAC-SHA256(key, "GSIS-HMAC-SHA256\n" method "\n" path "\n"
+//!                                           body-sha256 "\n" time "\n" nonce))
 //! ```
+//!
+//! The body's SHA-256 travels in a header so that a node checks the signature from the
+//! headers alone, before it reads a byte of the body: a stranger without the key never gets
+//! a body read (nor a connection held while it trickles in). The body is then checked
+//! against the signed SHA-256.
 //!
 //! Replies to an authenticated request carry `x-gsis-signature` over the status, the request's
 //! nonce and the SHA-256 of the reply body, so the coordinator only trusts metadata (and
@@ -29,6 +35,8 @@ pub const TIME_HEADER: &str = "x-gsis-time";
 pub const NONCE_HEADER: &str = "x-gsis-nonce";
 /// Header with the HMAC, hex.
 pub const SIGNATURE_HEADER: &str = "x-gsis-signature";
+/// Header with the SHA-256 of the request body, hex.
+pub const BODY_HEADER: &str = "x-gsis-body-sha256";
 /// Domain-separation prefix of the signed request text.
 pub const SCHEME: &str = "GSIS-HMAC-SHA256";
 /// Shortest key accepted, bytes (128 bits).
@@ -151,6 +159,8 @@ pub struct Signed {
     pub nonce: String,
     /// `x-gsis-signature`.
     pub signature: String,
+    /// `x-gsis-body-sha256`.
+    pub body_sha256: String,
 }
 
 /// A fresh nonce: 128 random bits, hex.
@@ -166,9 +176,10 @@ pub fn new_nonce() -> String {
 
 /// Signs a request at time `time_ms` with `nonce`.
 pub fn sign_request(key: &Key, method: &str, path: &str, body: &[u8], time_ms: u64, nonce: &str) -> Signed {
+    let body_sha256 = sha256_hex(body);
     let mut m = key.mac();
-    m.update(request_text(method, path, &sha256_hex(body), time_ms, nonce).as_bytes());
-    Signed { time_ms, nonce: nonce.to_string(), signature: hex(&m.finalize().into_bytes()) }
+    m.update(request_text(method, path, &body_sha256, time_ms, nonce).as_bytes());
+    Signed { time_ms, nonce: nonce.to_string(), signature: hex(&m.finalize().into_bytes()), body_sha256 }
 }
 
 /// Signature of a reply to the request with `request_nonce`.
@@ -202,6 +213,8 @@ pub enum Refusal {
     BadSignature,
     /// The nonce was seen before within the window.
     Replayed,
+    /// The body does not have the SHA-256 the signature covers.
+    BodyMismatch,
 }
 
 impl std::fmt::Display for Refusal {
@@ -214,6 +227,7 @@ impl std::fmt::Display for Refusal {
             }
             Refusal::BadSignature => write!(f, "signature does not match (wrong key or altered request)"),
             Refusal::Replayed => write!(f, "nonce already used (replayed request)"),
+            Refusal::BodyMismatch => write!(f, "body differs from its signed SHA-256 (altered request)"),
         }
     }
 }
@@ -227,6 +241,29 @@ pub struct Presented<'a> {
     pub nonce: Option<&'a str>,
     /// `x-gsis-signature`.
     pub signature: Option<&'a str>,
+    /// `x-gsis-body-sha256`.
+    pub body_sha256: Option<&'a str>,
+}
+
+/// A request whose headers carry a valid signature: its body is still to be checked with
+/// [`Authentic::check_body`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Authentic {
+    /// The nonce (to sign the reply).
+    pub nonce: String,
+    body_sha256: Vec<u8>,
+}
+
+impl Authentic {
+    /// Whether `body` is the body the signature covers.
+    pub fn check_body(&self, body: &[u8]) -> std::result::Result<(), Refusal> {
+        // Not secret (the client sent it), so a plain comparison is fine.
+        if Sha256::digest(body).as_slice() == self.body_sha256.as_slice() {
+            Ok(())
+        } else {
+            Err(Refusal::BodyMismatch)
+        }
+    }
 }
 
 /// Checks requests against the key and remembers nonces for `window_ms` either side of the
@@ -249,8 +286,8 @@ impl Verifier {
         &self.key
     }
 
-    /// Verifies a request whose headers presented `auth`, at node time `now_ms`; on success
-    /// returns the nonce (to sign the reply).
+    /// Verifies a request whose headers presented `auth` and whose body is `body`, at node
+    /// time `now_ms`; on success returns the nonce (to sign the reply).
     pub fn verify(
         &self,
         method: &str,
@@ -259,20 +296,40 @@ impl Verifier {
         auth: Presented<'_>,
         now_ms: u64,
     ) -> std::result::Result<String, Refusal> {
+        let a = self.verify_headers(method, path, auth, now_ms)?;
+        a.check_body(body)?;
+        Ok(a.nonce)
+    }
+
+    /// Verifies the signature from the headers alone, at node time `now_ms` (the body is
+    /// checked afterwards with [`Authentic::check_body`]).
+    pub fn verify_headers(
+        &self,
+        method: &str,
+        path: &str,
+        auth: Presented<'_>,
+        now_ms: u64,
+    ) -> std::result::Result<Authentic, Refusal> {
         let time = auth.time.ok_or(Refusal::Missing(TIME_HEADER))?;
         let nonce = auth.nonce.ok_or(Refusal::Missing(NONCE_HEADER))?;
         let signature = auth.signature.ok_or(Refusal::Missing(SIGNATURE_HEADER))?;
+        let body_hex = auth.body_sha256.ok_or(Refusal::Missing(BODY_HEADER))?;
+        // At most 13 digits: a Unix time in ms until the year 2286, never an overflow below.
+        if time.is_empty() || time.len() > 13 || !time.bytes().all(|b| b.is_ascii_digit()) {
+            return Err(Refusal::Malformed(TIME_HEADER));
+        }
         let time_ms: u64 = time.parse().map_err(|_| Refusal::Malformed(TIME_HEADER))?;
         if nonce.len() < 16 || nonce.len() > 64 || !nonce.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(Refusal::Malformed(NONCE_HEADER));
         }
         let sig = unhex(signature).filter(|s| s.len() == 32).ok_or(Refusal::Malformed(SIGNATURE_HEADER))?;
-        let skew_ms = time_ms as i64 - now_ms as i64;
+        let body_sha256 = unhex(body_hex).filter(|s| s.len() == 32).ok_or(Refusal::Malformed(BODY_HEADER))?;
+        let skew_ms = time_ms as i64 - now_ms.min(i64::MAX as u64) as i64;
         if skew_ms.unsigned_abs() > self.window_ms {
             return Err(Refusal::Stale { skew_ms });
         }
         let mut m = self.key.mac();
-        m.update(request_text(method, path, &sha256_hex(body), time_ms, nonce).as_bytes());
+        m.update(request_text(method, path, &hex(&body_sha256), time_ms, nonce).as_bytes());
         m.verify_slice(&sig).map_err(|_| Refusal::BadSignature)?;
         // Only authentic requests reach the nonce store, so a stranger cannot fill it.
         let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
@@ -281,7 +338,7 @@ impl Verifier {
         if seen.insert(nonce.to_ascii_lowercase(), time_ms).is_some() {
             return Err(Refusal::Replayed);
         }
-        Ok(nonce.to_string())
+        Ok(Authentic { nonce: nonce.to_string(), body_sha256 })
     }
 }
 
@@ -306,7 +363,12 @@ mod tests {
     }
 
     fn presented<'a>(time: &'a str, s: &'a Signed) -> Presented<'a> {
-        Presented { time: Some(time), nonce: Some(&s.nonce), signature: Some(&s.signature) }
+        Presented {
+            time: Some(time),
+            nonce: Some(&s.nonce),
+            signature: Some(&s.signature),
+            body_sha256: Some(&s.body_sha256),
+        }
     }
 
     #[test]
@@ -320,7 +382,6 @@ mod tests {
         let check = |body: &[u8], path: &str, time: &str, now: u64| {
             v.verify("POST", path, body, presented(time, &s2), now)
         };
-        assert_eq!(check(b"{\"x\":1}", "/v1/ack", "5000", 5000), Err(Refusal::BadSignature));
         assert_eq!(check(b"{}", "/v1/capture", "5000", 5000), Err(Refusal::BadSignature));
         assert_eq!(check(b"{}", "/v1/ack", "5001", 5000), Err(Refusal::BadSignature));
         assert_eq!(check(b"{}", "/v1/ack", "5000", 7000), Err(Refusal::Stale { skew_ms: -2000 }));
@@ -334,6 +395,21 @@ mod tests {
         assert_eq!(v.verify("GET", "/", b"", Presented::default(), 5000), Err(Refusal::Missing(TIME_HEADER)));
         // The refusals above did not burn the nonce: the genuine request still passes once.
         assert_eq!(check(b"{}", "/v1/ack", "5000", 5000).unwrap(), s2.nonce);
+        // Signed headers with another body: the signature holds, the body check does not.
+        let s3 = sign_request(&key, "POST", "/v1/ack", b"{}", 5000, "99990000999900009999000099990000");
+        let a = v.verify_headers("POST", "/v1/ack", presented("5000", &s3), 5000).unwrap();
+        assert_eq!(a.check_body(b"{\"x\":1}"), Err(Refusal::BodyMismatch));
+        assert_eq!(a.check_body(b"{}"), Ok(()));
+        let no_body_hash = Presented { body_sha256: None, ..presented("5000", &s3) };
+        assert_eq!(
+            v.verify_headers("POST", "/v1/ack", no_body_hash, 5000),
+            Err(Refusal::Missing(BODY_HEADER))
+        );
+        // A time of more than 13 digits is malformed, never an overflow.
+        assert_eq!(
+            check(b"{}", "/v1/ack", "99999999999999999999", 5000),
+            Err(Refusal::Malformed(TIME_HEADER))
+        );
         assert!(!format!("{key:?}").contains("0707"));
         let r = sign_response(&key, 200, &s.nonce, b"body");
         assert!(verify_response(&key, 200, &s.nonce, b"body", &r));

@@ -15,7 +15,7 @@ use serde::de::DeserializeOwned;
 use tokio::io::AsyncWriteExt;
 
 use crate::auth::{
-    new_nonce, sign_request, verify_response, Key, NONCE_HEADER, SIGNATURE_HEADER, TIME_HEADER,
+    new_nonce, sign_request, verify_response, Key, BODY_HEADER, NONCE_HEADER, SIGNATURE_HEADER, TIME_HEADER,
 };
 use crate::clock::{now_unix_ns, Exchange};
 use crate::wire::{Ack, AckReply, CaptureReply, CaptureRequest, FrameMeta, Status};
@@ -88,7 +88,8 @@ impl NodeClient {
             .header(HOST, self.address.as_str())
             .header(TIME_HEADER, s.time_ms.to_string())
             .header(NONCE_HEADER, &s.nonce)
-            .header(SIGNATURE_HEADER, &s.signature);
+            .header(SIGNATURE_HEADER, &s.signature)
+            .header(BODY_HEADER, &s.body_sha256);
         if !body.is_empty() {
             req = req.header(CONTENT_TYPE, "application/json");
         }

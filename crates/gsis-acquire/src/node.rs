@@ -18,7 +18,10 @@ use hyper::{Method, Request, Response, StatusCode};
 use hyper_util::rt::{TokioIo, TokioTimer};
 use tokio::net::TcpListener;
 
-use crate::auth::{sign_response, Key, Presented, Verifier, NONCE_HEADER, SIGNATURE_HEADER, TIME_HEADER};
+use crate::auth::{
+    sign_response, Key, Presented, Refusal, Verifier, BODY_HEADER, NONCE_HEADER, SIGNATURE_HEADER,
+    TIME_HEADER,
+};
 use crate::backend::Backend;
 use crate::body::{parse_range, Reply};
 use crate::clock::now_unix_ns;
@@ -55,6 +58,15 @@ pub struct NodeConfig {
     pub thermal_root: PathBuf,
     /// Longest wait for a GPIO edge per frame (default 60 s).
     pub gpio_timeout: Duration,
+    /// Connections open without a signed request yet (default 64): beyond it the oldest such
+    /// connection is closed, so strangers holding connections cannot starve signed requests.
+    pub max_unauthenticated: usize,
+    /// Connections open in all (default 512, under the usual limit of 1024 open files).
+    pub max_connections: usize,
+    /// Time a connection may take to send a request's headers (default 10 s).
+    pub header_timeout: Duration,
+    /// Time a signed request may take to send its body (default 10 s).
+    pub body_timeout: Duration,
     /// Log sink.
     pub log: Log,
 }
@@ -73,6 +85,10 @@ impl NodeConfig {
             clock_skew_ns: 0,
             thermal_root: PathBuf::from("/sys/class/thermal"),
             gpio_timeout: Duration::from_secs(60),
+            max_unauthenticated: 64,
+            max_connections: 512,
+            header_timeout: Duration::from_secs(10),
+            body_timeout: Duration::from_secs(10),
             log: Arc::new(|l: &str| eprintln!("gsis node: {l}")),
         }
     }
@@ -112,8 +128,17 @@ pub async fn serve(listener: TcpListener, cfg: NodeConfig) -> Result<()> {
     spawn(listener, cfg)?.await.map_err(|e| Error::stage("node", e.to_string()))
 }
 
+/// A connection that has not yet presented a signed request.
+struct Unproven {
+    task: tokio::task::AbortHandle,
+    signed: Arc<std::sync::atomic::AtomicBool>,
+}
+
 async fn accept_loop(listener: TcpListener, node: Arc<Node>) {
+    use std::sync::atomic::{AtomicBool, Ordering};
     let mut conns = tokio::task::JoinSet::new();
+    let mut unproven: std::collections::VecDeque<Unproven> = std::collections::VecDeque::new();
+    let mut evicted = 0u64;
     loop {
         let (stream, peer) = match listener.accept().await {
             Ok(x) => x,
@@ -125,24 +150,53 @@ async fn accept_loop(listener: TcpListener, node: Arc<Node>) {
         };
         let _ = stream.set_nodelay(true);
         while conns.try_join_next().is_some() {}
-        let node = node.clone();
-        conns.spawn(async move {
+        unproven.retain(|c| !c.task.is_finished() && !c.signed.load(Ordering::Relaxed));
+        // Room for the newcomer: the oldest connection that has shown no signature goes first
+        // (a signed request sends its headers at once, so it is never the oldest waiting).
+        let full = |u: &std::collections::VecDeque<Unproven>, open: usize| {
+            u.len() >= node.cfg.max_unauthenticated.max(1) || open >= node.cfg.max_connections.max(1)
+        };
+        while full(&unproven, conns.len()) {
+            let Some(old) = unproven.pop_front() else { break };
+            old.task.abort();
+            evicted += 1;
+            if evicted == 1 || evicted % 1000 == 0 {
+                node.log(&format!(
+                    "closed {evicted} connection(s) that sent no signed request (limit {} such, {} in all)",
+                    node.cfg.max_unauthenticated, node.cfg.max_connections
+                ));
+            }
+            // An aborted task ends at its next poll; count it gone now.
+            while conns.try_join_next().is_some() {}
+        }
+        if conns.len() >= node.cfg.max_connections.max(1) {
+            // Every open connection is signed: refuse the newcomer by closing it.
+            drop(stream);
+            continue;
+        }
+        let signed = Arc::new(AtomicBool::new(false));
+        let (node_c, flag, header_timeout) = (node.clone(), signed.clone(), node.cfg.header_timeout);
+        let task = conns.spawn(async move {
             let svc = hyper::service::service_fn(move |req| {
-                let node = node.clone();
-                async move { Ok::<_, Infallible>(handle(node, peer, req).await) }
+                let (node, flag) = (node_c.clone(), flag.clone());
+                async move { Ok::<_, Infallible>(handle(node, peer, req, &flag).await) }
             });
             let _ = hyper::server::conn::http1::Builder::new()
                 .timer(TokioTimer::new())
-                .header_read_timeout(Duration::from_secs(30))
+                .header_read_timeout(header_timeout)
                 .serve_connection(TokioIo::new(stream), svc)
                 .await;
         });
+        unproven.push_back(Unproven { task, signed });
     }
 }
 
+/// An unsigned reply with no body that closes the connection (to requests that are not
+/// signed: nothing more is read from them).
 fn plain(status: StatusCode) -> Response<Reply> {
     let mut r = Response::new(Reply::empty());
     *r.status_mut() = status;
+    r.headers_mut().insert(hyper::header::CONNECTION, HeaderValue::from_static("close"));
     r
 }
 
@@ -163,33 +217,65 @@ fn error_body(message: &str) -> Vec<u8> {
     serde_json::to_vec(&serde_json::json!({ "error": message })).expect("serialises")
 }
 
-async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Response<Reply> {
-    let received_ns = node.now_ns();
-    let (parts, body) = req.into_parts();
-    let method = parts.method.clone();
-    let path = parts.uri.path_and_query().map(|p| p.as_str().to_string()).unwrap_or_else(|| "/".into());
-    let body: Bytes = match Limited::new(body, MAX_REQUEST_BYTES).collect().await {
-        Ok(c) => c.to_bytes(),
-        Err(_) => {
-            node.log(&format!(
-                "refused {method} {path} from {peer}: body unreadable or over {MAX_REQUEST_BYTES} bytes"
-            ));
-            return plain(StatusCode::UNAUTHORIZED);
-        }
-    };
-    let header = |name: &str| parts.headers.get(name).and_then(|v| v.to_str().ok());
-    let nonce = match node.verifier.verify(
-        method.as_str(),
-        &path,
-        &body,
+/// Checks a request's signature from its headers, before any of its body is read; returns
+/// the request's authenticated parts or the refusal.
+pub fn authenticate(
+    verifier: &Verifier,
+    method: &str,
+    path: &str,
+    headers: &hyper::HeaderMap,
+    now_ms: u64,
+) -> std::result::Result<crate::auth::Authentic, Refusal> {
+    let header = |name: &str| headers.get(name).and_then(|v| v.to_str().ok());
+    verifier.verify_headers(
+        method,
+        path,
         Presented {
             time: header(TIME_HEADER),
             nonce: header(NONCE_HEADER),
             signature: header(SIGNATURE_HEADER),
+            body_sha256: header(BODY_HEADER),
         },
-        (received_ns / 1_000_000).max(0) as u64,
-    ) {
-        Ok(n) => n,
+        now_ms,
+    )
+}
+
+/// Why a signed request's body could not be read.
+enum BodyError {
+    TooLarge,
+    Slow,
+    Broken,
+}
+
+async fn read_body(
+    body: Incoming,
+    declared: Option<u64>,
+    timeout: Duration,
+) -> std::result::Result<Bytes, BodyError> {
+    if declared.is_some_and(|n| n > MAX_REQUEST_BYTES as u64) {
+        return Err(BodyError::TooLarge);
+    }
+    match tokio::time::timeout(timeout, Limited::new(body, MAX_REQUEST_BYTES).collect()).await {
+        Err(_) => Err(BodyError::Slow),
+        Ok(Ok(c)) => Ok(c.to_bytes()),
+        Ok(Err(e)) if e.is::<http_body_util::LengthLimitError>() => Err(BodyError::TooLarge),
+        Ok(Err(_)) => Err(BodyError::Broken),
+    }
+}
+
+async fn handle(
+    node: Arc<Node>,
+    peer: SocketAddr,
+    req: Request<Incoming>,
+    signed: &std::sync::atomic::AtomicBool,
+) -> Response<Reply> {
+    let received_ns = node.now_ns();
+    let (parts, body) = req.into_parts();
+    let method = parts.method.clone();
+    let path = parts.uri.path_and_query().map(|p| p.as_str().to_string()).unwrap_or_else(|| "/".into());
+    let now_ms = (received_ns / 1_000_000).max(0) as u64;
+    let auth = match authenticate(&node.verifier, method.as_str(), &path, &parts.headers, now_ms) {
+        Ok(a) => a,
         Err(why) => {
             // What was refused and why; never a header's value (the signature is derived from
             // the key, and a mistyped key may have been pasted into one).
@@ -197,6 +283,31 @@ async fn handle(node: Arc<Node>, peer: SocketAddr, req: Request<Incoming>) -> Re
             return plain(StatusCode::UNAUTHORIZED);
         }
     };
+    signed.store(true, std::sync::atomic::Ordering::Relaxed);
+    let nonce = auth.nonce.clone();
+    let declared =
+        parts.headers.get(CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse().ok());
+    let fail = |status: StatusCode, m: String| {
+        node.log(&format!("refused {method} {path} from {peer}: {m}"));
+        let mut r = json(&node, &nonce, status, error_body(&m));
+        r.headers_mut().insert(hyper::header::CONNECTION, HeaderValue::from_static("close"));
+        r
+    };
+    let body = match read_body(body, declared, node.cfg.body_timeout).await {
+        Ok(b) => b,
+        Err(BodyError::TooLarge) => {
+            return fail(StatusCode::PAYLOAD_TOO_LARGE, format!("body over {MAX_REQUEST_BYTES} bytes"))
+        }
+        Err(BodyError::Slow) => {
+            let s = node.cfg.body_timeout.as_secs_f64();
+            return fail(StatusCode::REQUEST_TIMEOUT, format!("body not received within {s:.1} s"));
+        }
+        Err(BodyError::Broken) => return fail(StatusCode::BAD_REQUEST, "body unreadable".into()),
+    };
+    if let Err(why) = auth.check_body(&body) {
+        node.log(&format!("refused {method} {path} from {peer}: {why}"));
+        return plain(StatusCode::UNAUTHORIZED);
+    }
     let reply = |status: StatusCode, body: Vec<u8>| json(&node, &nonce, status, body);
     let route = path.split('?').next().unwrap_or("");
     match (&method, route) {

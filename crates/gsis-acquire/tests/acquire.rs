@@ -398,10 +398,11 @@ fn signed(key: &Key, method: &str, path: &str, body: &str, time_ms: u64) -> Stri
     let s = gsis_acquire::auth::sign_request(key, method, path, body.as_bytes(), time_ms, &nonce);
     format!(
         "{method} {path} HTTP/1.1\r\nhost: node\r\nconnection: close\r\nx-gsis-time: {}\r\nx-gsis-nonce: {}\r\n\
-         x-gsis-signature: {}\r\ncontent-length: {}\r\n\r\n{body}",
+         x-gsis-signature: {}\r\nx-gsis-body-sha256: {}\r\ncontent-length: {}\r\n\r\n{body}",
         s.time_ms,
         s.nonce,
         s.signature,
+        s.body_sha256,
         body.len()
     )
 }
@@ -483,4 +484,117 @@ async fn unauthenticated_wrong_key_and_replayed_requests_refused_and_logged_with
         assert!(!key().appears_in(l) && !wrong.appears_in(l), "a key reached the log: {l}");
         assert!(!l.contains("x-gsis-signature:"), "{l}");
     }
+}
+
+/// Reads a reply's head (up to the blank line) within `limit`; `None` if the connection
+/// closed or nothing came in time.
+async fn head_within(s: &mut tokio::net::TcpStream, limit: Duration) -> Option<String> {
+    let mut buf = Vec::new();
+    let read = async {
+        let mut b = [0u8; 1024];
+        loop {
+            let n = s.read(&mut b).await.ok()?;
+            if n == 0 {
+                return None;
+            }
+            buf.extend_from_slice(&b[..n]);
+            if let Some(end) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
+                return Some(String::from_utf8_lossy(&buf[..end]).to_string());
+            }
+        }
+    };
+    tokio::time::timeout(limit, read).await.ok().flatten()
+}
+
+/// Issue 21, point 4: the signature is checked from the headers before any body is read,
+/// the body of a signed request is bounded in size and time, and connections that show no
+/// signature are bounded in number, so 200 stalled strangers cannot hold off a signed request.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stalled_strangers_cannot_starve_signed_requests() {
+    let _one = SERIAL.lock().await;
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    noise_png(&rec.join("a.png"), 32, 32, 1);
+    let log: Lines = Default::default();
+    let mut cfg = config("cam0", &tmp.path().join("node"), key(), Arc::new(Dir::new(&rec).unwrap()), &log);
+    cfg.max_unauthenticated = 16;
+    cfg.body_timeout = Duration::from_secs(1);
+    let (addr, _h) = start(cfg, "127.0.0.1:0").await;
+
+    // Unsigned headers announcing a 100 kB body that never comes: 401 at once, the body
+    // unread (before, the node waited for the body and answered nothing).
+    let mut answered = Vec::new();
+    for _ in 0..50 {
+        let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
+        s.write_all(b"POST /v1/capture HTTP/1.1\r\nhost: node\r\ncontent-length: 100000\r\n\r\n")
+            .await
+            .unwrap();
+        let head = head_within(&mut s, Duration::from_secs(2)).await;
+        assert!(head.as_deref().is_some_and(|h| h.starts_with("HTTP/1.1 401")), "{head:?}");
+        answered.push(s);
+    }
+    drop(answered);
+
+    // 200 connections that send half a request's headers and stall.
+    let mut stalled = Vec::new();
+    for _ in 0..200 {
+        let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
+        s.write_all(b"GET /v1/status HTTP/1.1\r\nhost: node\r\n").await.unwrap();
+        stalled.push(s);
+    }
+    let t = Instant::now();
+    let good = NodeClient::new("cam0", &addr, key(), Duration::from_secs(5));
+    let (status, _) = good.status().await.unwrap();
+    let waited = t.elapsed();
+    assert_eq!(status.camera, "cam0");
+    assert!(
+        waited < Duration::from_secs(2),
+        "a signed request waited {waited:?} behind 200 stalled connections"
+    );
+    // The node closed all but the 16 newest stalled connections (before, it held all 200
+    // open for 30 s each).
+    let mut probes = tokio::task::JoinSet::new();
+    for mut s in stalled {
+        probes.spawn(async move {
+            let mut b = [0u8; 64];
+            matches!(
+                tokio::time::timeout(Duration::from_millis(500), s.read(&mut b)).await,
+                Ok(Ok(0)) | Ok(Err(_))
+            )
+        });
+    }
+    let mut closed = 0;
+    while let Some(c) = probes.join_next().await {
+        closed += c.unwrap() as usize;
+    }
+    assert!(closed >= 200 - 16, "the node still holds {} of 200 stalled connections", 200 - closed);
+
+    // Signed headers, then a body that never comes: answered within the body timeout.
+    let now_ms = (gsis_acquire::clock::now_unix_ns() / 1_000_000) as u64;
+    let full = signed(&key(), "POST", "/v1/ack", r#"{"frames":[]}"#, now_ms);
+    let headers_only = &full[..full.find("\r\n\r\n").unwrap() + 4];
+    let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    s.write_all(headers_only.as_bytes()).await.unwrap();
+    let t = Instant::now();
+    let head = head_within(&mut s, Duration::from_secs(4)).await;
+    assert!(head.as_deref().is_some_and(|h| h.starts_with("HTTP/1.1 408")), "{head:?}");
+    assert!(t.elapsed() < Duration::from_secs(3), "{:?}", t.elapsed());
+    // A signed request announcing a body over the limit: refused before reading it.
+    let big =
+        signed(&key(), "POST", "/v1/ack", "", now_ms).replace("content-length: 0", "content-length: 5000000");
+    let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    s.write_all(big.as_bytes()).await.unwrap();
+    let head = head_within(&mut s, Duration::from_secs(2)).await;
+    assert!(head.as_deref().is_some_and(|h| h.starts_with("HTTP/1.1 413")), "{head:?}");
+    // A signed header set with another body than the one signed.
+    let swapped =
+        signed(&key(), "POST", "/v1/ack", r#"{"frames":["a"]}"#, now_ms).replace(r#"["a"]"#, r#"["b"]"#);
+    let (code, body, _) = raw(&addr, &swapped).await;
+    assert_eq!((code, body.len()), (401, 0));
+    // And the node still serves.
+    assert_eq!(good.status().await.unwrap().0.camera, "cam0");
+    let lines = log.lock().unwrap().clone();
+    assert!(lines.iter().any(|l| l.contains("sent no signed request")), "{lines:#?}");
+    assert!(lines.iter().any(|l| l.contains("differs from its signed SHA-256")), "{lines:#?}");
 }
