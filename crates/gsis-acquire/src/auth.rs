@@ -1,13 +1,15 @@
 //! Request authentication with a pre-shared rig key: HMAC-SHA256 (RFC 2104, FIPS 180-4) over
-//! the method, path, SHA-256 of the body, a timestamp and a nonce; nonces are remembered for
-//! the accepted time window so a captured request cannot be replayed.
+//! the camera the request is for, the method, path, SHA-256 of the body, a timestamp and a
+//! nonce; nonces are remembered for the accepted time window so a captured request cannot be
+//! replayed to the same node, and the camera name keeps it from being replayed to another
+//! node of the rig (every node has the same key, each its own nonce memory).
 //!
 //! ```text
 //! x-gsis-time:        <unix ms of the sender>
 //! x-gsis-nonce:       <32 hex digits, random>
 //! x-gsis-body-sha256: hex(SHA-256(body))
-//! x-gsis-signature:   hex(HMAC-SHA256(key, "GSIS-HMAC-SHA256\n" method "\n" path "\n"
-//!                                           body-sha256 "\n" time "\n" nonce))
+//! x-gsis-signature:   hex(HMAC-SHA256(key, "GSIS-HMAC-SHA256\n" camera "\n" method "\n"
+//!                                           path "\n" body-sha256 "\n" time "\n" nonce))
 //! ```
 //!
 //! The body's SHA-256 travels in a header so that a node checks the signature from the
@@ -142,8 +144,15 @@ impl Key {
     }
 }
 
-fn request_text(method: &str, path: &str, body_sha256_hex: &str, time_ms: u64, nonce: &str) -> String {
-    format!("{SCHEME}\n{method}\n{path}\n{body_sha256_hex}\n{time_ms}\n{nonce}")
+fn request_text(
+    camera: &str,
+    method: &str,
+    path: &str,
+    body_sha256_hex: &str,
+    time_ms: u64,
+    nonce: &str,
+) -> String {
+    format!("{SCHEME}\n{camera}\n{method}\n{path}\n{body_sha256_hex}\n{time_ms}\n{nonce}")
 }
 
 fn response_text(status: u16, request_nonce: &str, body_sha256_hex: &str) -> String {
@@ -174,11 +183,19 @@ pub fn new_nonce() -> String {
     hex(&b)
 }
 
-/// Signs a request at time `time_ms` with `nonce`.
-pub fn sign_request(key: &Key, method: &str, path: &str, body: &[u8], time_ms: u64, nonce: &str) -> Signed {
+/// Signs a request for the node of `camera` at time `time_ms` with `nonce`.
+pub fn sign_request(
+    key: &Key,
+    camera: &str,
+    method: &str,
+    path: &str,
+    body: &[u8],
+    time_ms: u64,
+    nonce: &str,
+) -> Signed {
     let body_sha256 = sha256_hex(body);
     let mut m = key.mac();
-    m.update(request_text(method, path, &body_sha256, time_ms, nonce).as_bytes());
+    m.update(request_text(camera, method, path, &body_sha256, time_ms, nonce).as_bytes());
     Signed { time_ms, nonce: nonce.to_string(), signature: hex(&m.finalize().into_bytes()), body_sha256 }
 }
 
@@ -209,7 +226,7 @@ pub enum Refusal {
         /// Sender's time minus node's time, ms.
         skew_ms: i64,
     },
-    /// The HMAC does not match (wrong key or altered request).
+    /// The HMAC does not match (wrong key, altered request, or signed for another camera).
     BadSignature,
     /// The nonce was seen before within the window.
     Replayed,
@@ -225,7 +242,10 @@ impl std::fmt::Display for Refusal {
             Refusal::Stale { skew_ms } => {
                 write!(f, "timestamp {skew_ms:+} ms from the node's clock, outside the window")
             }
-            Refusal::BadSignature => write!(f, "signature does not match (wrong key or altered request)"),
+            Refusal::BadSignature => write!(
+                f,
+                "signature does not match (wrong key, altered request, or signed for another camera)"
+            ),
             Refusal::Replayed => write!(f, "nonce already used (replayed request)"),
             Refusal::BodyMismatch => write!(f, "body differs from its signed SHA-256 (altered request)"),
         }
@@ -266,19 +286,21 @@ impl Authentic {
     }
 }
 
-/// Checks requests against the key and remembers nonces for `window_ms` either side of the
-/// node's clock.
+/// Checks the requests to one camera's node against the key and remembers nonces for
+/// `window_ms` either side of the node's clock.
 #[derive(Debug)]
 pub struct Verifier {
     key: Key,
+    camera: String,
     window_ms: u64,
     seen: Mutex<HashMap<String, u64>>,
 }
 
 impl Verifier {
-    /// A verifier accepting timestamps within `window_ms` of the node's clock.
-    pub fn new(key: Key, window_ms: u64) -> Self {
-        Verifier { key, window_ms, seen: Mutex::new(HashMap::new()) }
+    /// A verifier of requests signed for `camera`, accepting timestamps within `window_ms` of
+    /// the node's clock.
+    pub fn new(key: Key, window_ms: u64, camera: &str) -> Self {
+        Verifier { key, camera: camera.to_string(), window_ms, seen: Mutex::new(HashMap::new()) }
     }
 
     /// The key (to sign replies).
@@ -329,7 +351,7 @@ impl Verifier {
             return Err(Refusal::Stale { skew_ms });
         }
         let mut m = self.key.mac();
-        m.update(request_text(method, path, &hex(&body_sha256), time_ms, nonce).as_bytes());
+        m.update(request_text(&self.camera, method, path, &hex(&body_sha256), time_ms, nonce).as_bytes());
         m.verify_slice(&sig).map_err(|_| Refusal::BadSignature)?;
         // Only authentic requests reach the nonce store, so a stranger cannot fill it.
         let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
@@ -374,11 +396,13 @@ mod tests {
     #[test]
     fn verifier_accepts_once_and_refuses_the_rest() {
         let key = Key::from_bytes(&[7u8; 32]).unwrap();
-        let v = Verifier::new(key.clone(), 1000);
-        let s = sign_request(&key, "POST", "/v1/ack", b"{}", 5000, "0123456789abcdef0123456789abcdef");
+        let v = Verifier::new(key.clone(), 1000, "cam0");
+        let s =
+            sign_request(&key, "cam0", "POST", "/v1/ack", b"{}", 5000, "0123456789abcdef0123456789abcdef");
         assert_eq!(v.verify("POST", "/v1/ack", b"{}", presented("5000", &s), 5200).unwrap(), s.nonce);
         assert_eq!(v.verify("POST", "/v1/ack", b"{}", presented("5000", &s), 5300), Err(Refusal::Replayed));
-        let s2 = sign_request(&key, "POST", "/v1/ack", b"{}", 5000, "11112222333344445555666677778888");
+        let s2 =
+            sign_request(&key, "cam0", "POST", "/v1/ack", b"{}", 5000, "11112222333344445555666677778888");
         let check = |body: &[u8], path: &str, time: &str, now: u64| {
             v.verify("POST", path, body, presented(time, &s2), now)
         };
@@ -386,8 +410,15 @@ mod tests {
         assert_eq!(check(b"{}", "/v1/ack", "5001", 5000), Err(Refusal::BadSignature));
         assert_eq!(check(b"{}", "/v1/ack", "5000", 7000), Err(Refusal::Stale { skew_ms: -2000 }));
         assert_eq!(check(b"{}", "/v1/ack", "soon", 5000), Err(Refusal::Malformed(TIME_HEADER)));
-        let wrong =
-            sign_request(&Key::from_bytes(&[8u8; 32]).unwrap(), "POST", "/v1/ack", b"{}", 5000, &s2.nonce);
+        let wrong = sign_request(
+            &Key::from_bytes(&[8u8; 32]).unwrap(),
+            "cam0",
+            "POST",
+            "/v1/ack",
+            b"{}",
+            5000,
+            &s2.nonce,
+        );
         assert_eq!(
             v.verify("POST", "/v1/ack", b"{}", presented("5000", &wrong), 5000),
             Err(Refusal::BadSignature)
@@ -396,7 +427,8 @@ mod tests {
         // The refusals above did not burn the nonce: the genuine request still passes once.
         assert_eq!(check(b"{}", "/v1/ack", "5000", 5000).unwrap(), s2.nonce);
         // Signed headers with another body: the signature holds, the body check does not.
-        let s3 = sign_request(&key, "POST", "/v1/ack", b"{}", 5000, "99990000999900009999000099990000");
+        let s3 =
+            sign_request(&key, "cam0", "POST", "/v1/ack", b"{}", 5000, "99990000999900009999000099990000");
         let a = v.verify_headers("POST", "/v1/ack", presented("5000", &s3), 5000).unwrap();
         assert_eq!(a.check_body(b"{\"x\":1}"), Err(Refusal::BodyMismatch));
         assert_eq!(a.check_body(b"{}"), Ok(()));

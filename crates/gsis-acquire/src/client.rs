@@ -81,7 +81,15 @@ impl NodeClient {
             let _ = conn.await;
         });
         let nonce = new_nonce();
-        let s = sign_request(&self.key, method, path, &body, (now_unix_ns() / 1_000_000) as u64, &nonce);
+        let s = sign_request(
+            &self.key,
+            &self.camera,
+            method,
+            path,
+            &body,
+            (now_unix_ns() / 1_000_000) as u64,
+            &nonce,
+        );
         let mut req = Request::builder()
             .method(method)
             .uri(path)

@@ -118,7 +118,7 @@ pub fn spawn(listener: TcpListener, cfg: NodeConfig) -> Result<tokio::task::Join
         crate::store::check_apart(&cfg.store_dir, src)?;
     }
     let store = Store::open(&cfg.store_dir)?;
-    let verifier = Verifier::new(cfg.key.clone(), cfg.window_ms);
+    let verifier = Verifier::new(cfg.key.clone(), cfg.window_ms, &cfg.camera);
     let node = Arc::new(Node { cfg, store, verifier, capture_lock: Arc::new(tokio::sync::Mutex::new(())) });
     Ok(tokio::spawn(accept_loop(listener, node)))
 }

@@ -393,9 +393,14 @@ async fn raw(addr: &str, request: &str) -> (u16, Vec<u8>, String) {
     (status, buf[split + 4..].to_vec(), head)
 }
 
+/// `request` signed for camera `cam0`.
 fn signed(key: &Key, method: &str, path: &str, body: &str, time_ms: u64) -> String {
+    signed_for("cam0", key, method, path, body, time_ms)
+}
+
+fn signed_for(camera: &str, key: &Key, method: &str, path: &str, body: &str, time_ms: u64) -> String {
     let nonce = gsis_acquire::auth::new_nonce();
-    let s = gsis_acquire::auth::sign_request(key, method, path, body.as_bytes(), time_ms, &nonce);
+    let s = gsis_acquire::auth::sign_request(key, camera, method, path, body.as_bytes(), time_ms, &nonce);
     format!(
         "{method} {path} HTTP/1.1\r\nhost: node\r\nconnection: close\r\nx-gsis-time: {}\r\nx-gsis-nonce: {}\r\n\
          x-gsis-signature: {}\r\nx-gsis-body-sha256: {}\r\ncontent-length: {}\r\n\r\n{body}",
@@ -597,4 +602,43 @@ async fn stalled_strangers_cannot_starve_signed_requests() {
     let lines = log.lock().unwrap().clone();
     assert!(lines.iter().any(|l| l.contains("sent no signed request")), "{lines:#?}");
     assert!(lines.iter().any(|l| l.contains("differs from its signed SHA-256")), "{lines:#?}");
+}
+
+/// Issue 21, point 5: every node has the rig's key, so a request must be bound to its node. A
+/// capture signed for cam1, replayed byte for byte to cam2, is refused there and takes no
+/// frame.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_signed_for_one_node_is_refused_by_another() {
+    let _one = SERIAL.lock().await;
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    noise_png(&rec.join("a.png"), 32, 32, 1);
+    let log: Lines = Default::default();
+    let mut addrs = Vec::new();
+    let mut clients = Vec::new();
+    for cam in ["cam1", "cam2"] {
+        let cfg = config(cam, &tmp.path().join(cam), key(), Arc::new(Dir::new(&rec).unwrap()), &log);
+        // (Dropping the handle leaves the node running.)
+        let (a, _) = start(cfg, "127.0.0.1:0").await;
+        clients.push(NodeClient::new(cam, &a, key(), Duration::from_secs(5)));
+        addrs.push(a);
+    }
+    let now_ns = gsis_acquire::clock::now_unix_ns();
+    let body = format!(
+        r#"{{"frames":["frame_0001"],"first_at_ns":{now_ns},"period_ns":0,"settings":{{"binning":1,"format":"png"}}}}"#
+    );
+    let request = signed_for("cam1", &key(), "POST", "/v1/capture", &body, (now_ns / 1_000_000) as u64);
+    let (code, _, _) = raw(&addrs[1], &request).await;
+    assert_eq!(code, 401, "cam2 obeyed a capture signed for cam1");
+    let (code, _, _) = raw(&addrs[0], &request).await;
+    assert_eq!(code, 200);
+    assert_eq!(clients[0].frames().await.unwrap().len(), 1);
+    assert!(clients[1].frames().await.unwrap().is_empty(), "cam2 took a frame");
+    assert!(held_files(&tmp.path().join("cam2")).is_empty());
+    let lines = log.lock().unwrap().clone();
+    assert!(
+        lines.iter().any(|l| l.contains("refused POST /v1/capture") && l.contains("another camera")),
+        "{lines:#?}"
+    );
 }
