@@ -18,7 +18,7 @@ use crate::client::{Failure, NodeClient};
 use crate::clock::{best, now_unix_ns, Exchange};
 use crate::store::sha256_file;
 use crate::summary::{CaptureRecord, FileReport, FrameReport, NodeReport, Stats, TransferReport};
-use crate::wire::{CaptureRequest, FrameMeta, Settings};
+use crate::wire::{CaptureRequest, FrameMeta, Settings, MAX_BURST_NS, MIN_PERIOD_NS};
 
 /// Folder of the dataset where files are staged until their frame is whole.
 pub const STAGING_DIR: &str = ".gsis-capture";
@@ -66,8 +66,28 @@ impl CaptureOptions {
         if self.frames > 100_000 {
             return Err(Error::param("frames", format!("{} is over 100000", self.frames)));
         }
-        if !(self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
-            return Err(Error::param("rate", format!("{} Hz is out of (0, 1000]", self.rate_hz)));
+        // The node's bounds (wire.rs): an interval of 1 ms to 1 h, a burst of at most 1 h.
+        let (min_hz, max_hz) = (1e9 / MAX_BURST_NS as f64, 1e9 / MIN_PERIOD_NS as f64);
+        if !(self.rate_hz >= min_hz && self.rate_hz <= max_hz) {
+            return Err(Error::param(
+                "rate",
+                format!(
+                    "{} Hz is out of [{min_hz:.6}, {max_hz}] (one frame an hour to 1000 a second)",
+                    self.rate_hz
+                ),
+            ));
+        }
+        let span_s = self.frames.saturating_sub(1) as f64 / self.rate_hz;
+        if span_s > MAX_BURST_NS as f64 * 1e-9 {
+            return Err(Error::param(
+                "frames",
+                format!(
+                    "{} frames at {} Hz last {span_s:.0} s, over the {} s a burst may last",
+                    self.frames,
+                    self.rate_hz,
+                    MAX_BURST_NS / 1_000_000_000
+                ),
+            ));
         }
         if !(self.retry_s >= 0.0 && self.retry_s < 86_400.0) {
             return Err(Error::param("retry-s", format!("{} s is out of [0, 86400)", self.retry_s)));
@@ -350,7 +370,7 @@ pub async fn capture(
             .map(|(c, (_, ex))| {
                 let req = CaptureRequest {
                     frames: names.clone(),
-                    first_at_ns: first_coord_ns + ex.offset_ns(),
+                    first_at_ns: first_coord_ns.saturating_add(ex.offset_ns()),
                     period_ns,
                     settings: opts.settings,
                 };

@@ -415,8 +415,9 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
         Ok(r) => r,
         Err(e) => return bad(format!("capture request: {e}")),
     };
-    if req.frames.is_empty() || req.frames.len() > 100_000 {
-        return bad(format!("{} frames requested; 1..100000 allowed", req.frames.len()));
+    let now = node.now_ns();
+    if let Err(e) = req.check_schedule(now) {
+        return bad(format!("schedule: {e}"));
     }
     let mut seen = std::collections::HashSet::new();
     for f in &req.frames {
@@ -436,10 +437,6 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
     if let Err(e) = req.settings.validate() {
         return bad(e);
     }
-    let now = node.now_ns();
-    if req.period_ns < 0 || req.first_at_ns > now + 3_600_000_000_000 {
-        return bad("schedule: period must be ≥ 0 and the first instant within an hour".into());
-    }
     let mut exts = Vec::new();
     for f in &req.frames {
         match node.cfg.backend.extension(f, &req.settings) {
@@ -448,14 +445,20 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
         }
     }
     // One burst at a time; the guard travels with the burst, which finishes (and stores its
-    // frames) even if the coordinator hangs up.
-    let guard = node.capture_lock.clone().lock_owned().await;
+    // frames) even if the coordinator hangs up. A request while one runs is refused rather
+    // than queued, so nothing waits on a burst (itself bounded by the schedule's limits).
+    let Ok(guard) = node.capture_lock.clone().try_lock_owned() else {
+        return (
+            StatusCode::CONFLICT,
+            error_body("a burst is in progress on this node; try again when it ends"),
+        );
+    };
     node.log(&format!(
         "capture {} frame(s) {}..{} in {:+.3} s, every {:.1} ms",
         req.frames.len(),
         req.frames[0],
         req.frames[req.frames.len() - 1],
-        (req.first_at_ns - now) as f64 * 1e-9,
+        req.first_at_ns.saturating_sub(now) as f64 * 1e-9,
         req.period_ns as f64 * 1e-6
     ));
     let n = node.clone();
@@ -533,7 +536,7 @@ fn burst(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMet
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 break;
             }
-            let at = req.first_at_ns + i as i64 * req.period_ns;
+            let at = req.instant_ns(i);
             match n.cfg.trigger.wait(at, n.cfg.clock_skew_ns, n.cfg.gpio_timeout) {
                 Ok(fired) => {
                     if tx.send((i, at, fired)).is_err() {

@@ -60,13 +60,13 @@ impl Trigger {
     /// Blocks until the trigger fires for an exposure scheduled at `at_ns` (node clock, with
     /// `skew_ns` added to the system clock); returns the instant it fired, node clock.
     pub fn wait(&self, at_ns: i64, skew_ns: i64, timeout: Duration) -> Result<i64> {
-        let now = || now_unix_ns() + skew_ns;
+        let now = || now_unix_ns().saturating_add(skew_ns);
         match self {
             Trigger::Schedule => {
                 // The kernel's nanosleep wakes within tens of µs; sleep in steps so a clock
                 // step during a long wait is followed.
                 loop {
-                    let left = at_ns - now();
+                    let left = at_ns.saturating_sub(now());
                     if left <= 0 {
                         return Ok(now());
                     }

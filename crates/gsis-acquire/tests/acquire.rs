@@ -642,3 +642,49 @@ async fn a_request_signed_for_one_node_is_refused_by_another() {
         "{lines:#?}"
     );
 }
+
+/// Issue 21, point 6: schedules that would wrap or hold the camera for years are refused
+/// with the field named, and the node stays free for the next burst (before, a first instant
+/// of −2^63 ns wedged it "in +7425451407 s" and every later capture hung).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn absurd_schedules_refused_and_the_node_stays_free() {
+    let _one = SERIAL.lock().await;
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    noise_png(&rec.join("a.png"), 32, 32, 1);
+    let log: Lines = Default::default();
+    let cfg = config("cam0", &tmp.path().join("node"), key(), Arc::new(Dir::new(&rec).unwrap()), &log);
+    let (addr, _h) = start(cfg, "127.0.0.1:0").await;
+    let c = NodeClient::new("cam0", &addr, key(), Duration::from_secs(5));
+    let now = gsis_acquire::clock::now_unix_ns();
+    let req = |n: usize, first_at_ns: i64, period_ns: i64| gsis_acquire::wire::CaptureRequest {
+        frames: (1..=n).map(|i| format!("frame_{i:04}")).collect(),
+        first_at_ns,
+        period_ns,
+        settings: Default::default(),
+    };
+    for (r, field) in [
+        (req(2, i64::MIN, 1_000_000), "first_at_ns"),
+        (req(1, i64::MIN, 0), "first_at_ns"),
+        (req(2, now, i64::MAX), "period_ns"),
+        // 2 frames at 1e-8 Hz: an interval of 3.2 years.
+        (req(2, now, 100_000_000_000_000_000), "period_ns"),
+        (req(2, now + 3_600_000_000_000, 1_000_000), "first_at_ns"),
+    ] {
+        let t = Instant::now();
+        match c.capture(&r, Duration::from_secs(5)).await {
+            Err(Failure::Fatal(m)) => assert!(m.contains(field), "{m}"),
+            other => panic!("{r:?} accepted: {other:?}"),
+        }
+        assert!(t.elapsed() < Duration::from_secs(2));
+    }
+    // Not wedged: a burst now is taken at once.
+    let t = Instant::now();
+    let soon = req(2, gsis_acquire::clock::now_unix_ns() + 50_000_000, 10_000_000);
+    assert_eq!(c.capture(&soon, Duration::from_secs(5)).await.unwrap().frames.len(), 2);
+    assert!(t.elapsed() < Duration::from_secs(3), "{:?}", t.elapsed());
+    // The node's log states what it did without a wrapped figure.
+    let lines = log.lock().unwrap().clone();
+    assert!(!lines.iter().any(|l| l.contains("7425451407")), "{lines:#?}");
+}

@@ -231,3 +231,34 @@ fn node_refuses_a_store_it_did_not_write_and_deletes_nothing() {
     assert_eq!(std::fs::read(user.join("thesis.tex")).unwrap(), b"thesis");
     assert_eq!(std::fs::read(user.join("src/main.rs")).unwrap(), b"fn main() {}");
 }
+
+/// Issue 21, point 6: `gsis capture --frames 2 --rate 0.00000001` (an interval of 3.2 years)
+/// is refused at once, naming the option, and creates nothing.
+#[test]
+fn capture_refuses_a_rate_that_would_hold_the_rig_for_years() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let ok = gsis().args(["node", "--generate-key"]).arg(d.join("rig.key")).output().unwrap();
+    assert!(ok.status.success());
+    std::fs::write(d.join("rig.toml"), "").unwrap();
+    for (args, says) in [
+        (&["--frames", "2", "--rate", "0.00000001"][..], "rate"),
+        (&["--frames", "100000", "--rate", "1"][..], "over the 3600 s"),
+        (&["--frames", "2", "--rate", "1e12"][..], "rate"),
+    ] {
+        let t = std::time::Instant::now();
+        let r = gsis()
+            .args(["capture", "--rig"])
+            .arg(d.join("rig.toml"))
+            .arg("--out")
+            .arg(d.join("ds"))
+            .args(args)
+            .arg("--quiet")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success() && err.contains(says), "{args:?}: {err}");
+        assert!(t.elapsed() < std::time::Duration::from_secs(5));
+        assert!(!d.join("ds").exists());
+    }
+}
