@@ -17,7 +17,7 @@ use crate::auth::Key;
 use crate::client::{Failure, NodeClient};
 use crate::clock::{best, now_unix_ns, Exchange};
 use crate::store::sha256_file;
-use crate::summary::{CaptureRecord, FileReport, FrameReport, NodeReport, Stats, TransferReport};
+use crate::summary::{CaptureRecord, FileReport, FrameReport, LostFrame, NodeReport, Stats, TransferReport};
 use crate::wire::{CaptureRequest, FrameMeta, Settings, MAX_BURST_NS, MIN_PERIOD_NS};
 
 /// Folder of the dataset where files are staged until their frame is whole.
@@ -258,6 +258,35 @@ async fn pull(
     }
 }
 
+/// After a burst request to `c` broke: waits until the node answers again and has finished
+/// the burst (a restarted node takes the rest of it from its disk), then returns the frames of
+/// `names` it holds. Gives up at `deadline`.
+async fn rejoin(
+    c: &NodeClient,
+    names: &[String],
+    deadline: Instant,
+) -> std::result::Result<Vec<FrameMeta>, String> {
+    loop {
+        let last = match c.status().await {
+            Ok((s, _)) if !s.capturing => match c.frames().await {
+                Ok(held) => return Ok(held.into_iter().filter(|m| names.contains(&m.frame)).collect()),
+                Err(e) => e.to_string(),
+            },
+            Ok(_) => "still taking the burst".to_string(),
+            Err(Failure::Fatal(e)) => return Err(e),
+            Err(Failure::Transient(e)) => e,
+        };
+        if Instant::now() >= deadline {
+            return Err(format!(
+                "{}: not back with the burst's frames by the end of the burst plus the retry time ({last}); \
+                 frames it took stay on it",
+                c.camera
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
 /// Sends acknowledgements to one node in batches, as frames become safe.
 async fn acker(client: NodeClient, mut rx: mpsc::UnboundedReceiver<String>) -> Vec<String> {
     let mut warnings = Vec::new();
@@ -358,6 +387,7 @@ pub async fn capture(
     let period_ns = (1e9 / opts.rate_hz).round() as i64;
     let first_coord_ns = now_unix_ns() + opts.lead_ms as i64 * 1_000_000;
     let mut new_frames: Vec<Vec<FrameMeta>> = vec![Vec::new(); k];
+    let mut warnings = Vec::new();
     if !names.is_empty() {
         progress.begin("trigger", k as u64);
         let t_trigger = Instant::now();
@@ -379,13 +409,37 @@ pub async fn capture(
             })
             .collect();
         let mut errors = Vec::new();
+        let mut interrupted = Vec::new();
         for (j, h) in handles.into_iter().enumerate() {
             match h.await {
                 Ok(Ok(r)) => new_frames[j] = r.frames,
+                // The connection broke during the burst (the node stopped, the network
+                // dropped): a restarted node takes the rest of the burst from its disk.
+                Ok(Err(Failure::Transient(e))) => interrupted.push((j, e)),
                 Ok(Err(e)) => errors.push(e.to_string()),
                 Err(e) => errors.push(e.to_string()),
             }
             progress.advance(1);
+        }
+        if errors.is_empty() && !interrupted.is_empty() {
+            let span_ns = (names.len() as i64 - 1).saturating_mul(period_ns);
+            let end_ns = first_coord_ns.saturating_add(span_ns);
+            let deadline = Instant::now()
+                + Duration::from_nanos(end_ns.saturating_sub(now_unix_ns()).max(0) as u64)
+                + Duration::from_secs_f64(opts.retry_s);
+            for (j, why) in interrupted {
+                match rejoin(&clients[j], &names, deadline).await {
+                    Ok(frames) => {
+                        warnings.push(format!(
+                            "{}: the burst was interrupted ({why}); collected the {} frame(s) the node took",
+                            clients[j].camera,
+                            frames.len()
+                        ));
+                        new_frames[j] = frames;
+                    }
+                    Err(e) => errors.push(format!("{why}; {e}")),
+                }
+            }
         }
         progress.end("trigger", t_trigger.elapsed().as_secs_f64());
         if !errors.is_empty() {
@@ -410,7 +464,6 @@ pub async fn capture(
     let mut jobs: Vec<Vec<FrameMeta>> = vec![Vec::new(); k];
     let mut want: BTreeMap<String, Vec<Option<PathBuf>>> = BTreeMap::new();
     let mut recovered = Vec::new();
-    let mut warnings = Vec::new();
     let earlier: BTreeSet<String> = held.iter().flatten().map(|m| m.frame.clone()).collect();
     for f in &earlier {
         let complete = (0..k).all(|j| held[j].iter().any(|m| &m.frame == f) || dataset[j].contains_key(f));
@@ -444,8 +497,40 @@ pub async fn capture(
             }
         }
     }
+    // Frames of this burst some camera did not take (its node was down at the instant): no
+    // second command can bring them back. The copies the others took stay on their nodes.
+    let mut lost = Vec::new();
+    for f in &names {
+        let missed_by: Vec<String> = (0..k)
+            .filter(|&j| !new_frames[j].iter().any(|m| &m.frame == f))
+            .map(|j| clients[j].camera.clone())
+            .collect();
+        if !missed_by.is_empty() {
+            lost.push(LostFrame { frame: f.clone(), missed_by });
+        }
+    }
+    if !lost.is_empty() {
+        let mut by_cam: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+        for l in &lost {
+            for c in &l.missed_by {
+                by_cam.entry(c).or_default().push(&l.frame);
+            }
+        }
+        let list: Vec<String> = by_cam
+            .iter()
+            .map(|(c, f)| format!("{c} missed {} ({}..{})", f.len(), f[0], f[f.len() - 1]))
+            .collect();
+        warnings.push(format!(
+            "{} frame(s) of the burst lost: {}; the other cameras' copies stay on their nodes",
+            lost.len(),
+            list.join(", ")
+        ));
+    }
     for (j, metas) in new_frames.iter().enumerate() {
         for m in metas {
+            if lost.iter().any(|l| l.frame == m.frame) {
+                continue;
+            }
             want.entry(m.frame.clone()).or_insert_with(|| vec![None; k]);
             jobs[j].push(m.clone());
         }
@@ -542,6 +627,7 @@ pub async fn capture(
         metas: &metas,
         stored: &stored,
         recovered,
+        lost,
         transfer,
         warnings,
         seconds: t_start.elapsed().as_secs_f64(),
@@ -604,6 +690,7 @@ struct SummaryInputs<'a> {
     metas: &'a BTreeMap<String, Vec<Option<FrameMeta>>>,
     stored: &'a [String],
     recovered: Vec<String>,
+    lost: Vec<LostFrame>,
     transfer: TransferReport,
     warnings: Vec<String>,
     seconds: f64,
@@ -661,8 +748,11 @@ fn summarise(s: SummaryInputs<'_>) -> CaptureRecord {
         let hi = fired_coord.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let spread_ms = if fired_coord.is_empty() { 0.0 } else { (hi - lo) * 1e-6 };
         spreads.push(spread_ms);
+        let missed_by =
+            s.lost.iter().find(|l| &l.frame == name).map(|l| l.missed_by.clone()).unwrap_or_default();
         frames.push(FrameReport {
             frame: name.clone(),
+            missed_by,
             stored: s.stored.contains(name),
             scheduled_unix_s: scheduled as f64 * 1e-9,
             trigger_spread_ms: spread_ms,
@@ -683,6 +773,7 @@ fn summarise(s: SummaryInputs<'_>) -> CaptureRecord {
         trigger_spread_ms: Stats::of(&spreads),
         trigger_late_ms: Stats::of(&lates),
         frames,
+        frames_lost: s.lost,
         recovered: s.recovered,
         transfer: s.transfer,
         warnings: s.warnings,

@@ -47,19 +47,9 @@ pub fn run_node(listen: &str, cfg: NodeConfig) -> gsis::Result<()> {
         let l = tokio::net::TcpListener::bind(listen)
             .await
             .map_err(|e| gsis::Error::param("listen", format!("cannot listen on {listen}: {e}")))?;
-        let addr = l.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| listen.to_string());
-        let log = cfg.log.clone();
-        let line = format!(
-            "camera {} ({} backend, trigger {}) listening on {addr}, frames in {}",
-            cfg.camera,
-            cfg.backend.name(),
-            cfg.trigger.label(),
-            cfg.store_dir.display()
-        );
-        // The store is opened (and refused, if it is not the node's) before the node says it
-        // is listening.
+        // spawn opens the store (and refuses it, if it is not the node's) before it says the
+        // node is listening.
         let node = spawn(l, cfg)?;
-        log(&line);
         node.await.map_err(|e| gsis::Error::stage("node", e.to_string()))
     })
 }

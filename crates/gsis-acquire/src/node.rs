@@ -99,6 +99,18 @@ struct Node {
     store: Store,
     verifier: Verifier,
     capture_lock: Arc<tokio::sync::Mutex<()>>,
+    /// Set when the node's task ends (aborted: a crash as far as anyone can tell): a burst in
+    /// progress fires no further frame and leaves its schedule on disk for the restart.
+    stopped: std::sync::atomic::AtomicBool,
+}
+
+/// Marks the node stopped when the serving task is dropped.
+struct StopOnDrop(Arc<Node>);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        self.0.stopped.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
 impl Node {
@@ -118,9 +130,66 @@ pub fn spawn(listener: TcpListener, cfg: NodeConfig) -> Result<tokio::task::Join
         crate::store::check_apart(&cfg.store_dir, src)?;
     }
     let store = Store::open(&cfg.store_dir)?;
+    let schedule = store.load_schedule()?;
     let verifier = Verifier::new(cfg.key.clone(), cfg.window_ms, &cfg.camera);
-    let node = Arc::new(Node { cfg, store, verifier, capture_lock: Arc::new(tokio::sync::Mutex::new(())) });
+    let node = Arc::new(Node {
+        cfg,
+        store,
+        verifier,
+        capture_lock: Arc::new(tokio::sync::Mutex::new(())),
+        stopped: std::sync::atomic::AtomicBool::new(false),
+    });
+    let addr = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| "?".into());
+    node.log(&format!(
+        "camera {} ({} backend, trigger {}) listening on {addr}, frames in {}",
+        node.cfg.camera,
+        node.cfg.backend.name(),
+        node.cfg.trigger.label(),
+        node.cfg.store_dir.display()
+    ));
+    if let Some(s) = schedule {
+        resume(&node, s);
+    }
     Ok(tokio::spawn(accept_loop(listener, node)))
+}
+
+/// Takes the rest of a burst that was under way when the node stopped: the frames whose
+/// instant is still ahead (those whose instant passed while the node was down are lost, and
+/// the coordinator reports them).
+fn resume(node: &Arc<Node>, s: crate::store::Schedule) {
+    let now = node.now_ns();
+    let n = s.request.frames.len();
+    let first =
+        (0..n).find(|&i| s.request.instant_ns(i) > now && node.store.get(&s.request.frames[i]).is_none());
+    let Some(i0) = first.filter(|_| s.exts.len() == n) else {
+        node.log(&format!(
+            "the burst of {n} frame(s) interrupted by the last stop is over; nothing to resume"
+        ));
+        node.store.clear_schedule();
+        return;
+    };
+    let rest = CaptureRequest {
+        frames: s.request.frames[i0..].to_vec(),
+        first_at_ns: s.request.instant_ns(i0),
+        period_ns: s.request.period_ns,
+        settings: s.request.settings,
+    };
+    node.log(&format!(
+        "resuming the interrupted burst: {} of {n} frame(s) still ahead, from {} in {:+.3} s",
+        rest.frames.len(),
+        rest.frames[0],
+        rest.first_at_ns.saturating_sub(now) as f64 * 1e-9
+    ));
+    let exts = s.exts[i0..].to_vec();
+    let guard = node.capture_lock.clone().try_lock_owned().expect("a new node runs no burst");
+    let n = node.clone();
+    tokio::task::spawn_blocking(move || {
+        let _guard = guard;
+        match burst(&n, &rest, &exts) {
+            Ok(m) => n.log(&format!("resumed burst done: {} frame(s) taken", m.len())),
+            Err(e) => n.log(&format!("resumed burst failed: {e}")),
+        }
+    });
 }
 
 /// Serves until the process ends (the command line's `gsis node`).
@@ -139,6 +208,7 @@ async fn accept_loop(listener: TcpListener, node: Arc<Node>) {
     let mut conns = tokio::task::JoinSet::new();
     let mut unproven: std::collections::VecDeque<Unproven> = std::collections::VecDeque::new();
     let mut evicted = 0u64;
+    let _stop = StopOnDrop(node.clone());
     loop {
         let (stream, peer) = match listener.accept().await {
             Ok(x) => x,
@@ -321,6 +391,7 @@ async fn handle(
                 temperature_c: crate::health::temperature_c(&node.cfg.thermal_root),
                 free_disk_bytes: crate::health::free_disk_bytes(node.store.dir()),
                 stored_frames: node.store.count(),
+                capturing: node.capture_lock.try_lock().is_err(),
                 version: crate::VERSION.to_string(),
             };
             let status = Status { sent_ns: node.now_ns(), ..status };
@@ -453,6 +524,12 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
             error_body("a burst is in progress on this node; try again when it ends"),
         );
     };
+    // On disk before the first frame: a node that stops during the burst takes the rest of
+    // it when it starts again.
+    let schedule = crate::store::Schedule { request: req.clone(), exts: exts.clone() };
+    if let Err(e) = node.store.save_schedule(&schedule) {
+        return (StatusCode::INTERNAL_SERVER_ERROR, error_body(&e.to_string()));
+    }
     node.log(&format!(
         "capture {} frame(s) {}..{} in {:+.3} s, every {:.1} ms",
         req.frames.len(),
@@ -481,6 +558,15 @@ async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
 /// at lower scheduling priority reads the camera out and stores the frame, so that writing
 /// one frame never delays the next trigger (nor, on a shared CPU, another node's).
 fn burst(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMeta>> {
+    let r = fire(n, req, exts);
+    // A stopped node keeps the schedule for its restart; otherwise the burst is over.
+    if !n.stopped.load(std::sync::atomic::Ordering::Relaxed) {
+        n.store.clear_schedule();
+    }
+    r
+}
+
+fn fire(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMeta>> {
     let (tx, rx) = std::sync::mpsc::channel::<(usize, i64, i64)>();
     let stop = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|s| {
@@ -532,12 +618,15 @@ fn burst(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMet
                 ))
             });
         });
+        let dead = || n.stopped.load(std::sync::atomic::Ordering::Relaxed);
         for i in 0..req.frames.len() {
-            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            if stop.load(std::sync::atomic::Ordering::Relaxed) || dead() {
                 break;
             }
             let at = req.instant_ns(i);
             match n.cfg.trigger.wait(at, n.cfg.clock_skew_ns, n.cfg.gpio_timeout) {
+                // A node stopped while waiting takes no more frames.
+                Ok(_) if dead() => break,
                 Ok(fired) => {
                     if tx.send((i, at, fired)).is_err() {
                         break;

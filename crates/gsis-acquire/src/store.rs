@@ -23,6 +23,15 @@ const MANIFEST_HEADER: &str = "gsis-node-store 1";
 /// The burst in progress, kept so that a restarted node takes the rest of it.
 pub const SCHEDULE: &str = ".schedule.json";
 
+/// A burst in progress, as kept in [`SCHEDULE`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Schedule {
+    /// The request as accepted.
+    pub request: crate::wire::CaptureRequest,
+    /// The file extension of each frame.
+    pub exts: Vec<String>,
+}
+
 /// The store folder of one node.
 #[derive(Debug)]
 pub struct Store {
@@ -303,6 +312,29 @@ impl Store {
         write_renamed(&self.dir, &format!("{}.json", meta.frame), &json)?;
         Ok(meta)
     }
+    /// Keeps `s` as the burst in progress (replacing an earlier one).
+    pub fn save_schedule(&self, s: &Schedule) -> Result<()> {
+        write_renamed(&self.dir, SCHEDULE, &serde_json::to_vec(s).expect("schedule serialises"))
+    }
+
+    /// The burst that was in progress when the node stopped, if any; a schedule that cannot be
+    /// read is an error naming the file (the node wrote it, so it was altered).
+    pub fn load_schedule(&self) -> Result<Option<Schedule>> {
+        let p = self.dir.join(SCHEDULE);
+        match std::fs::read(&p) {
+            Ok(b) => serde_json::from_slice(&b).map(Some).map_err(|e| {
+                Error::dataset(&p, format!("store: unreadable burst schedule: {e}; move it away"))
+            }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(Error::io(&p, e)),
+        }
+    }
+
+    /// The burst is over.
+    pub fn clear_schedule(&self) {
+        let _ = std::fs::remove_file(self.dir.join(SCHEDULE));
+    }
+
     /// Every frame held whose file is present with its recorded size, sorted by name.
     pub fn list(&self) -> Result<Vec<FrameMeta>> {
         let mut out = Vec::new();

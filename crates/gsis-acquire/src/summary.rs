@@ -81,12 +81,24 @@ pub struct FrameReport {
     pub stored: bool,
     /// Scheduled instant, coordinator clock, s since the epoch.
     pub scheduled_unix_s: f64,
+    /// Cameras that did not take this frame (their node was down at its instant): the frame
+    /// is lost; empty when every camera took it.
+    pub missed_by: Vec<String>,
     /// Latest minus earliest firing instant across the cameras, coordinator clock, ms.
     pub trigger_spread_ms: f64,
     /// Per camera: firing instant minus scheduled instant, as the node reports it, ms.
     pub late_ms: BTreeMap<String, f64>,
     /// Per camera: the file.
     pub files: BTreeMap<String, FileReport>,
+}
+
+/// A frame of the burst that some camera did not take.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LostFrame {
+    /// Frame name.
+    pub frame: String,
+    /// The cameras that missed it.
+    pub missed_by: Vec<String>,
 }
 
 /// Bytes moved.
@@ -131,6 +143,8 @@ pub struct CaptureRecord {
     pub trigger_late_ms: Stats,
     /// Per frame.
     pub frames: Vec<FrameReport>,
+    /// Frames of the burst lost because a camera missed them, and which.
+    pub frames_lost: Vec<LostFrame>,
     /// Frames of earlier captures collected now.
     pub recovered: Vec<String>,
     /// The downloads.

@@ -207,6 +207,9 @@ pub struct Status {
     pub free_disk_bytes: Option<u64>,
     /// Frames held, not yet acknowledged.
     pub stored_frames: usize,
+    /// A burst is in progress (a restarted node may be taking the rest of one).
+    #[serde(default)]
+    pub capturing: bool,
     /// gsis version of the node.
     pub version: String,
 }

@@ -688,3 +688,99 @@ async fn absurd_schedules_refused_and_the_node_stays_free() {
     let lines = log.lock().unwrap().clone();
     assert!(!lines.iter().any(|l| l.contains("7425451407")), "{lines:#?}");
 }
+
+/// Issue 21, point 7: one of three simulated nodes dies in the middle of a 20-frame burst at
+/// 10 Hz and comes back 0.4 s later on the same port and store. It takes the rest of the burst
+/// from its disk, the coordinator collects everything taken without a second command, and
+/// capture.json lists exactly the frames the dead node missed (before, the restarted node
+/// took nothing more and the capture failed).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn node_killed_mid_burst_rejoins_it_and_only_missed_frames_are_lost() {
+    let _one = SERIAL.lock().await;
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = scene();
+    let log: Lines = Default::default();
+    let mut addrs = Vec::new();
+    let mut handles = Vec::new();
+    let mut sims: Vec<Arc<dyn Backend>> = Vec::new();
+    for k in 0..3 {
+        let sim: Arc<dyn Backend> = Arc::new(Sim::new(&scene, &format!("cam{k}")).unwrap());
+        sims.push(sim.clone());
+        let cfg = config(&format!("cam{k}"), &tmp.path().join(format!("node{k}")), key(), sim, &log);
+        let (a, h) = start(cfg, "127.0.0.1:0").await;
+        addrs.push(a);
+        handles.push(h);
+    }
+    let mut rig = scene.rig.clone();
+    rig.cameras.truncate(3);
+    let rig_path = write_rig(tmp.path(), rig, &addrs);
+    let ds = tmp.path().join("ds");
+
+    let store1 = tmp.path().join("node1");
+    let (addr1, sim1, log1) = (addrs[1].clone(), sims[1].clone(), log.clone());
+    let node1 = handles.remove(1);
+    let killer = tokio::spawn(async move {
+        let t = Instant::now();
+        // Dies once it has stored its 6th frame (0.5 s into the burst).
+        while !store1.join("frame_0006.json").is_file() {
+            assert!(t.elapsed() < Duration::from_secs(20), "the burst never reached the kill point");
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        node1.abort();
+        let _ = node1.await;
+        let down_at = gsis_acquire::clock::now_unix_ns();
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        let cfg = config("cam1", &store1, key(), sim1, &log1);
+        let (_, h) = start(cfg, &addr1).await;
+        (down_at, gsis_acquire::clock::now_unix_ns(), h)
+    });
+    let opts = CaptureOptions {
+        frames: 20,
+        rate_hz: 10.0,
+        lead_ms: 300,
+        retry_s: 10.0,
+        timeout_s: 3.0,
+        ..Default::default()
+    };
+    let r = capture(&rig_path, &key(), &ds, &opts, &Silent).await.unwrap();
+    let (down_ns, up_ns, _restarted) = killer.await.unwrap();
+    let lost: Vec<&str> = r.frames_lost.iter().map(|l| l.frame.as_str()).collect();
+    eprintln!(
+        "killed {:.3} s into the burst, back {:.3} s later: {} stored, lost {lost:?}",
+        (down_ns as f64 * 1e-9) - r.frames[0].scheduled_unix_s,
+        (up_ns - down_ns) as f64 * 1e-9,
+        r.frames_stored
+    );
+    // Every lost frame was missed by cam1 only, and was scheduled while it was down (within
+    // one period of slack either side for the trigger thread noticing the stop).
+    assert!(!lost.is_empty() && r.frames_stored + lost.len() == 20, "{lost:?}");
+    for (l, f) in r.frames_lost.iter().zip(r.frames.iter().filter(|f| !f.stored)) {
+        assert_eq!(l.missed_by, vec!["cam1"]);
+        assert_eq!((f.frame.as_str(), &f.missed_by), (l.frame.as_str(), &l.missed_by));
+        let at = f.scheduled_unix_s;
+        assert!(at > down_ns as f64 * 1e-9 - 0.1 && at < up_ns as f64 * 1e-9 + 0.1, "{} at {at}", f.frame);
+    }
+    // The frames after the restart were taken by cam1 too and are in the dataset, whole.
+    assert!(r.frames.iter().rev().take(5).all(|f| f.stored), "{:?}", r.frames_lost);
+    let expect = |k: usize, frame: &str| {
+        let p = tmp.path().join(format!("expect-{k}-{frame}.png"));
+        sims[k].capture(frame, &Default::default(), &p).unwrap();
+        std::fs::read(p).unwrap()
+    };
+    for f in r.frames.iter().filter(|f| f.stored) {
+        for k in 0..3 {
+            let got = std::fs::read(ds.join(format!("cam{k}/{}.png", f.frame))).unwrap();
+            assert!(got == expect(k, &f.frame), "cam{k} {}", f.frame);
+        }
+    }
+    for l in &lost {
+        assert!(!ds.join(format!("cam0/{l}.png")).exists());
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ds.join("capture.json")).unwrap()).unwrap();
+    let listed = summary["captures"][0]["frames_lost"].as_array().unwrap();
+    assert_eq!(listed.len(), lost.len());
+    assert_eq!(listed[0]["missed_by"][0], "cam1");
+    let lines = log.lock().unwrap().clone();
+    assert!(lines.iter().any(|l| l.starts_with("resuming the interrupted burst")), "{lines:#?}");
+}

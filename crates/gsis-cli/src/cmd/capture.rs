@@ -89,6 +89,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         r.transfer.retries,
         r.seconds
     );
+    if !r.frames_lost.is_empty() {
+        let mut by_cam: std::collections::BTreeMap<&str, usize> = Default::default();
+        for l in &r.frames_lost {
+            for c in &l.missed_by {
+                *by_cam.entry(c).or_default() += 1;
+            }
+        }
+        let who: Vec<String> = by_cam.iter().map(|(c, n)| format!("{c} missed {n}")).collect();
+        println!(
+            "lost {} frame(s) that not every camera took ({}); listed in capture.json",
+            r.frames_lost.len(),
+            who.join(", ")
+        );
+    }
     if !r.recovered.is_empty() {
         println!("collected {} frame(s) left by an earlier capture", r.recovered.len());
     }
