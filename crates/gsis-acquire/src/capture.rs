@@ -287,6 +287,15 @@ async fn rejoin(
     }
 }
 
+/// `message` led by the camera it is about, named once.
+fn naming(camera: &str, message: String) -> String {
+    if message.starts_with(&format!("{camera}:")) || message.starts_with(&format!("{camera} (")) {
+        message
+    } else {
+        format!("{camera}: {message}")
+    }
+}
+
 /// Sends acknowledgements to one node in batches, as frames become safe.
 async fn acker(client: NodeClient, mut rx: mpsc::UnboundedReceiver<String>) -> Vec<String> {
     let mut warnings = Vec::new();
@@ -602,7 +611,7 @@ pub async fn capture(
                 }
                 let _ = cam;
             }
-            Event::Failed { cam, message } => failures.push(format!("{}: {message}", clients[cam].camera)),
+            Event::Failed { cam, message } => failures.push(naming(&clients[cam].camera, message)),
         }
     }
     transfer.seconds = t_dl.elapsed().as_secs_f64();

@@ -784,3 +784,49 @@ async fn node_killed_mid_burst_rejoins_it_and_only_missed_frames_are_lost() {
     let lines = log.lock().unwrap().clone();
     assert!(lines.iter().any(|l| l.starts_with("resuming the interrupted burst")), "{lines:#?}");
 }
+
+/// Issue 21, point 13 (capture): a file that keeps failing its SHA-256 check is reported
+/// naming its camera once ("cam1: frame_0001.png failed ..."; it said "cam1: cam1: ...").
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_corrupt_frame_is_reported_naming_its_camera_once() {
+    let _one = SERIAL.lock().await;
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    noise_png(&rec.join("a.png"), 32, 32, 1);
+    let log: Lines = Default::default();
+    let mut addrs = Vec::new();
+    for k in 0..2 {
+        let cfg = config(
+            &format!("cam{k}"),
+            &tmp.path().join(format!("node{k}")),
+            key(),
+            Arc::new(Dir::new(&rec).unwrap()),
+            &log,
+        );
+        addrs.push(start(cfg, "127.0.0.1:0").await.0);
+    }
+    for (k, a) in addrs.iter().enumerate() {
+        let c = NodeClient::new(&format!("cam{k}"), a, key(), Duration::from_secs(5));
+        let req = gsis_acquire::wire::CaptureRequest {
+            frames: vec!["frame_0001".into()],
+            first_at_ns: gsis_acquire::clock::now_unix_ns(),
+            period_ns: 0,
+            settings: Default::default(),
+        };
+        c.capture(&req, Duration::from_secs(10)).await.unwrap();
+    }
+    // The stored file changes on cam1's disk after its checksum was taken (same size).
+    let f = tmp.path().join("node1/frame_0001.png");
+    let mut bytes = std::fs::read(&f).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0xff;
+    std::fs::write(&f, bytes).unwrap();
+    let mut rig = scene().rig;
+    rig.cameras.truncate(2);
+    let rig_path = write_rig(tmp.path(), rig, &addrs);
+    let opts = CaptureOptions { frames: 0, timeout_s: 3.0, ..Default::default() };
+    let e = capture(&rig_path, &key(), &tmp.path().join("ds"), &opts, &Silent).await.unwrap_err().to_string();
+    assert!(e.contains("cam1: frame_0001.png failed its SHA-256 check (3×)"), "{e}");
+    assert!(!e.contains("cam1: cam1"), "{e}");
+}
