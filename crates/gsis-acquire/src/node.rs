@@ -409,7 +409,7 @@ async fn handle(
             let (status, body) = capture(&node, &body).await;
             reply(status, body)
         }
-        (&Method::POST, "/v1/ack") => match serde_json::from_slice::<Ack>(&body) {
+        (&Method::POST, "/v1/ack") => match parse_ack(&body) {
             Ok(ack) => {
                 let mut r = AckReply { removed: Vec::new(), unknown: Vec::new() };
                 for f in ack.frames {
@@ -426,7 +426,7 @@ async fn handle(
                 }
                 reply(StatusCode::OK, serde_json::to_vec(&r).expect("serialises"))
             }
-            Err(e) => reply(StatusCode::BAD_REQUEST, error_body(&format!("ack: {e}"))),
+            Err(e) => reply(StatusCode::BAD_REQUEST, error_body(&e)),
         },
         _ => reply(StatusCode::NOT_FOUND, error_body(&format!("no such request: {method} {route}"))),
     }
@@ -480,33 +480,43 @@ async fn send_file(node: &Node, nonce: &str, file: &str, range: Option<&HeaderVa
     resp
 }
 
-async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
-    let bad = |m: String| (StatusCode::BAD_REQUEST, error_body(&m));
-    let req: CaptureRequest = match serde_json::from_slice(body) {
-        Ok(r) => r,
-        Err(e) => return bad(format!("capture request: {e}")),
-    };
-    let now = node.now_ns();
-    if let Err(e) = req.check_schedule(now) {
-        return bad(format!("schedule: {e}"));
-    }
+/// Parses and checks the body of `POST /v1/capture` at node time `now_ns`: the JSON, the
+/// schedule, the frame names (valid, each once) and the settings; the error says which.
+pub fn parse_capture(body: &[u8], now_ns: i64) -> std::result::Result<CaptureRequest, String> {
+    let req: CaptureRequest = serde_json::from_slice(body).map_err(|e| format!("capture request: {e}"))?;
+    req.check_schedule(now_ns).map_err(|e| format!("schedule: {e}"))?;
     let mut seen = std::collections::HashSet::new();
     for f in &req.frames {
         if !valid_name(f) {
-            return bad(format!("`{f}` is not a valid frame name (letters, digits, _ and -)"));
+            return Err(format!("`{f}` is not a valid frame name (letters, digits, _ and -)"));
         }
         if !seen.insert(f) {
-            return bad(format!("frame `{f}` requested twice"));
+            return Err(format!("frame `{f}` requested twice"));
         }
+    }
+    req.settings.validate()?;
+    Ok(req)
+}
+
+/// Parses the body of `POST /v1/ack`.
+pub fn parse_ack(body: &[u8]) -> std::result::Result<Ack, String> {
+    serde_json::from_slice::<Ack>(body).map_err(|e| format!("ack: {e}"))
+}
+
+async fn capture(node: &Arc<Node>, body: &[u8]) -> (StatusCode, Vec<u8>) {
+    let bad = |m: String| (StatusCode::BAD_REQUEST, error_body(&m));
+    let now = node.now_ns();
+    let req = match parse_capture(body, now) {
+        Ok(r) => r,
+        Err(e) => return bad(e),
+    };
+    for f in &req.frames {
         if node.store.get(f).is_some() {
             return (
                 StatusCode::CONFLICT,
                 error_body(&format!("frame `{f}` is held and not yet acknowledged")),
             );
         }
-    }
-    if let Err(e) = req.settings.validate() {
-        return bad(e);
     }
     let mut exts = Vec::new();
     for f in &req.frames {
