@@ -39,7 +39,10 @@ pub struct Args {
     /// The camera this node is (`[[camera]] name` in rig.toml).
     #[arg(long, required_unless_present = "generate_key")]
     camera: Option<String>,
-    /// Folder holding frames until the coordinator has them.
+    /// Folder holding frames until the coordinator has them. Created if absent; an existing
+    /// folder must be empty or a store this node wrote (its manifest `.gsis-node-store`
+    /// accounts for every file), and apart from --replay: anything else is refused, never
+    /// deleted.
     #[arg(long, default_value = "gsis-node-frames")]
     store: PathBuf,
     /// sim: built-in scene name or scene file.
