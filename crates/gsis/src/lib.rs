@@ -31,7 +31,7 @@ pub mod physics;
 pub mod pipeline;
 pub mod plume;
 pub mod poisson;
-mod simd;
+pub mod simd;
 pub mod simulate;
 pub mod tomo;
 pub mod volume;

@@ -84,7 +84,7 @@ struct InverseMap {
     h: usize,
 }
 
-crate::flow::filters::dispatch!(
+crate::simd::dispatch!(
     /// Aligned row `v` of every field (`srcs` → `dsts`): each pixel's raw position and bilinear
     /// weights (into the scratch `idx`, `fu`, `fv`) once, then applied to every field. Compiled
     /// for the CPU's widest lanes (the same arithmetic: the same bits).

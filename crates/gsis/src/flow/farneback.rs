@@ -475,7 +475,7 @@ struct Rows<'a> {
     warped: bool,
 }
 
-super::filters::dispatch!(
+crate::simd::dispatch!(
     /// Row `v` of the normal-equation fields.
     fn update_row(rows: &Rows, v: usize, out: [&mut [f32]; 5]) {
         let Rows { ra, rb, f, n, interp, warped } = *rows;
@@ -549,7 +549,7 @@ fn smooth_flow(f: &mut FlowPlanes, k: &[f32], tmp: &mut Plane, scratch: &mut Pla
     }
 }
 
-super::filters::dispatch!(
+crate::simd::dispatch!(
     /// One row of [`solve`]: the flow updated in place, the squared changes into the scratch
     /// `d2`; returns their sum (in pixel order). In the CPU's widest lanes (the same bits).
     fn solve_row(

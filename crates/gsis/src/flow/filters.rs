@@ -3,70 +3,6 @@
 
 use rayon::prelude::*;
 
-/// Whether this CPU runs AVX2 with FMA: the hot loops then take a 256-bit copy (same bits as
-/// the baseline's, see `dispatch`).
-#[inline]
-pub fn wide() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// Whether this CPU runs AVX-512 (F, VL): the hot loops then take a third, 512-bit copy.
-#[inline]
-pub fn wider() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") && wide()
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// Defines `$name` with the given body, which is compiled as an `#[inline(always)]` inner
-/// function and called through an AVX-512 or AVX2+FMA-enabled copy when [`wider`] or [`wide`]
-/// says so, else through the baseline one.
-/// The bodies never ask for fused multiply-adds (Rust does not contract `a * b + c`), so
-/// every copy computes the same bits: only the vector width differs.
-macro_rules! dispatch {
-    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
-        $(#[$m])*
-        #[inline]
-        $vis fn $name($($arg: $ty),*) $(-> $ret)? {
-            #[inline(always)]
-            fn body($($arg: $ty),*) $(-> $ret)? $body
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-                unsafe fn wider_copy($($arg: $ty),*) $(-> $ret)? {
-                    body($($arg),*)
-                }
-                #[target_feature(enable = "avx2,fma")]
-                unsafe fn wide_copy($($arg: $ty),*) $(-> $ret)? {
-                    body($($arg),*)
-                }
-                if $crate::flow::filters::wider() {
-                    // SAFETY: the CPU was just checked to have AVX-512 F and VL.
-                    return unsafe { wider_copy($($arg),*) };
-                }
-                if $crate::flow::filters::wide() {
-                    // SAFETY: the CPU was just checked to have AVX2 and FMA.
-                    return unsafe { wide_copy($($arg),*) };
-                }
-            }
-            body($($arg),*)
-        }
-    };
-}
-pub(crate) use dispatch;
-
 /// A row-major `f32` image plane (`h` rows of `w` pixels), the working buffer of the estimators.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plane {
@@ -109,7 +45,7 @@ pub fn box_half(radius: usize) -> HalfKernel {
     vec![1.0 / (2 * radius + 1) as f32; radius + 1]
 }
 
-dispatch!(
+crate::simd::dispatch!(
     /// Correlates one row with the symmetric half kernel `k` (edges replicated), into `dst`;
     /// `pad` is scratch.
     fn row_symmetric(src: &[f32], dst: &mut [f32], k: &[f32], pad: &mut Vec<f32>) {
@@ -192,7 +128,7 @@ pub fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
     });
 }
 
-dispatch!(
+crate::simd::dispatch!(
     /// Output row `v` of the column correlation, columns `x0..x0 + o.len()`.
     fn column_row(src: &Plane, v: usize, x0: usize, o: &mut [f32], k: &[f32]) {
         let (w, h) = (src.w, src.h);
@@ -316,7 +252,7 @@ pub(crate) fn lerp_row(r: &[f32], cols: &[(usize, usize, f32)], o: &mut [f32]) {
     }
 }
 
-dispatch!(
+crate::simd::dispatch!(
     /// `out = a·(1 − t) + b·t`, element-wise.
     pub(crate) fn mix_rows(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) {
         for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {

@@ -71,7 +71,7 @@ impl PolyBasis {
     }
 }
 
-super::filters::dispatch!(
+crate::simd::dispatch!(
     /// Pass 1 of the expansion on one row: the three moment rows `[Σg, Σxg, Σx²g]` into `o`.
     fn expand_row_u(row: &[f32], o: &mut [f32], g: &[f32], pad: &mut Vec<f32>) {
         let w = row.len();
@@ -100,7 +100,7 @@ super::filters::dispatch!(
     }
 );
 
-super::filters::dispatch!(
+crate::simd::dispatch!(
     /// Pass 2 of the expansion: output row `v` from the pass-1 rows `hz`.
     fn expand_row_v(basis: &PolyBasis, hz: &[f32], w: usize, h: usize, v: usize, o: &mut [Coeffs]) {
         let n = basis.g.len() - 1;

@@ -79,7 +79,7 @@ impl Field<'_> {
     /// output); returns the first column left to the one-pixel loop.
     fn row_lanes(&self, v: usize, row: &mut [f32]) -> usize {
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
+        if crate::simd::avx2() {
             // SAFETY: the CPU was just checked to have AVX2; the caller checked every value
             // finite and the image at least 2×2, which the gathers' index bounds rely on.
             return unsafe { self.row_avx2(v, row) };

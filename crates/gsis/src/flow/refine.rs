@@ -486,7 +486,10 @@ struct SampleRow<'a> {
 }
 
 /// Residual times texture gradient (`ru`, `rv`) and texture tensor (`gg`) along one row;
-/// returns the sums of `g_u²` and `g_v²`. Runs with FMA where the CPU has it.
+/// returns the sums of `g_u²` and `g_v²`. Runs with FMA where [`crate::simd::avx2_fma`] allows
+/// it: the look-up's fused multiply-adds move each sample by up to a relative `1e-4` from the
+/// portable copy, and a whole run by up to [`crate::simd::REFINE_FMA_REL`] of each output's
+/// largest magnitude (the only place where the copies' bits differ).
 fn sample_row<const N: usize>(
     row: &SampleRow,
     gg: [&mut [f32]; 3],
@@ -504,7 +507,7 @@ fn sample_row<const N: usize>(
         ) -> (f64, f64) {
             sample_row_body::<N, true>(row, gg, ru, rv)
         }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if crate::simd::avx2_fma() {
             // SAFETY: the CPU was just checked to have AVX2 and FMA.
             return unsafe { wide::<N>(row, gg, ru, rv) };
         }
@@ -570,7 +573,7 @@ fn build_symbol(symbol: &mut [f32], (eu, ev): (&[f64], &[f64]), sig_u: f64, sig_
         .for_each(|(ku, line)| symbol_line(line, ku, eu[ku], ev, [sig_u, sig_v, lw]));
 }
 
-super::filters::dispatch!(
+crate::simd::dispatch!(
     /// Line `ku` of [`build_symbol`] (`e_u` its eigenvalue; `s`: σ_u², σ_v², λw̄), in the CPU's
     /// widest lanes (the same arithmetic: the same bits).
     fn symbol_line(line: &mut [f32], ku: usize, e_u: f64, ev: &[f64], s: [f64; 3]) {

@@ -171,7 +171,7 @@ fn columns(data: &mut [f32], w: usize, h: usize, t: &DctPair<f32>, symbol: &[f32
 /// of stride `ds` and `rows` columns, and neither aliased meanwhile.
 unsafe fn transpose(src: *const f32, ss: usize, dst: *mut f32, ds: usize, rows: usize, cols: usize) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx") {
+    if crate::simd::avx() {
         #[target_feature(enable = "avx")]
         unsafe fn wide(src: *const f32, ss: usize, dst: *mut f32, ds: usize, rows: usize, cols: usize) {
             let (c8, r8) = (cols / 8 * 8, rows / 8 * 8);

@@ -65,7 +65,7 @@ fn unpack_scalar<T: Copy>(z: &[Complex<T>], a: &mut [T], b: &mut [T], from: usiz
 fn lanes(n: usize, a: usize, b: usize) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        n % 2 == 0 && a >= n && b >= n && std::is_x86_feature_detected!("avx2")
+        n % 2 == 0 && a >= n && b >= n && crate::simd::avx2()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

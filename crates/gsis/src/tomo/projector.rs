@@ -567,7 +567,7 @@ fn gather_dispatch(
     acc: &mut [f64],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         // SAFETY: the features were detected on this processor.
         return unsafe { gather_rows_avx2(views, bufs, len, x, n, support, acc) };
     }

@@ -152,7 +152,7 @@ fn blend_upsampled(f: &mut FlowPlanes, planes: [&Plane; 3]) {
     );
 }
 
-crate::flow::filters::dispatch!(
+crate::simd::dispatch!(
     /// `f ← f + α·(s − f)` along one row of both components, in the CPU's widest lanes (the
     /// same bits).
     fn blend_row(fu: &mut [f32], fv: &mut [f32], s_u: &[f32], s_v: &[f32], al: &[f32]) {

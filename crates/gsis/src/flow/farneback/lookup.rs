@@ -83,7 +83,7 @@ pub(super) fn sample<const N: usize>(
 pub(super) fn warp_image(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, out: &mut Plane) {
     let w = out.w;
     #[cfg(target_arch = "x86_64")]
-    if interp == Interp::Spline && std::is_x86_feature_detected!("avx2") {
+    if interp == Interp::Spline && crate::simd::avx2() {
         let flat = coef.as_flattened();
         out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| {
             // SAFETY: AVX2 was just detected.
@@ -94,7 +94,7 @@ pub(super) fn warp_image(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, out:
     out.data.par_chunks_mut(w).enumerate().for_each(|(v, o)| warp_row(coef, f, interp, v, o));
 }
 
-crate::flow::filters::dispatch!(
+crate::simd::dispatch!(
     /// Row `v` of [`warp_image`].
     fn warp_row(coef: &[[f32; 1]], f: &FlowPlanes, interp: Interp, v: usize, o: &mut [f32]) {
         let (w, h) = (f.u.w, f.u.h);

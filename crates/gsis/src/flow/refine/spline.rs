@@ -319,7 +319,8 @@ impl Spline {
 
 impl Spline {
     /// [`Self::sample_lanes`] with AVX2/FMA intrinsics (the compiler does not vectorise the
-    /// lane arrays by itself).
+    /// lane arrays by itself). Its fused multiply-adds round once where the portable copy
+    /// rounds twice: the two agree to a relative `1e-4`, not bit for bit (see [`crate::simd`]).
     ///
     /// # Safety
     /// The CPU must support AVX2 and FMA.
