@@ -11,8 +11,8 @@ if [ ! -x "$here/.venv/bin/python" ]; then
   "$here/.venv/bin/pip" install -q --upgrade pip
   "$here/.venv/bin/pip" install -q numpy opencv-python-headless openpiv
 fi
-(cd "$root" && cargo build -q --release --example flow_pairs)
-bin="$root/target/release/examples/flow_pairs"
+(cd "$root" && cargo build -q --release -p gsis-bench --bin flow_pairs)
+bin="$root/target/release/flow_pairs"
 pairs="$here/pairs"
 rm -rf "$pairs" && mkdir -p "$pairs"
 "$bin" write "$pairs" >/dev/null

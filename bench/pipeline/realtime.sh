@@ -13,7 +13,7 @@ FRAMES=${2:-100}
 CACHE=${CACHE:-/tmp/gsis-bench-scenes}
 VENV=bench/pipeline/.venv
 [ -x "$VENV/bin/python" ] || { python3 -m venv "$VENV" && "$VENV/bin/pip" install -q numpy scipy scikit-image opencv-python-headless; }
-cargo build --release --bin gsis --example flow_floor -q
+cargo build --release -p gsis-cli -p gsis-bench --bin gsis --bin flow_floor -q
 GSIS=$PWD/target/release/gsis
 mkdir -p "$CACHE"
 DS=$CACHE/lab-pipe
@@ -85,7 +85,7 @@ echo
 echo "## the floor under point 3 (100x the peer chain), one thread"
 # What any Farneback chain must do for one frame, timed alone: 100x the peer chain leaves
 # (peer median)/100 for all of it, on two cores (printed with the ratios above).
-RAYON_NUM_THREADS=1 target/release/examples/flow_floor "$DS" 11
+RAYON_NUM_THREADS=1 target/release/flow_floor "$DS" 11
 echo
 echo "## $FRAMES-frame sequence, --stream --no-pictures"
 rm -rf "$CACHE/rt-seq"

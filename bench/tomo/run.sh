@@ -11,10 +11,10 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
   "$venv/bin/pip" install -q numpy scipy scikit-image astra-toolbox
 fi
-(cd "$root" && cargo build --release -q -p gsis-cli && cargo build --release -q -p gsis --example tomo_speed)
+(cd "$root" && cargo build --release -q -p gsis-cli && cargo build --release -q -p gsis-bench --bin tomo_speed)
 uptime
 "$venv/bin/python" "$here/compare.py" --gsis "$root/target/release/gsis" "$@"
-speed="$root/target/release/examples/tomo_speed"
+speed="$root/target/release/tomo_speed"
 uptime
 RAYON_NUM_THREADS=1 "$speed" slice 320 21
 for t in 1 2; do

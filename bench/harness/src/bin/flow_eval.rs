@@ -1,5 +1,5 @@
 //! Accuracy and time of the displacement methods on the standard 640×480 random-dot cases:
-//! `cargo run --release --example flow_eval -- [farneback|opencv|dic|JSON] [reps]`
+//! `cargo run --release -p gsis-bench --bin flow_eval -- [farneback|opencv|dic|JSON] [reps]`
 //! (JSON: Farnebäck parameters over the defaults; env CASE=a;b selects cases, PREP=1 times
 //! the flow image alone against a prepared reference).
 

@@ -1,5 +1,5 @@
 //! Accuracy of ρ* (line-integrated density) from real images against a dataset's truth:
-//! `cargo run --release --example rho_accuracy -- [DATASET] [VARIANT]` (default: the
+//! `cargo run --release -p gsis-bench --bin rho_accuracy -- [DATASET] [VARIANT]` (default: the
 //! independent lab-pipe example; VARIANT one of `fb` (forward+backward mean, the old
 //! pipeline), `fwd`, `bwd`, `truth`, `refine` (fb then pixel-scale refinement), `refine-fwd`, `refine-prepared` (as `refine-fwd`
 //! through a `RefineReference` prepared once; `REPEAT=n` times the refinement n times)).

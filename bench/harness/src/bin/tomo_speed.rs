@@ -2,10 +2,10 @@
 //! plume phantom on the calling thread, and a 240² × 640-slice volume through
 //! `tomo::reconstruct_batch` on `RAYON_NUM_THREADS` threads.
 //!
-//! `cargo run --release --example tomo_speed -- slice [N] [REPEATS]` prints per phantom the
+//! `cargo run --release -p gsis-bench --bin tomo_speed -- slice [N] [REPEATS]` prints per phantom the
 //! median wall and mean thread-CPU milliseconds of `reconstruct_with` (projector set up once, as a
 //! volume does), the relative L2 error and the pipe's half-maximum diameter;
-//! `cargo run --release --example tomo_speed -- volume [NZ] [REPEATS]` the median wall seconds
+//! `cargo run --release -p gsis-bench --bin tomo_speed -- volume [NZ] [REPEATS]` the median wall seconds
 //! of the whole batch (geometry and projector set-up included, phantom synthesis not) and its
 //! volume error. Environment variables `TV_<FIELD>` (e.g. `TV_FINE_ITERATIONS=6`) override
 //! fields of `TvParams` for experiments; `NOISE=0.01` adds white noise of that fraction of the
