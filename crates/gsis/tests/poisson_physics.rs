@@ -210,7 +210,7 @@ fn independent_lab_pipe_truth_is_reproduced() {
 
 /// Deterministic zero-mean noise on `w` (xorshift, uniform ±√3·σ per pixel, then a 15 × 15
 /// box mean): correlated over ~15 px like the refined w_ray's error (flat spectrum up to
-/// ~0.05 cycles/px, bench/flow/RHO_RESULTS.md).
+/// ~0.05 cycles/px, as the error maps of `gsis-bench`'s `rho_accuracy` show).
 fn add_noise(w: &mut Array3<f32>, sigma_px: f64) {
     let (h, wd, _) = w.dim();
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
@@ -261,7 +261,7 @@ fn auto_boundary_pins_plume_free_rows_and_keeps_flux_where_the_plume_reaches_the
     assert!((auto - rows).abs() < 1e-4 * rows, "plume-free rows: Auto is the Dirichlet-rows solve");
     // Not asserted: on this stationary synthetic noise pinning does not lower the error
     // (1.21e-2 against 1.12e-2); on the simulated scenes, whose w_ray errors sit at the plume
-    // and offset the levels on its two sides, it does (bench/flow/RHO_RESULTS.md).
+    // and offset the levels on its two sides, it does (`rho_accuracy` of `bench/harness`).
     assert!(auto < 0.02 && flux < 0.02, "auto {auto}, flux {flux}");
     // A puff centred on the first row: Dirichlet rows would be wrong there; Auto keeps the
     // measured flux and its exactness.

@@ -94,7 +94,7 @@ impl Default for FarnebackParams {
     /// gradients up to ~0.15 px/px): two coarser levels and three warped iterations suffice for
     /// displacements of a few pixels; the gated final smoothing (quadratic-passing, σ 12 px
     /// isotropic, then σ 48 px along each axis, its test an RMS over 6 px) takes the random
-    /// error down where the field is smooth. See `bench/flow/RESULTS.md`.
+    /// error down where the field is smooth. See `BENCHMARKS.md`, Displacement.
     fn default() -> Self {
         FarnebackParams {
             pyr_scale: 0.5,
@@ -565,7 +565,7 @@ crate::simd::dispatch!(
         let (m0, m1, m2, m3, m4) = (&m0[..w], &m1[..w], &m2[..w], &m3[..w], &m4[..w]);
         let (fv, d2) = (&mut fv[..w], &mut d2[..w]);
         // Per pixel first (a loop that vectorises), then the squared changes summed in
-        // pixel order as before.
+        // pixel order (one order in every copy: the same sum).
         for u in 0..w {
             let (g11, g12, g22) = (m0[u] + lambda, m1[u], m2[u] + lambda);
             let inv = 1.0 / (g11 * g22 - g12 * g12);

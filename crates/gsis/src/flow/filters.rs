@@ -106,7 +106,7 @@ pub fn smooth(src: &Plane, dst: &mut Plane, kx: &[f32], ky: &[f32], tmp: &mut Pl
 
 /// Width (pixels) of the column strips of [`column_symmetric`]: the 2r+1 input rows of a
 /// 31-tap window, 31 × 256 × 4 B = 32 KB, stay in a 48 KB L1 cache from one output row to the
-/// next; whole 640-pixel rows (80 KB) do not, and every tap was then read from L2.
+/// next; whole 640-pixel rows (80 KB) do not, and every tap would be read from L2.
 const COLUMN_STRIP: usize = 256;
 
 /// Output rows per parallel task of [`column_symmetric`]: a band reads its 2r input rows of

@@ -33,7 +33,7 @@ pub enum Method {
 }
 
 impl Default for Method {
-    /// The most accurate method per `bench/flow/RESULTS.md`: Farnebäck with BOS parameters.
+    /// The most accurate method on the displacement benchmark (`BENCHMARKS.md`): Farnebäck with BOS parameters.
     fn default() -> Self {
         Method::Farneback(FarnebackParams::default())
     }

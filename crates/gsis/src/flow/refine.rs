@@ -75,8 +75,8 @@ pub enum PriorShape {
     /// per cent of the ρ* step across it.
     Charbonnier,
     /// Cauchy (Lorentzian), weight `1/(1 + (Δφ/s)²)`: grows like `ln|Δφ|`, so a spike far above
-    /// `s` is not shrunk; the edge's ρ* step is kept (measured: lab-pipe mean bias −1.1 % →
-    /// about 0) while the noise of a smooth field is damped as before.
+    /// `s` is not shrunk and the edge's ρ* step is kept, while where `|Δφ| ≪ s` (the noise of
+    /// a smooth field) the weight is near 1, so that noise is damped as by the quadratic prior.
     #[default]
     Cauchy,
 }
@@ -385,7 +385,7 @@ fn gauss_newton<const N: usize>(
         laplacian(phi, lap, w, h);
         let shape = (p.edge_scale > 0.0).then_some(p.prior);
         prior_weights(lap, &mut ws.weight, p.edge_scale, shape);
-        // Summed in order on one thread (the same bits as ever).
+        // Summed in order on one thread (a fixed order: the same bits whatever the thread count).
         let wsum: f64 = ws.weight.iter().map(|&c| c as f64).sum();
         laplacian(&ws.lap, &mut ws.lap2, w, h);
         for (b, &l) in ws.b.iter_mut().zip(&ws.lap2) {

@@ -1,5 +1,5 @@
 //! Accuracy of the displacement estimators against the analytic truth of rendered random-dot
-//! pairs (small images here; the 640×480 figures are in `bench/flow/RESULTS.md`).
+//! pairs (small images here; the 640×480 figures are in `BENCHMARKS.md`, Displacement).
 
 use ndarray::Array2;
 
@@ -75,8 +75,8 @@ fn noisy_eight_bit_pair() {
 }
 
 /// Issue 3's figure at its own size: a 640×480 BOS jet (peak 2 px) on 8-bit images with 2 counts
-/// rms noise, RMS endpoint error ≤ 0.008 px (0.0062 px measured; 0.0111 px before the
-/// smoothing along the plume's axis and the RMS gate).
+/// rms noise, RMS endpoint error ≤ 0.008 px: the noise left after the windowed fit is what the
+/// smoothing along the plume's axis and the RMS gate take out.
 #[test]
 fn noisy_jet_full_size() {
     let pat = noisy_eight_bit();

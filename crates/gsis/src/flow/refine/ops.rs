@@ -269,7 +269,8 @@ impl Normal<'_> {
         let (g00, g01, g11) = (at(0), at(1), at(2));
         let (up, cur, down, sv) = dv_rows(x, w, h, v);
         // The two end pixels (one-sided u differences) written out, not through a closure: a
-        // closure is compiled apart from this AVX2 caller and was called, not inlined.
+        // closure is compiled apart from this AVX2 caller (without its features) and called,
+        // not inlined.
         for (u, du) in [(0, cur[1] - cur[0]), (w - 1, cur[w - 1] - cur[w - 2])] {
             let dv = sv * (down[u] - up[u]);
             au[u] = g00[u] * du + g01[u] * dv;
