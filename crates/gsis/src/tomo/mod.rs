@@ -206,6 +206,10 @@ pub fn reconstruct(
     reconstruct_with(&Projector::new(geom), sino, method, params)
 }
 
+/// Number of warm-started runs a TV volume is cut into (each run's first slice is a cold,
+/// coarse-to-fine solve; the rest start from their neighbour).
+const WARM_RUNS: usize = 8;
+
 /// Every slice of a `(nz, views, bins)` stack, in parallel over runs of slices, with the
 /// geometry and projector set up once and the solver's buffers reused within each run;
 /// returns `(nz, n, n)`. With [`Method::Tv`] each slice of a run starts from the previous one
@@ -245,8 +249,10 @@ fn reconstruct_batch_by(
     }
     // Contiguous runs of slices per task: within a run each TV slice starts from the one
     // before (a plume changes little from slice to slice), the first from a coarse solve.
+    // The runs are cut by the volume alone, never by the number of threads, so a volume is
+    // the same bits on a laptop, in a Slurm task with one CPU and on a 64-core node.
     let warm = method == Method::Tv && params.tv.warm_start_batch;
-    let chunk = if warm { nz.div_ceil(4 * rayon::current_num_threads()).max(1) } else { 1 };
+    let chunk = if warm { nz.div_ceil(WARM_RUNS).max(1) } else { 1 };
     if warm && in_lanes && lanes::available(ext.as_ref().unwrap_or(&proj)) {
         // The runs' warm slices in lockstep, `LANES` runs per task: the same slices, bit for
         // bit, with the projector's set-up of each voxel and view shared by four.
