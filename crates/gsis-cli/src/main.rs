@@ -34,6 +34,9 @@ enum Command {
     Capture(cmd::capture::Args),
     /// A camera node of the rig (runs on each camera computer) serving `gsis capture`.
     Node(cmd::node::Args),
+    /// Every dataset (vehicle pass) of a campaign folder through `gsis run`, into one table
+    /// (Parquet and CSV); resumable, shardable, or submitted to Slurm as a job array.
+    Batch(cmd::batch::Args),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +51,7 @@ fn main() -> ExitCode {
         Command::Gas(a) => cmd::gas::run(a),
         Command::Capture(a) => cmd::capture::run(a),
         Command::Node(a) => cmd::node::run(a),
+        Command::Batch(a) => cmd::batch::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,5 +1,6 @@
 //! One file per subcommand: argument parsing and file handling over the library's stages.
 
+pub mod batch;
 pub mod capture;
 pub mod demo;
 pub mod flow;

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use gsis::io::dataset::open_dataset;
+use gsis::io::dataset::open_dataset_with_rig;
 use gsis::io::StagedDir;
 use gsis::pipeline::{self, RunOptions, StreamOptions, Summary};
 
@@ -18,6 +18,9 @@ pub struct Args {
     /// when whole; an earlier gsis output there is replaced, any other non-empty folder refused.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The rig file (default DATASET/rig.toml): one rig shared by the datasets of a site.
+    #[arg(long, value_name = "RIG.toml")]
+    rig: Option<PathBuf>,
     /// Displacement method: farneback | dic (default: rig.toml [processing], else farneback).
     #[arg(long)]
     flow_method: Option<String>,
@@ -55,6 +58,13 @@ pub struct Args {
     idle_exit_s: f64,
 }
 
+impl Args {
+    /// The rig file: `--rig`, else DATASET/rig.toml.
+    fn rig_path(&self) -> PathBuf {
+        self.rig.clone().unwrap_or_else(|| self.dataset.join("rig.toml"))
+    }
+}
+
 /// True when `dir` holds what an earlier `gsis run` wrote (so replacing it loses nothing else).
 pub fn is_previous_output(dir: &Path) -> bool {
     dir.join("summary.json").is_file()
@@ -78,8 +88,8 @@ fn stream(a: &Args, reporter: &Reporter) -> anyhow::Result<()> {
     if a.idle_exit_s.is_nan() || a.idle_exit_s < 0.0 {
         anyhow::bail!("--idle-exit-s: {} must be zero or positive", a.idle_exit_s);
     }
-    let ds = open_dataset(&a.dataset)?;
-    let opts = options(&ds, &a.dataset, a)?;
+    let ds = open_dataset_with_rig(&a.dataset, &a.rig_path())?;
+    let opts = options(&ds, a)?;
     let out = a.out.clone().unwrap_or_else(|| a.dataset.join("gsis-out"));
     reporter.info(&format!(
         "gsis run --stream: {} cameras, {} frame(s) present{} -> {}",
@@ -109,8 +119,8 @@ fn stream(a: &Args, reporter: &Reporter) -> anyhow::Result<()> {
 }
 
 /// rig.toml's `[processing]` with the command line's flags over it.
-fn options(ds: &gsis::io::dataset::Dataset, dataset: &Path, a: &Args) -> anyhow::Result<RunOptions> {
-    let mut opts = RunOptions::from_processing(ds.rig.rig.processing.as_ref(), &dataset.join("rig.toml"))?;
+fn options(ds: &gsis::io::dataset::Dataset, a: &Args) -> anyhow::Result<RunOptions> {
+    let mut opts = RunOptions::from_processing(ds.rig.rig.processing.as_ref(), &a.rig_path())?;
     if let Some(m) = &a.flow_method {
         opts.flow_method = Some(m.clone());
     }
@@ -135,8 +145,8 @@ fn options(ds: &gsis::io::dataset::Dataset, dataset: &Path, a: &Args) -> anyhow:
 
 /// Opens the dataset, merges the options and runs into a staged OUT.
 pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter) -> anyhow::Result<Summary> {
-    let ds = open_dataset(dataset)?;
-    let opts = options(&ds, dataset, a)?;
+    let ds = open_dataset_with_rig(dataset, &a.rig_path())?;
+    let opts = options(&ds, a)?;
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| dataset.join("gsis-out"));
     let staged = StagedDir::new(&out, is_previous_output(&out))?;
     reporter.info(&format!(

@@ -33,6 +33,8 @@ pub struct Dataset {
     pub root: PathBuf,
     /// rig.toml, parsed.
     pub rig: LoadedRig,
+    /// The rig file it was read from (`root/rig.toml` unless a shared one was given).
+    pub rig_path: PathBuf,
     /// One entry per `[[camera]]`, in rig order.
     pub cameras: Vec<CameraFiles>,
     /// Frames present in every camera, sorted.
@@ -50,10 +52,16 @@ fn is_image(p: &Path) -> bool {
 
 /// Opens `root`: reads rig.toml and lists every camera's images.
 pub fn open_dataset(root: &Path) -> Result<Dataset> {
+    open_dataset_with_rig(root, &root.join("rig.toml"))
+}
+
+/// Opens `root` with the rig file `rig_path` (a rig shared by the datasets of one site,
+/// `gsis run --rig`): camera folders and calibration are `root`'s.
+pub fn open_dataset_with_rig(root: &Path, rig_path: &Path) -> Result<Dataset> {
     if !root.is_dir() {
         return Err(Error::dataset(root, "is not a dataset folder"));
     }
-    let rig_path = root.join("rig.toml");
+    let rig_path = rig_path.to_path_buf();
     if !rig_path.is_file() {
         return Err(Error::dataset(
             &rig_path,
@@ -121,7 +129,7 @@ pub fn open_dataset(root: &Path) -> Result<Dataset> {
             warnings.push(format!("frame `{f}` skipped: missing in camera(s) {}", missing.join(", ")));
         }
     }
-    Ok(Dataset { root: root.to_path_buf(), rig, cameras, frames, warnings })
+    Ok(Dataset { root: root.to_path_buf(), rig, rig_path, cameras, frames, warnings })
 }
 
 impl Dataset {

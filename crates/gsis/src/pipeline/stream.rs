@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{read_frame, Progress, RunOptions, Runner, Summary, WrittenFrame};
 use crate::error::{Error, Result};
-use crate::io::dataset::{open_dataset, Dataset};
+use crate::io::dataset::{open_dataset_with_rig, Dataset};
 use crate::io::StagedDir;
 use crate::plume::FrameFigures;
 
@@ -165,7 +165,7 @@ pub(super) fn reader(
     let poll = Duration::from_secs_f64(opts.poll_s.max(0.01));
     while last_new.elapsed().as_secs_f64() < opts.idle_exit_s {
         std::thread::sleep(poll);
-        let now = match open_dataset(&ds.root) {
+        let now = match open_dataset_with_rig(&ds.root, &ds.rig_path) {
             Ok(d) => d,
             Err(e) => {
                 progress.warn(&format!("follow: {e}; looking again"));
