@@ -75,8 +75,15 @@ start() {
   need_root "start"
   mkdir -p "$DIR"
   if [ -s "$PIDS" ]; then
-    echo "local-cluster.sh: already started ($PIDS); run stop first" >&2
-    exit 1
+    # A record of daemons that no longer run (the machine was restarted, the session that
+    # started them ended) is stale: start afresh. Live ones are left alone.
+    while read -r name pid; do
+      if [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null && [ "$(cat /proc/"$pid"/comm 2>/dev/null)" = "$name" ]; then
+        echo "local-cluster.sh: already started ($name $pid, $PIDS); run stop first" >&2
+        exit 1
+      fi
+    done <"$PIDS"
+    : >"$PIDS"
   fi
   write_conf
   : >"$PIDS"
