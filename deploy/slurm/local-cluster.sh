@@ -98,7 +98,7 @@ start() {
     mkdir -p /run/munge /var/log/munge /var/lib/munge
     chown munge:munge /run/munge /var/log/munge /var/lib/munge 2>/dev/null || true
     if id munge >/dev/null 2>&1; then
-      runuser -u munge -- /usr/sbin/munged
+      runuser -u munge -- /usr/sbin/munged --force
     else
       /usr/sbin/munged --force
     fi
