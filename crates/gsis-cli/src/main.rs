@@ -39,6 +39,12 @@ enum Command {
 fn main() -> ExitCode {
     keep_freed_memory();
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Run(_) | Command::Simulate(_) | Command::Demo(_)) {
+        // SIGTERM/SIGINT remove the run's unfinished output folders before the exit.
+        if let Err(e) = gsis::io::interrupt::install_signal_cleanup() {
+            eprintln!("gsis: warning: no cleanup on SIGTERM/SIGINT: {e}");
+        }
+    }
     let result = match cli.command {
         Command::Run(a) => cmd::run::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),

@@ -344,3 +344,63 @@ impl Rig {
         self.cameras.iter().find(|c| c.name == name)
     }
 }
+
+/// The memory a run of a rig needs, estimated from its grid and image sizes before any work.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MemoryEstimate {
+    /// Voxels per side of a slice (as a real number: absurd rigs give more than `usize` holds).
+    pub n: f64,
+    /// Number of slices.
+    pub nz: f64,
+    /// Bytes, all stages together.
+    pub bytes: f64,
+}
+
+/// `f32` copies of the volume a frame holds at once: the reconstruction's primal, its
+/// previous iterate and three dual gradient components (PDHG), Δρ and ρ for the outputs, one
+/// copy in flight to the writer.
+const VOLUME_COPIES: f64 = 8.0;
+/// `f32` planes of a camera's image size held at once: reference, frame and the next frame
+/// read ahead, five polynomial-expansion coefficients of each image of the flow pair, the
+/// displacement and `w_ray` (two components each), the Poisson right-hand side, solution and
+/// work planes, the line integral.
+const CAMERA_PLANES: f64 = 24.0;
+
+impl Rig {
+    /// The memory a run needs for cameras of canonical image sizes `sizes[k] = (width,
+    /// height)`: the volumes of the grid ([`Rig::grid`] computed in real numbers, so an
+    /// absurd key gives a huge figure instead of an overflow), its sinograms and the
+    /// per-camera planes.
+    pub fn memory_estimate(&self, sizes: &[(usize, usize)]) -> MemoryEstimate {
+        let s0 = self.cameras.first().map(|c| c.object_pixel_mm()).unwrap_or(1.0);
+        let voxel_mm = self.reconstruction.voxel_mm.unwrap_or(s0);
+        let g = self.grid(sizes);
+        let n = (g.diameter_mm / voxel_mm).round().max(1.0);
+        let [z0, z1] =
+            self.reconstruction.z_range_mm.unwrap_or([g.z0_mm, g.z0_mm + (g.nz as f64 - 1.0) * g.dz_mm]);
+        let dz_mm = self.reconstruction.dz_mm.unwrap_or(voxel_mm);
+        let nz = ((z1 - z0) / dz_mm + 1e-9).floor().max(0.0) + 1.0;
+        let cams = self.cameras.len().max(1) as f64;
+        let voxels = n * n * nz;
+        // Sinograms: a bin per voxel diagonal per camera and slice, measured and projected.
+        let sinograms = 2.0 * cams * (n * std::f64::consts::SQRT_2).ceil() * nz;
+        let pixels: f64 = sizes.iter().map(|&(w, h)| w as f64 * h as f64).sum();
+        let bytes = 4.0 * (VOLUME_COPIES * voxels + sinograms + CAMERA_PLANES * pixels);
+        MemoryEstimate { n, nz, bytes: if bytes.is_nan() { f64::INFINITY } else { bytes } }
+    }
+}
+
+/// Memory the machine can give a run, bytes, and where the figure comes from: `MemAvailable`
+/// of `/proc/meminfo`, else a fixed 16 GiB.
+pub fn available_memory_bytes() -> (u64, &'static str) {
+    let from_proc = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
+        t.lines()
+            .find_map(|l| l.strip_prefix("MemAvailable:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map(|kb| kb.saturating_mul(1024))
+    });
+    match from_proc {
+        Some(b) => (b, "the memory available (MemAvailable of /proc/meminfo)"),
+        None => (16 << 30, "the fixed bound used where /proc/meminfo is unreadable"),
+    }
+}

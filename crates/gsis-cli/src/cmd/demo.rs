@@ -11,14 +11,15 @@ use gsis::pipeline::{self, RunOptions, Summary};
 use gsis::simulate::{builtin_scene, simulate};
 
 use super::progress::Reporter;
-use super::run::is_previous_output;
+use super::run::preflight;
 use super::simulate::{print_report, stage_out, write_dataset};
 
 /// Arguments of `gsis demo`.
 #[derive(clap::Args)]
 pub struct Args {
     /// Folder for the demo dataset (default `gsis-demo`); the results go to DIR/gsis-out. An
-    /// earlier demo there is replaced, any other non-empty folder refused.
+    /// earlier demo there (its .gsis-output.json lists everything in it) is replaced, any
+    /// folder holding anything else refused.
     #[arg(long, default_value = "gsis-demo")]
     out: PathBuf,
     /// Built-in scene to simulate (default lab-pipe; `gsis simulate --help` lists them).
@@ -33,9 +34,9 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let reporter = Reporter::new(a.quiet);
-    // Replace only what an earlier demo (or simulation) wrote, never an unrelated folder.
-    let previous = a.out.join("truth").join("truth.json").is_file();
-    let staged = stage_out(&a.out, previous)?;
+    // Replace only what an earlier demo (or simulation) wrote, never an unrelated folder: the
+    // marker of gsis::io::owned proves it.
+    let staged = stage_out(&a.out, true)?;
     let scene = builtin_scene(&a.scene)?;
     reporter.info(&format!("simulating `{}` ...", scene.name));
     let sim = simulate(&scene)?;
@@ -45,7 +46,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let ds = open_dataset(&dataset)?;
     let out = dataset.join("gsis-out");
-    let staged = gsis::io::StagedDir::new(&out, is_previous_output(&out))?;
+    preflight(&ds, &dataset, &out)?;
+    let staged = gsis::io::StagedDir::new(&out, true)?;
     let opts = RunOptions::from_processing(ds.rig.rig.processing.as_ref(), &dataset.join("rig.toml"))?;
     let summary = pipeline::run(&ds, staged.path(), &opts, &reporter)?;
     staged.commit()?;

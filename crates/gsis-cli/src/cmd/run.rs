@@ -15,7 +15,9 @@ pub struct Args {
     /// The dataset folder (rig.toml, one folder per camera, optional calibration/).
     dataset: PathBuf,
     /// Output folder (default DATASET/gsis-out). Written under a temporary name and renamed
-    /// when whole; an earlier gsis output there is replaced, any other non-empty folder refused.
+    /// when whole; an earlier gsis output there (its .gsis-output.json lists everything in
+    /// it) is replaced, any folder holding anything else refused, naming it; never the
+    /// dataset or a folder above it.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Displacement method: farneback | dic (default: rig.toml [processing], else farneback).
@@ -55,9 +57,14 @@ pub struct Args {
     idle_exit_s: f64,
 }
 
-/// True when `dir` holds what an earlier `gsis run` wrote (so replacing it loses nothing else).
-pub fn is_previous_output(dir: &Path) -> bool {
-    dir.join("summary.json").is_file()
+/// Everything `gsis run` checks before any work: OUT is neither the dataset nor a folder above
+/// it, some frame is present in every camera, and the machine has the memory the rig's grid
+/// needs (so a refused run leaves nothing behind).
+pub fn preflight(ds: &gsis::io::dataset::Dataset, dataset: &Path, out: &Path) -> anyhow::Result<()> {
+    gsis::io::owned::refuse_dataset_as_output(out, dataset)?;
+    ds.check_frames()?;
+    ds.check_memory()?;
+    Ok(())
 }
 
 /// Runs the pipeline and prints a one-screen report.
@@ -81,6 +88,11 @@ fn stream(a: &Args, reporter: &Reporter) -> anyhow::Result<()> {
     let ds = open_dataset(&a.dataset)?;
     let opts = options(&ds, &a.dataset, a)?;
     let out = a.out.clone().unwrap_or_else(|| a.dataset.join("gsis-out"));
+    gsis::io::owned::refuse_dataset_as_output(&out, &a.dataset)?;
+    if !a.follow {
+        ds.check_frames()?;
+    }
+    ds.check_memory()?;
     reporter.info(&format!(
         "gsis run --stream: {} cameras, {} frame(s) present{} -> {}",
         ds.cameras.len(),
@@ -138,7 +150,8 @@ pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter
     let ds = open_dataset(dataset)?;
     let opts = options(&ds, dataset, a)?;
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| dataset.join("gsis-out"));
-    let staged = StagedDir::new(&out, is_previous_output(&out))?;
+    preflight(&ds, dataset, &out)?;
+    let staged = StagedDir::new(&out, true)?;
     reporter.info(&format!(
         "gsis run: {} cameras, {} frame(s) -> {}",
         ds.cameras.len(),

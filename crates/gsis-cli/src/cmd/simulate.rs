@@ -33,7 +33,8 @@ pub struct Args {
     /// the markers.
     #[arg(long)]
     pub no_misalignment: bool,
-    /// Replace the --out folder if it exists and is not empty.
+    /// Replace the --out folder if it is an earlier gsis output (its .gsis-output.json lists
+    /// everything in it); a folder holding anything else is never replaced.
     #[arg(long)]
     pub force: bool,
 }

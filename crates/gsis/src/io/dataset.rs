@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use ndarray::Array2;
 
 use crate::error::{Error, Result};
-use crate::io::image::{read_luminance, to_canonical};
+use crate::geometry::ZAxis;
+use crate::io::image::{image_dimensions, read_luminance_sized, to_canonical};
 use crate::io::rig::{load_rig, LoadedRig};
 
 /// Image file extensions the tool reads.
@@ -54,12 +55,7 @@ pub fn open_dataset(root: &Path) -> Result<Dataset> {
         return Err(Error::dataset(root, "is not a dataset folder"));
     }
     let rig_path = root.join("rig.toml");
-    if !rig_path.is_file() {
-        return Err(Error::dataset(
-            &rig_path,
-            "missing: every dataset needs a rig.toml (DATASET.md section 4)",
-        ));
-    }
+    regular_file(&rig_path, "every dataset needs a rig.toml (DATASET.md section 4)")?;
     let rig = load_rig(&rig_path)?;
     let mut warnings = rig.warnings.clone();
     let mut cameras = Vec::new();
@@ -73,11 +69,21 @@ pub fn open_dataset(root: &Path) -> Result<Dataset> {
         }
         let mut references = Vec::new();
         let mut frames = BTreeMap::new();
-        let mut entries: Vec<PathBuf> = std::fs::read_dir(&dir)
-            .map_err(|e| Error::io(&dir, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_file() && is_image(p))
-            .collect();
+        let mut entries = Vec::new();
+        for e in std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))? {
+            let p = e.map_err(|e| Error::io(&dir, e))?.path();
+            if !is_image(&p) || p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.')) {
+                continue;
+            }
+            match kind_of(&p) {
+                None => entries.push(p),
+                Some(kind) => warnings.push(format!(
+                    "camera `{}`: {} {kind}, not an image file: left out",
+                    cam.name,
+                    p.display()
+                )),
+            }
+        }
         entries.sort();
         for p in entries {
             let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string();
@@ -116,30 +122,167 @@ pub fn open_dataset(root: &Path) -> Result<Dataset> {
         if have.len() == cameras.len() {
             frames.push(f.to_string());
         } else {
-            let missing: Vec<&str> =
-                cameras.iter().map(|c| c.name.as_str()).filter(|n| !have.contains(n)).collect();
-            warnings.push(format!("frame `{f}` skipped: missing in camera(s) {}", missing.join(", ")));
+            let missing: Vec<String> = cameras
+                .iter()
+                .filter(|c| !have.contains(&c.name.as_str()))
+                .map(|c| format!("`{}` (no {f}.png/.tif/.jpg in {})", c.name, root.join(&c.name).display()))
+                .collect();
+            warnings.push(format!("frame `{f}` skipped: missing in camera {}", missing.join(", ")));
         }
     }
     Ok(Dataset { root: root.to_path_buf(), rig, cameras, frames, warnings })
 }
 
+/// `None` when `path` is a regular file (after links), else what it is instead.
+fn kind_of(path: &Path) -> Option<String> {
+    use std::os::unix::fs::FileTypeExt;
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => None,
+        Ok(m) if m.is_dir() => Some("is a folder".into()),
+        Ok(m) if m.file_type().is_fifo() => Some("is a FIFO (named pipe)".into()),
+        Ok(m) if m.file_type().is_socket() => Some("is a socket".into()),
+        Ok(m) if m.file_type().is_char_device() || m.file_type().is_block_device() => {
+            Some("is a device".into())
+        }
+        Ok(_) => Some("is not a regular file".into()),
+        Err(e) if e.raw_os_error() == Some(libc::ELOOP) => Some("is a symbolic link loop".into()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            if std::fs::symlink_metadata(path).is_ok() {
+                Some("is a symbolic link to nothing".into())
+            } else {
+                Some("is missing".into())
+            }
+        }
+        Err(e) => Some(format!("cannot be read ({e})")),
+    }
+}
+
+/// Requires `path` to be a regular file (following links): a folder, a FIFO or a link loop
+/// is named as such, and a missing file with `why`.
+pub(crate) fn regular_file(path: &Path, why: &str) -> Result<()> {
+    match kind_of(path) {
+        None => Ok(()),
+        Some(k) if k == "is missing" => Err(Error::dataset(path, format!("missing: {why}"))),
+        Some(k) => Err(Error::dataset(path, format!("{k}, not a regular file; {why}"))),
+    }
+}
+
+/// The stored `(H, W)` of an image whose canonical (turned) size is `canonical`.
+fn stored_size(canonical: (usize, usize), z: ZAxis) -> (usize, usize) {
+    match z {
+        ZAxis::Right | ZAxis::Left => canonical,
+        ZAxis::Down | ZAxis::Up => (canonical.1, canonical.0),
+    }
+}
+
 impl Dataset {
     fn load(&self, cam: usize, path: &Path, size: Option<(usize, usize)>) -> Result<Array2<f32>> {
-        let img = read_luminance(path)?;
-        let img = to_canonical(img, self.rig.rig.cameras[cam].z_axis_in_image);
+        let name = &self.cameras[cam].name;
+        let z = self.rig.rig.cameras[cam].z_axis_in_image;
+        let img = read_luminance_sized(path, size.map(|s| stored_size(s, z))).map_err(|e| match e {
+            Error::Image { path, reason } => {
+                Error::Image { path, reason: format!("camera `{name}`: {reason}") }
+            }
+            Error::Io { path, error } => {
+                Error::dataset(path, format!("camera `{name}`: cannot read the image: {error}"))
+            }
+            e => e,
+        })?;
+        let img = to_canonical(img, z);
         if let Some(sz) = size {
             if img.dim() != sz {
                 return Err(Error::dataset(
                     path,
                     format!(
                         "is {}×{} but camera `{}`'s reference is {}×{} (all images of one camera must have one size)",
-                        img.ncols(), img.nrows(), self.cameras[cam].name, sz.1, sz.0
+                        img.ncols(), img.nrows(), name, sz.1, sz.0
                     ),
                 ));
             }
         }
         Ok(img)
+    }
+
+    /// Refuses a dataset with no frame present in every camera, naming for each frame the
+    /// cameras (and folders) that lack it and any frame file that is not an image file.
+    pub fn check_frames(&self) -> Result<()> {
+        if !self.frames.is_empty() {
+            return Ok(());
+        }
+        let mut why: Vec<String> = self
+            .warnings
+            .iter()
+            .filter(|w| w.starts_with("frame `") || w.contains("not an image file"))
+            .cloned()
+            .collect();
+        for c in &self.cameras {
+            if c.frames.is_empty() {
+                why.push(format!(
+                    "camera `{}` holds no frame in {}",
+                    c.name,
+                    self.root.join(&c.name).display()
+                ));
+            }
+        }
+        Err(Error::dataset(
+            &self.root,
+            if why.is_empty() {
+                "no frame is present in every camera".to_string()
+            } else {
+                format!("no frame is present in every camera: {}", why.join("; "))
+            },
+        ))
+    }
+
+    /// Each camera's canonical image size `(width, height)`, from its first reference's header
+    /// alone (nothing decoded).
+    pub fn image_sizes(&self) -> Result<Vec<(usize, usize)>> {
+        self.cameras
+            .iter()
+            .zip(&self.rig.rig.cameras)
+            .map(|(c, cam)| {
+                let (w, h) = image_dimensions(&c.references[0]).map_err(|e| match e {
+                    Error::Image { path, reason } => {
+                        Error::Image { path, reason: format!("camera `{}`: {reason}", c.name) }
+                    }
+                    e => e,
+                })?;
+                let (h, w) = stored_size((h, w), cam.z_axis_in_image);
+                Ok((w, h))
+            })
+            .collect()
+    }
+
+    /// Refuses a rig whose reconstruction needs more memory than the machine has available
+    /// (estimated from the grid and the image sizes before any work; see
+    /// [`crate::geometry::Rig::memory_estimate`]), naming the keys that set the grid.
+    pub fn check_memory(&self) -> Result<()> {
+        let sizes = self.image_sizes()?;
+        let est = self.rig.rig.memory_estimate(&sizes);
+        let (avail, source) = crate::geometry::available_memory_bytes();
+        if est.bytes > avail as f64 {
+            let r = &self.rig.rig.reconstruction;
+            let show = |v: Option<f64>| v.map(|x| format!("{x}")).unwrap_or_else(|| "default".into());
+            return Err(Error::config(
+                self.root.join("rig.toml"),
+                "reconstruction (voxel_mm, dz_mm, diameter_mm, z_range_mm)",
+                format!(
+                    "voxel_mm = {}, dz_mm = {}, diameter_mm = {}, z_range_mm = {} give a grid of {:.3e} × {:.3e} × {:.3e} voxels; \
+                     the run would need about {:.3} GiB but {source} is {:.3} GiB; choose a larger voxel_mm or dz_mm, \
+                     or a smaller diameter_mm or z_range_mm",
+                    show(r.voxel_mm),
+                    show(r.dz_mm),
+                    show(r.diameter_mm),
+                    r.z_range_mm.map(|[a, b]| format!("[{a}, {b}]")).unwrap_or_else(|| "default".into()),
+                    est.n,
+                    est.n,
+                    est.nz,
+                    est.bytes / (1u64 << 30) as f64,
+                    avail as f64 / (1u64 << 30) as f64,
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The camera's reference: every `reference*` image averaged pixel-wise, canonical orientation.

@@ -8,14 +8,83 @@ use ndarray::Array2;
 use crate::error::{Error, Result};
 use crate::geometry::ZAxis;
 
+/// The most pixels an image may hold (a 200-megapixel sensor; 800 MB as `f32`): a header
+/// claiming more is refused before anything is decoded.
+pub const MAX_IMAGE_PIXELS: u64 = 200_000_000;
+
+/// Checks a header's size `w × h` against [`MAX_IMAGE_PIXELS`] and, where given, the size
+/// `expect = (H, W)` the image must have.
+fn check_dimensions(path: &Path, w: u32, h: u32, expect: Option<(usize, usize)>) -> Result<()> {
+    if w == 0 || h == 0 {
+        return Err(Error::Image { path: path.into(), reason: "image has no pixels".into() });
+    }
+    if let Some((eh, ew)) = expect {
+        if (h as usize, w as usize) != (eh, ew) {
+            return Err(Error::Image {
+                path: path.into(),
+                reason: format!(
+                    "its header says {w}×{h} pixels but {ew}×{eh} are expected (the size of the camera's reference); not decoded"
+                ),
+            });
+        }
+    }
+    if u64::from(w) * u64::from(h) > MAX_IMAGE_PIXELS {
+        return Err(Error::Image {
+            path: path.into(),
+            reason: format!(
+                "its header says {w}×{h} pixels, more than the {MAX_IMAGE_PIXELS} gsis reads; not decoded"
+            ),
+        });
+    }
+    Ok(())
+}
+
+fn opened(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
+    image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))
+}
+
+/// The `(width, height)` of an image from its header alone (nothing decoded).
+pub fn image_dimensions(path: &Path) -> Result<(usize, usize)> {
+    let (w, h) = opened(path)?
+        .into_dimensions()
+        .map_err(|e| Error::Image { path: path.into(), reason: e.to_string() })?;
+    check_dimensions(path, w, h, None)?;
+    Ok((w as usize, h as usize))
+}
+
 /// Reads an image as luminance, `(H, W)`, in the file's own counts (0..255 or 0..65535).
 /// RGB is weighted by Rec. 709 luma coefficients (0.2126, 0.7152, 0.0722); alpha is ignored.
 pub fn read_luminance(path: &Path) -> Result<Array2<f32>> {
-    let reader = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
+    read_luminance_sized(path, None)
+}
+
+/// [`read_luminance`] of an image that must be `expect = (H, W)`: the header's size is
+/// checked (against `expect` and [`MAX_IMAGE_PIXELS`]) before anything is decoded.
+pub fn read_luminance_sized(path: &Path, expect: Option<(usize, usize)>) -> Result<Array2<f32>> {
+    luminance_of(opened(path)?, path, expect)
+}
+
+/// [`read_luminance_sized`] of an image file's bytes; `path` only names it in messages.
+pub fn decode_luminance(bytes: &[u8], path: &Path, expect: Option<(usize, usize)>) -> Result<Array2<f32>> {
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::io(path, e))?;
-    let img = reader.decode().map_err(|e| Error::Image { path: path.into(), reason: e.to_string() })?;
+    luminance_of(reader, path, expect)
+}
+
+fn luminance_of<R: std::io::BufRead + std::io::Seek>(
+    reader: image::ImageReader<R>,
+    path: &Path,
+    expect: Option<(usize, usize)>,
+) -> Result<Array2<f32>> {
+    let bad = |e: image::ImageError| Error::Image { path: path.into(), reason: e.to_string() };
+    let decoder = reader.into_decoder().map_err(bad)?;
+    let (w, h) = image::ImageDecoder::dimensions(&decoder);
+    check_dimensions(path, w, h, expect)?;
+    let img = image::DynamicImage::from_decoder(decoder).map_err(bad)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     if w == 0 || h == 0 {
         return Err(Error::Image { path: path.into(), reason: "image has no pixels".into() });
@@ -35,18 +104,17 @@ pub fn read_luminance(path: &Path) -> Result<Array2<f32>> {
     } else {
         img.to_luma8().into_raw().into_iter().map(f32::from).collect()
     };
-    Ok(Array2::from_shape_vec((h, w), data).expect("decoder returned w*h pixels"))
+    Array2::from_shape_vec((h, w), data)
+        .map_err(|e| Error::Image { path: path.into(), reason: e.to_string() })
 }
 
 /// Reads an image as RGB `f32` planes `(3, H, W)` in 0..1 (used to find coloured markers).
 pub fn read_rgb(path: &Path) -> Result<ndarray::Array3<f32>> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| Error::io(path, e))?
-        .decode()
-        .map_err(|e| Error::Image { path: path.into(), reason: e.to_string() })?
-        .to_rgb32f();
+    let bad = |e: image::ImageError| Error::Image { path: path.into(), reason: e.to_string() };
+    let decoder = opened(path)?.into_decoder().map_err(bad)?;
+    let (w, h) = image::ImageDecoder::dimensions(&decoder);
+    check_dimensions(path, w, h, None)?;
+    let img = image::DynamicImage::from_decoder(decoder).map_err(bad)?.to_rgb32f();
     let (w, h) = (img.width() as usize, img.height() as usize);
     let mut out = ndarray::Array3::<f32>::zeros((3, h, w));
     for (x, y, p) in img.enumerate_pixels() {

@@ -56,7 +56,8 @@ pub fn read_npy(path: &Path) -> Result<ArrayD<f32>> {
     parse_npy(&bytes).map_err(|reason| Error::Npy { path: path.into(), reason })
 }
 
-fn parse_npy(bytes: &[u8]) -> std::result::Result<ArrayD<f32>, String> {
+/// Parses `.npy` bytes (what [`read_npy`] reads); the error says what is wrong.
+pub fn parse_npy(bytes: &[u8]) -> std::result::Result<ArrayD<f32>, String> {
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err("not a .npy file (bad magic)".into());
     }
@@ -88,6 +89,9 @@ fn parse_npy(bytes: &[u8]) -> std::result::Result<ArrayD<f32>, String> {
         return Err("Fortran-ordered arrays are not supported; save with C order".into());
     }
     let shape_text = field("shape")?;
+    if !shape_text.starts_with('(') {
+        return Err("malformed shape: not a tuple".into());
+    }
     let close = shape_text.find(')').ok_or("malformed shape")?;
     let shape: Vec<usize> = shape_text[1..close]
         .split(',')
@@ -95,15 +99,20 @@ fn parse_npy(bytes: &[u8]) -> std::result::Result<ArrayD<f32>, String> {
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<usize>().map_err(|_| format!("malformed shape entry `{s}`")))
         .collect::<std::result::Result<_, _>>()?;
-    let count: usize = shape.iter().product();
+    let count = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+    let need = count.and_then(|c| c.checked_mul(width));
     let body = &bytes[start + hlen..];
-    if body.len() < count * width {
-        return Err(format!(
-            "truncated: shape {shape:?} needs {} bytes, file holds {}",
-            count * width,
-            body.len()
-        ));
-    }
+    let (count, need) = match (count, need) {
+        (Some(c), Some(n)) if n <= body.len() => (c, n),
+        _ => {
+            return Err(format!(
+                "truncated: shape {shape:?} needs {} bytes, file holds {}",
+                need.map(|n| n.to_string()).unwrap_or_else(|| "more than 2^64".into()),
+                body.len()
+            ))
+        }
+    };
+    debug_assert!(need <= body.len());
     let data: Vec<f32> = if width == 4 {
         body.chunks_exact(4).take(count).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
     } else {

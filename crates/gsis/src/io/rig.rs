@@ -16,21 +16,99 @@ pub struct LoadedRig {
 
 /// Reads `path` and validates it; unknown keys become warnings, invalid values errors.
 pub fn load_rig(path: &Path) -> Result<LoadedRig> {
+    // A FIFO would block the read and a folder gives an unhelpful message: name them.
+    crate::io::dataset::regular_file(path, "rig.toml must be a file (DATASET.md section 4)")?;
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     parse_rig(&text, path)
 }
 
 /// Parses rig.toml text; `path` only names the file in messages.
 pub fn parse_rig(text: &str, path: &Path) -> Result<LoadedRig> {
-    let de =
-        toml::Deserializer::parse(text).map_err(|e| Error::config(path, "(syntax)", e.to_string().trim()))?;
-    let mut warnings = Vec::new();
-    let rig: Rig = serde_ignored::deserialize(de, |p| {
-        warnings.push(format!("{}: unknown key `{}` ignored", path.display(), p))
-    })
-    .map_err(|e| Error::config(path, "(value)", e.to_string().trim()))?;
+    let de = toml::Deserializer::parse(text).map_err(|e| toml_error(text, path, &e, "invalid TOML", &[]))?;
+    let mut unknown = Vec::new();
+    let rig: Rig = serde_ignored::deserialize(de, |p| unknown.push(p.to_string()))
+        .map_err(|e| toml_error(text, path, &e, "invalid value", &unknown))?;
     validate_rig(&rig, path)?;
+    let warnings = unknown.iter().map(|k| format!("{}: unknown key `{k}` ignored", path.display())).collect();
     Ok(LoadedRig { rig, warnings })
+}
+
+/// A TOML error as the key it concerns (the table, `camera[1] (cam1)`, and the field the
+/// message or the line names) and the decoder's message with its line; `unknown` keys found
+/// on the way are named beside it (a misspelt key shows as one unknown and one missing).
+fn toml_error(text: &str, path: &Path, e: &toml::de::Error, what: &str, unknown: &[String]) -> Error {
+    let message = e.message().trim().to_string();
+    let mut key = String::new();
+    let mut at = String::new();
+    if let Some(span) = e.span() {
+        let start = span.start.min(text.len());
+        let line_no = text[..start].matches('\n').count();
+        let line_start = text[..start].rfind('\n').map(|i| i + 1).unwrap_or(0);
+        at = format!(" (line {}, column {})", line_no + 1, text[line_start..start].chars().count() + 1);
+        // The table the error sits in: the last header at or above its line.
+        let lines: Vec<&str> = text.lines().collect();
+        let mut header: Option<(String, usize, usize)> = None; // (name, occurrence, line)
+        let mut counts: std::collections::HashMap<String, usize> = Default::default();
+        for (i, l) in lines.iter().enumerate().take(line_no + 1) {
+            let t = l.trim();
+            if let Some(n) = t.strip_prefix("[[").and_then(|r| r.split("]]").next()) {
+                let c = counts.entry(n.trim().to_string()).or_insert(0);
+                header = Some((n.trim().to_string(), *c, i));
+                *c += 1;
+            } else if let Some(n) = t.strip_prefix('[').and_then(|r| r.split(']').next()) {
+                header = Some((n.trim().to_string(), usize::MAX, i));
+            }
+        }
+        if let Some((name, k, line)) = &header {
+            key = if *k == usize::MAX { name.clone() } else { format!("{name}[{k}]") };
+            // The table's `name = "..."`, if it has one, names a camera or beam.
+            let end = lines[line + 1..]
+                .iter()
+                .position(|l| l.trim_start().starts_with('['))
+                .map(|p| line + 1 + p)
+                .unwrap_or(lines.len());
+            if let Some(n) = lines[line + 1..end].iter().find_map(|l| {
+                let (k, v) = l.split_once('=')?;
+                (k.trim() == "name").then(|| v.trim().trim_matches('"').to_string())
+            }) {
+                key = format!("{key} ({n})");
+            }
+        }
+        let field = message
+            .strip_prefix("missing field `")
+            .and_then(|r| r.split('`').next())
+            .map(str::to_string)
+            .or_else(|| {
+                let l = lines.get(line_no)?;
+                let (k, _) = l.split_once('=')?;
+                let k = k.trim();
+                (!k.is_empty() && !k.starts_with('[')).then(|| k.to_string())
+            });
+        if let Some(f) = field {
+            key = if key.is_empty() { f } else { format!("{key}.{f}") };
+        }
+    }
+    if key.is_empty() {
+        key = "(top level)".into();
+    }
+    let beside = if unknown.is_empty() {
+        String::new()
+    } else {
+        let list: Vec<String> = unknown.iter().map(|k| format!("`{k}`")).collect();
+        format!("; unknown key {} beside it (misspelt?)", list.join(", "))
+    };
+    Error::config(path, key, format!("{what}: {message}{at}{beside}"))
+}
+
+/// `v` must be finite and within `lo..=hi`; the message gives the unit.
+fn within(v: f64, lo: f64, hi: f64, unit: &str) -> std::result::Result<(), String> {
+    if !v.is_finite() {
+        Err(format!("{v} is not a finite number"))
+    } else if v < lo || v > hi {
+        Err(format!("{v} {unit} is outside the plausible range {lo:e}..{hi:e} {unit}"))
+    } else {
+        Ok(())
+    }
 }
 
 /// Checks every constraint the contract implies; the error names the key.
@@ -69,9 +147,15 @@ pub fn validate_rig(rig: &Rig, path: &Path) -> Result<()> {
             if !(v > 0.0 && v.is_finite()) {
                 return bad(format!("reconstruction.{key}"), format!("{v} must be positive"));
             }
+            if v > 1e6 {
+                return bad(format!("reconstruction.{key}"), format!("{v} mm is beyond 1 km: a typo?"));
+            }
         }
     }
     if let Some([z0, z1]) = r.z_range_mm {
+        if !(z0.is_finite() && z1.is_finite()) {
+            return bad("reconstruction.z_range_mm".into(), format!("[{z0}, {z1}] is not finite"));
+        }
         if !(z1 >= z0) {
             return bad("reconstruction.z_range_mm".into(), format!("[{z0}, {z1}] is empty"));
         }
@@ -83,8 +167,11 @@ pub fn validate_rig(rig: &Rig, path: &Path) -> Result<()> {
                 format!("{} markers cannot fix a scale; need at least 2", al.markers),
             );
         }
-        if !(al.marker_spacing_mm > 0.0) {
-            return bad("alignment.marker_spacing_mm".into(), "must be positive".into());
+        if al.markers > 1000 {
+            return bad("alignment.markers".into(), format!("{} markers: at most 1000", al.markers));
+        }
+        if let Err(why) = within(al.marker_spacing_mm, 1e-3, 1e6, "mm") {
+            return bad("alignment.marker_spacing_mm".into(), why);
         }
     }
     if rig.cameras.is_empty() {
@@ -98,11 +185,17 @@ pub fn validate_rig(rig: &Rig, path: &Path) -> Result<()> {
         if !c.angle_deg.is_finite() || c.angle_deg.abs() > 360.0 {
             return bad(key("angle_deg"), format!("{} is not an angle in degrees", c.angle_deg));
         }
-        if !(c.focal_length_mm > 0.0) {
-            return bad(key("focal_length_mm"), format!("{} must be positive", c.focal_length_mm));
-        }
-        if !(c.pixel_pitch_um > 0.0) {
-            return bad(key("pixel_pitch_um"), format!("{} must be positive", c.pixel_pitch_um));
+        // Physical bounds: a lens of 1 µm..100 m, pixels of 1 nm..10 mm, distances up to
+        // 1000 km; outside them the numbers are typos (or units confused), not a rig.
+        for (k, v, lo, hi, unit) in [
+            ("focal_length_mm", c.focal_length_mm, 1e-3, 1e5, "mm"),
+            ("pixel_pitch_um", c.pixel_pitch_um, 1e-3, 1e4, "µm"),
+            ("distance_to_axis_mm", c.distance_to_axis_mm, 1e-3, 1e9, "mm"),
+            ("axis_to_background_mm", c.axis_to_background_mm, 1e-3, 1e9, "mm"),
+        ] {
+            if let Err(why) = within(v, lo, hi, unit) {
+                return bad(key(k), why);
+            }
         }
         if !(c.distance_to_axis_mm > c.focal_length_mm) {
             return bad(
@@ -110,19 +203,24 @@ pub fn validate_rig(rig: &Rig, path: &Path) -> Result<()> {
                 format!("{} mm must exceed the focal length {} mm", c.distance_to_axis_mm, c.focal_length_mm),
             );
         }
-        if !(c.axis_to_background_mm > 0.0) {
-            return bad(
-                key("axis_to_background_mm"),
-                format!("{} must be positive", c.axis_to_background_mm),
-            );
-        }
         if let Some(s) = c.object_pixel_mm {
-            if !(s > 0.0) {
-                return bad(key("object_pixel_mm"), format!("{s} must be positive"));
+            if let Err(why) = within(s, 1e-6, 1e4, "mm") {
+                return bad(key("object_pixel_mm"), why);
             }
         }
-        if !(c.object_pixel_mm() > 0.0 && c.lever_mm() > 0.0) {
-            return bad(key("focal_length_mm"), "the geometry gives a non-positive magnification".into());
+        if let Some(pp) = c.principal_point_px {
+            for (j, v) in pp.iter().enumerate() {
+                if let Err(why) = within(*v, -1e7, 1e7, "px") {
+                    return bad(key(&format!("principal_point_px[{j}]")), why);
+                }
+            }
+        }
+        let (s, lever) = (c.object_pixel_mm(), c.lever_mm());
+        if !(s > 0.0 && s.is_finite() && lever > 0.0 && lever.is_finite()) {
+            return bad(
+                key("focal_length_mm"),
+                format!("the geometry gives an object pixel of {s} mm and a lever of {lever} mm"),
+            );
         }
         for (j, d) in rig.cameras.iter().enumerate().take(i) {
             if d.name == c.name {
@@ -141,9 +239,27 @@ pub fn validate_rig(rig: &Rig, path: &Path) -> Result<()> {
         }
     }
     for (i, b) in rig.beams.iter().enumerate() {
-        let n = b.direction.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !(n > 0.0 && n.is_finite()) {
-            return bad(format!("beam[{i}] ({}).direction", b.name), "must be a non-zero vector".into());
+        let key = |k: &str| format!("beam[{i}] ({}).{k}", b.name);
+        if b.name.trim().is_empty() {
+            return bad(key("name"), "must not be empty".into());
+        }
+        if let Some(j) = rig.beams[..i].iter().position(|d| d.name == b.name) {
+            return bad(key("name"), format!("duplicate beam name `{}` (also beam[{j}])", b.name));
+        }
+        for (j, v) in b.origin_mm.iter().enumerate() {
+            if let Err(why) = within(*v, -1e9, 1e9, "mm") {
+                return bad(key(&format!("origin_mm[{j}]")), why);
+            }
+        }
+        for (j, v) in b.direction.iter().enumerate() {
+            if !v.is_finite() {
+                return bad(key(&format!("direction[{j}]")), format!("{v} is not a finite number"));
+            }
+        }
+        // The length relative to the largest component, so huge components do not overflow.
+        let m = b.direction.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        if !(m > 0.0) || !(b.direction.iter().map(|x| (x / m).powi(2)).sum::<f64>().sqrt() > 0.0) {
+            return bad(key("direction"), "must be a non-zero vector".into());
         }
     }
     Ok(())
@@ -199,8 +315,8 @@ axis_to_background_mm = 800.0
             (format!("{MINIMAL}{}", MINIMAL.replace("40.0", "220.0")), "name"),
             (format!("{MINIMAL}{}", MINIMAL.replace("cam0", "cam1").replace("40.0", "220.0")), "angle_deg"),
             (format!("[ambient]\nrelative_humidity = 56\n{MINIMAL}"), "relative_humidity"),
-            ("[rig]\nmodel = \"pinhole\"\n".to_string() + MINIMAL, "(value)"),
-            ("[[camera]]\nname = \"c\"\n".to_string(), "(value)"),
+            ("[rig]\nmodel = \"pinhole\"\n".to_string() + MINIMAL, "rig.model"),
+            ("[[camera]]\nname = \"c\"\n".to_string(), "camera[0] (c).angle_deg"),
         ];
         for (text, key) in cases {
             let e = parse_rig(&text, Path::new("rig.toml")).unwrap_err().to_string();

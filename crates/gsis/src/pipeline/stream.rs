@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use super::{read_frame, Progress, RunOptions, Runner, Summary, WrittenFrame};
 use crate::error::{Error, Result};
 use crate::io::dataset::{open_dataset, Dataset};
-use crate::io::StagedDir;
+use crate::io::{owned, StagedDir};
 use crate::plume::FrameFigures;
 
 /// The per-frame summary file of a streaming run (one JSON object per line).
@@ -97,24 +97,49 @@ fn done_rows(out_dir: &Path) -> Result<Vec<FrameRow>> {
     Ok(rows)
 }
 
-/// Prepares OUT for streaming: created if absent; an earlier streaming output is resumed;
-/// any other non-empty folder is refused (nothing is ever deleted in streaming mode).
+/// Prepares OUT for streaming: created if absent; an earlier streaming output (its marker or
+/// its frames.jsonl) is resumed, and so is an OUT holding nothing but the staging leftovers of
+/// dead gsis runs (a stream killed during its first frame); those leftovers are removed, and
+/// nothing else ever is. Any other non-empty folder is refused, naming what is in it.
 fn prepare_out(out_dir: &Path) -> Result<()> {
     if out_dir.exists() {
         if !out_dir.is_dir() {
             return Err(Error::dataset(out_dir, "exists and is not a folder"));
         }
-        let empty = std::fs::read_dir(out_dir).map_err(|e| Error::io(out_dir, e))?.next().is_none();
-        if !empty && !out_dir.join(FRAMES_FILE).is_file() {
+        let mut foreign = Vec::new();
+        let mut leftovers = Vec::new();
+        for e in std::fs::read_dir(out_dir).map_err(|e| Error::io(out_dir, e))? {
+            let e = e.map_err(|e| Error::io(out_dir, e))?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            match owned::leftover_pid(&name) {
+                Some(pid) if !owned::pid_alive(pid) => leftovers.push(e.path()),
+                _ if name == owned::MARKER => {}
+                _ => foreign.push(e.path()),
+            }
+        }
+        let ours = owned::read_marker(out_dir).is_some() || out_dir.join(FRAMES_FILE).is_file();
+        if !ours && !foreign.is_empty() {
+            let shown: Vec<String> = foreign.iter().take(5).map(|p| p.display().to_string()).collect();
             return Err(Error::dataset(
                 out_dir,
                 format!(
-                    "is not empty and holds no {FRAMES_FILE} of an earlier streaming run; choose another --out"
+                    "is not empty and holds no {FRAMES_FILE} of an earlier streaming run (it holds {}{}); choose another --out",
+                    shown.join(", "),
+                    if foreign.len() > 5 { format!(" and {} more", foreign.len() - 5) } else { String::new() }
                 ),
             ));
         }
+        for p in leftovers {
+            let removed = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+            removed.map_err(|e| Error::io(&p, e))?;
+        }
     }
-    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    if owned::read_marker(out_dir).is_none() {
+        // The frames' folders carry markers of their own.
+        owned::write_marker(out_dir, vec![FRAMES_FILE.to_string(), "summary.json".to_string()])?;
+    }
+    Ok(())
 }
 
 /// The frame files of every camera with their size and modification time: a frame is taken in
@@ -234,8 +259,8 @@ pub fn run_stream(
     stream: &StreamOptions,
     progress: &dyn Progress,
 ) -> Result<StreamReport> {
-    if ds.frames.is_empty() && !stream.follow {
-        return Err(Error::dataset(&ds.root, "no frame is present in every camera"));
+    if !stream.follow {
+        ds.check_frames()?;
     }
     prepare_out(out_dir)?;
     let rows_path = out_dir.join(FRAMES_FILE);
