@@ -30,6 +30,11 @@ enum Command {
     Tomo(cmd::tomo::Args),
     /// Densities, refractive index and Gladstone–Dale constants of ambient air and CO₂.
     Gas(cmd::gas::Args),
+    /// Line-integrated density ρ* of one displacement field (w → w_ray → Poisson with the
+    /// camera's constant): the step between `gsis flow` and `gsis tomo`.
+    Integrate(cmd::integrate::Args),
+    /// A PIVlab, OpenPIV or DaVis displacement field resampled onto the image grid as w.
+    ImportDisplacement(cmd::import_displacement::Args),
     /// Trigger every camera node of a rig together and collect the frames into a dataset.
     Capture(cmd::capture::Args),
     /// A camera node of the rig (runs on each camera computer) serving `gsis capture`.
@@ -46,6 +51,8 @@ fn main() -> ExitCode {
         Command::Flow(a) => cmd::flow::run(a),
         Command::Tomo(a) => cmd::tomo::run(a),
         Command::Gas(a) => cmd::gas::run(a),
+        Command::Integrate(a) => cmd::integrate::run(a),
+        Command::ImportDisplacement(a) => cmd::import_displacement::run(a),
         Command::Capture(a) => cmd::capture::run(a),
         Command::Node(a) => cmd::node::run(a),
     };

@@ -4,6 +4,8 @@ pub mod capture;
 pub mod demo;
 pub mod flow;
 pub mod gas;
+pub mod import_displacement;
+pub mod integrate;
 pub mod node;
 pub mod progress;
 pub mod run;

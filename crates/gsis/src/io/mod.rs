@@ -3,6 +3,7 @@
 pub mod dataset;
 mod direct;
 pub mod image;
+pub mod interop;
 pub mod npy;
 pub mod pieces;
 pub mod rig;

@@ -1,0 +1,117 @@
+//! `gsis.simulate`: the dataset that `gsis simulate` writes (DATASET.md section 3), file for
+//! file. The command line keeps its writer in the binary crate, so the same steps are taken
+//! here; the Python tests compare both outputs byte by byte.
+
+use std::path::Path;
+
+use anyhow::Context;
+use gsis::io::{image, npy, StagedDir};
+use gsis::simulate::{builtin_scene, simulate, Scene};
+
+/// The options of `gsis simulate`.
+pub struct Args {
+    /// A built-in scene name or a scene TOML file.
+    pub scene: String,
+    /// Seed of the dot pattern and the noise.
+    pub seed: Option<u64>,
+    /// Number of flow frames.
+    pub frames: Option<usize>,
+    /// Noise rms as a fraction of full scale.
+    pub noise: Option<f64>,
+    /// Bits per stored pixel.
+    pub bits: Option<u32>,
+    /// Aligned images (no injected misalignment).
+    pub no_misalignment: bool,
+    /// Replace a non-empty `out`.
+    pub force: bool,
+}
+
+fn load_scene(a: &Args, warnings: &mut Vec<String>) -> anyhow::Result<Scene> {
+    let path = Path::new(&a.scene);
+    let mut scene = if path.is_file() {
+        let (scene, w) = Scene::load(path)?;
+        warnings.extend(w);
+        scene
+    } else {
+        builtin_scene(&a.scene)?
+    };
+    if let Some(s) = a.seed {
+        scene.seed = s;
+    }
+    if let Some(f) = a.frames {
+        anyhow::ensure!((1..=10_000).contains(&f), "frames {f} is out of 1..10000");
+        scene.frames = f;
+    }
+    if let Some(b) = a.bits {
+        anyhow::ensure!(b == 8 || b == 16, "bits {b}: only 8 or 16");
+        // Keep the noise the same fraction of full scale.
+        let frac = scene.pattern.noise_rms_counts / scene.pattern.full_scale();
+        scene.pattern.bits = b;
+        scene.pattern.noise_rms_counts = frac * scene.pattern.full_scale();
+    }
+    if let Some(n) = a.noise {
+        anyhow::ensure!((0.0..0.5).contains(&n), "noise {n} must be a fraction of full scale in 0..0.5");
+        scene.pattern.noise_rms_counts = n * scene.pattern.full_scale();
+    }
+    if a.no_misalignment {
+        scene = scene.without_misalignment();
+    }
+    Ok(scene)
+}
+
+/// Simulates and writes the dataset at `out`; returns truth.json's text.
+pub fn run(a: &Args, out: &Path, warnings: &mut Vec<String>) -> anyhow::Result<String> {
+    let scene = load_scene(a, warnings)?;
+    for anc in out.ancestors().skip(1) {
+        if !anc.as_os_str().is_empty() && anc.exists() && !anc.is_dir() {
+            anyhow::bail!("out {}: {} is not a folder", out.display(), anc.display());
+        }
+    }
+    let staged = StagedDir::new(out, a.force)?;
+    let sim = simulate(&scene)?;
+    let root = staged.path().to_path_buf();
+    let mkdir =
+        |p: &Path| std::fs::create_dir_all(p).with_context(|| format!("{}: cannot create", p.display()));
+    std::fs::write(root.join("rig.toml"), &sim.rig_toml)
+        .with_context(|| format!("{}: cannot write", out.display()))?;
+    let truth = root.join("truth");
+    mkdir(&truth)?;
+    if scene.rig.alignment.is_some() {
+        mkdir(&root.join("calibration"))?;
+    }
+    for cam in &sim.cameras {
+        let dir = root.join(&cam.name);
+        mkdir(&dir)?;
+        image::write_png16(&dir.join("reference.png"), &cam.reference)?;
+        for (name, img) in sim.frame_names.iter().zip(&cam.frames) {
+            image::write_png16(&dir.join(format!("{name}.png")), img)?;
+        }
+        if let Some(rgb) = &cam.calibration_rgb {
+            image::write_png_rgb8(
+                &root.join("calibration").join(format!("{}.png", cam.name)),
+                scene.width_px,
+                scene.height_px,
+                rgb.clone(),
+            )?;
+        }
+    }
+    for name in &sim.frame_names {
+        let fdir = truth.join(name);
+        npy::write_npy(&fdir.join("delta_density.npy"), &sim.delta_density)?;
+        for cam in &sim.cameras {
+            let cdir = fdir.join(&cam.name);
+            npy::write_npy(&cdir.join("line_integral.npy"), &cam.line_integral_kg_m2)?;
+            npy::write_npy(&cdir.join("displacement.npy"), &cam.w_px)?;
+            npy::write_npy(&cdir.join("displacement_ray.npy"), &cam.w_ray_px)?;
+        }
+    }
+    let truth_json = serde_json::to_string_pretty(&sim.truth)?;
+    std::fs::write(truth.join("truth.json"), &truth_json)?;
+    std::fs::write(truth.join("grid.json"), serde_json::to_string_pretty(&sim.grid_json)?)?;
+    std::fs::write(truth.join("scene.toml"), scene.to_toml()?)?;
+    // The rig must read back exactly as the tool will read it.
+    let loaded = gsis::io::rig::load_rig(&root.join("rig.toml"))?;
+    anyhow::ensure!(loaded.warnings.is_empty(), "rig.toml written with warnings: {:?}", loaded.warnings);
+    staged.commit()?;
+    Ok(truth_json)
+}
