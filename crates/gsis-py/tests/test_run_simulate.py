@@ -74,3 +74,12 @@ def test_simulate_identical_to_cli(cli, tmp_path):
         gsis.simulate("no-such-scene", tmp_path / "x")
     with pytest.raises(gsis.GsisError, match="bits 12"):
         gsis.simulate("lab-pipe", tmp_path / "y", bits=12)
+
+
+def test_stream_writes_a_paraview_collection(example, cli, tmp_path):
+    """`gsis run --stream` keeps OUT/density.pvd listing every finished frame's volume."""
+    cli("run", example, "--stream", "--out", tmp_path / "s", "--no-pictures", "--quiet")
+    text = (tmp_path / "s" / "density.pvd").read_text()
+    assert 'type="Collection"' in text
+    assert 'timestep="0" group="" part="0" file="frame_0001/density.vti"' in text
+    assert (tmp_path / "s" / "frame_0001" / "density.vti").is_file()

@@ -282,6 +282,7 @@ pub fn run_stream(
                 Err(e) => fail(runner, failed, &frame, e, progress),
             }
             runner.write_summary(out_dir)?;
+            crate::volume::pvd::write_stream_collection(out_dir)?;
             Ok(())
         };
         for (frame, read_s, images) in rx {

@@ -7,6 +7,7 @@
 pub mod html;
 pub mod mesh;
 pub mod picture;
+pub mod pvd;
 pub mod report;
 pub mod vtk;
 
