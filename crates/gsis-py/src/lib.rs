@@ -415,6 +415,36 @@ fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
     py.import("json")?.call_method1("loads", (text,))
 }
 
+/// The command line's allocator setting (its `keep_freed_memory`) for the length of a run: the
+/// pipeline allocates image-sized planes every stage, and glibc would serve each from a fresh
+/// `mmap`, faulted in and zeroed again and again (15 % of a `gsis run`); kept on the heap they
+/// are reused. Restored to glibc's defaults afterwards so the interpreter's memory is returned
+/// to the system as usual.
+struct KeepFreedMemory;
+
+impl KeepFreedMemory {
+    fn new() -> Self {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: mallopt only sets allocator parameters.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+        }
+        KeepFreedMemory
+    }
+}
+
+impl Drop for KeepFreedMemory {
+    fn drop(&mut self) {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: as above; 128 KiB is glibc's default for both.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 128 * 1024);
+        }
+    }
+}
+
 /// `gsis run DATASET [--out OUT]`: the pipeline, returning summary.json as a dict.
 #[pyfunction]
 #[pyo3(signature = (dataset, out=None, *, pictures=true, flow_method=None, tomo_method=None, threshold=None, binning=None, refine=None))]
@@ -431,6 +461,7 @@ fn run<'py>(
     refine: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let progress = Collect(Mutex::new(Vec::new()));
+    let _heap = KeepFreedMemory::new();
     let result = py.detach(|| -> anyhow::Result<String> {
         let ds = gsis::io::dataset::open_dataset(&dataset)?;
         // rig.toml's [processing] with the keyword arguments over it, as the command line.
