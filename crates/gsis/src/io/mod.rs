@@ -3,6 +3,7 @@
 pub mod dataset;
 mod direct;
 pub mod image;
+pub mod interop;
 pub mod interrupt;
 pub mod npy;
 pub mod owned;
