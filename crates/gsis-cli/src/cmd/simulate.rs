@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use gsis::io::{image, npy, StagedDir};
-use gsis::simulate::{builtin_scene, simulate, Scene, Simulation};
+use gsis::simulate::{builtin_scene, simulate, Field, RandomBounds, Scene, Simulation};
 
 /// Arguments of `gsis simulate`.
 #[derive(clap::Args)]
@@ -36,6 +36,40 @@ pub struct Args {
     /// Replace the --out folder if it exists and is not empty.
     #[arg(long)]
     pub force: bool,
+    /// Field conditions of the frames (DATASET.md section 8): a TOML file with `[field.all]`
+    /// and `[field.CAM]` tables (or `[all]`, `[CAM]`), over the scene's own `[field]`.
+    #[arg(long, value_name = "FILE.toml")]
+    pub field: Option<PathBuf>,
+    /// Per-camera shift drawn at random (seeded), magnitude up to MAX px.
+    #[arg(long, value_name = "MAX")]
+    pub shift_px: Option<f64>,
+    /// Per-camera roll drawn in -MAX..MAX degrees.
+    #[arg(long, value_name = "MAX", allow_negative_numbers = true)]
+    pub roll_deg: Option<f64>,
+    /// Per-camera exposure factor drawn in A..B.
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub gain_range: Option<Vec<f64>>,
+    /// Per-camera illumination ramp from 1-a to 1+a across the image, a up to F, direction random.
+    #[arg(long, value_name = "F")]
+    pub illumination_ramp: Option<f64>,
+    /// Per-camera optics blur of the frames, sigma up to S px.
+    #[arg(long, value_name = "S")]
+    pub blur_px: Option<f64>,
+    /// Extra noise on the frames only, rms as a fraction of full scale (every camera).
+    #[arg(long, value_name = "F")]
+    pub frame_noise: Option<f64>,
+    /// A dark body over the lower left of every frame, area up to F of the view, shape random.
+    #[arg(long, value_name = "F")]
+    pub occluder_frac: Option<f64>,
+    /// Knock this camera after its reference (25 px, 2 degrees); repeatable.
+    #[arg(long, value_name = "CAM")]
+    pub knock: Vec<String>,
+    /// Exchange these two cameras' frame files (cabled to the wrong ports).
+    #[arg(long, value_name = "CAM,CAM", value_delimiter = ',')]
+    pub swap: Option<Vec<String>>,
+    /// Seed of the random field conditions (default: the scene's seed).
+    #[arg(long)]
+    pub field_seed: Option<u64>,
 }
 
 /// The scene named by `arg` with the command-line overrides applied.
@@ -71,7 +105,82 @@ pub fn load_scene(a: &Args) -> anyhow::Result<Scene> {
     if a.no_misalignment {
         scene = scene.without_misalignment();
     }
+    apply_field_options(&mut scene, a)?;
     Ok(scene)
+}
+
+/// Puts the field conditions of `--field` and the quick flags over the scene's `[field]`:
+/// the file's keys replace the scene's, the flags' draws replace both.
+fn apply_field_options(scene: &mut Scene, a: &Args) -> anyhow::Result<()> {
+    if let Some(p) = &a.field {
+        scene.field = scene.field.overridden_by(&Field::load(p)?);
+    }
+    let finite = |name: &str, x: Option<f64>, lo: f64, hi: f64| -> anyhow::Result<()> {
+        if let Some(x) = x {
+            anyhow::ensure!(x.is_finite() && x >= lo && x <= hi, "--{name} {x} is out of {lo}..{hi}");
+        }
+        Ok(())
+    };
+    finite("shift-px", a.shift_px, 0.0, 1000.0)?;
+    finite("roll-deg", a.roll_deg, 0.0, 30.0)?;
+    finite("illumination-ramp", a.illumination_ramp, 0.0, 0.9)?;
+    finite("blur-px", a.blur_px, 0.0, 10.0)?;
+    finite("frame-noise", a.frame_noise, 0.0, 0.49)?;
+    finite("occluder-frac", a.occluder_frac, 0.0, 1.0)?;
+    let gain_range = match a.gain_range.as_deref() {
+        Some(&[lo, hi]) => {
+            anyhow::ensure!(
+                lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi && hi <= 10.0,
+                "--gain-range {lo},{hi}: needs 0 < A <= B <= 10"
+            );
+            Some([lo, hi])
+        }
+        Some(other) => anyhow::bail!("--gain-range takes two numbers A,B, not {other:?}"),
+        None => None,
+    };
+    let bounds = RandomBounds {
+        shift_px: a.shift_px,
+        roll_deg: a.roll_deg,
+        gain_range,
+        illumination_ramp: a.illumination_ramp,
+        blur_px: a.blur_px,
+        noise: a.frame_noise,
+        occluder_frac: a.occluder_frac,
+    };
+    let names: Vec<String> = scene.rig.cameras.iter().map(|c| c.name.clone()).collect();
+    if !bounds.is_empty() {
+        let drawn = bounds.draw(&names, a.field_seed.unwrap_or(scene.seed));
+        scene.field = scene.field.overridden_by(&drawn);
+    }
+    let mut flags = Field { present: true, ..Field::default() };
+    for cam in &a.knock {
+        anyhow::ensure!(
+            names.contains(cam),
+            "--knock {cam}: no camera named {cam} (cameras: {})",
+            names.join(", ")
+        );
+        flags.cameras.entry(cam.clone()).or_default().knocked = Some(true);
+    }
+    if let Some(pair) = &a.swap {
+        anyhow::ensure!(pair.len() == 2, "--swap takes two camera names CAM,CAM, not {pair:?}");
+        for (x, y) in [(0, 1), (1, 0)] {
+            let c = &pair[x];
+            anyhow::ensure!(
+                names.contains(c),
+                "--swap {c}: no camera named {c} (cameras: {})",
+                names.join(", ")
+            );
+            flags.cameras.entry(c.clone()).or_default().swap_with = Some(pair[y].clone());
+        }
+    }
+    if !flags.cameras.is_empty() {
+        scene.field = scene.field.overridden_by(&flags);
+    }
+    scene.field.validate(&names).map_err(|e| match (&a.field, e) {
+        (Some(p), gsis::Error::Param { name, reason }) => gsis::Error::config(p, name, reason),
+        (_, e) => e,
+    })?;
+    Ok(())
 }
 
 /// Opens the staged folder for `out`, first refusing an `out` below something that is not a
@@ -132,6 +241,9 @@ pub fn write_dataset(
     std::fs::write(truth.join("truth.json"), serde_json::to_string_pretty(&sim.truth)?)?;
     std::fs::write(truth.join("grid.json"), serde_json::to_string_pretty(&sim.grid_json)?)?;
     std::fs::write(truth.join("scene.toml"), scene.to_toml()?)?;
+    if let Some(f) = &sim.field_json {
+        std::fs::write(truth.join("field.json"), serde_json::to_string_pretty(f)?)?;
+    }
     // The rig must read back exactly as the tool will read it.
     let loaded = gsis::io::rig::load_rig(&root.join("rig.toml"))?;
     anyhow::ensure!(loaded.warnings.is_empty(), "rig.toml written with warnings: {:?}", loaded.warnings);

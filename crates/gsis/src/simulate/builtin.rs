@@ -104,6 +104,7 @@ fn scene(name: &str, description: &str, rig: Rig, phantoms: Vec<Phantom>) -> Res
         marker_diameter_mm: 10.0,
         seed: 1,
         frames: 1,
+        field: Default::default(),
     }
     .finish()
 }

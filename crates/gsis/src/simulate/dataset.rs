@@ -29,6 +29,9 @@ pub struct Simulation {
     pub truth: Value,
     /// `truth/grid.json`.
     pub grid_json: Value,
+    /// `truth/field.json` (DATASET.md section 8: the field conditions applied to the frames),
+    /// when the scene has a `[field]`.
+    pub field_json: Option<Value>,
 }
 
 /// Convention of the alignment entries, as written in truth.json.
@@ -39,8 +42,15 @@ pub const ALIGNMENT_CONVENTION: &str =
 pub fn simulate(scene: &Scene) -> Result<Simulation> {
     let rig = &scene.rig;
     let rig_toml = toml::to_string(rig).map_err(|e| Error::stage("simulate", format!("rig.toml: {e}")))?;
-    let cameras: Vec<CameraRender> =
+    let mut cameras: Vec<CameraRender> =
         (0..rig.cameras.len()).into_par_iter().map(|k| render_camera(scene, k)).collect();
+    // "Cabled to the wrong port": the two cameras' frame files exchanged, references in place.
+    let names: Vec<String> = rig.cameras.iter().map(|c| c.name.clone()).collect();
+    for (i, j) in scene.field.swaps(&names) {
+        let fi = std::mem::take(&mut cameras[i].frames);
+        cameras[i].frames = std::mem::replace(&mut cameras[j].frames, fi);
+    }
+    let field_json = scene.field.present.then(|| scene.field.truth_json(&names));
     let grid = rig.grid(&vec![(scene.width_px, scene.height_px); rig.cameras.len()]);
     let delta_density = truth_volume(&scene.phantoms, &grid);
     let frame_names: Vec<String> = (1..=scene.frames).map(|f| format!("frame_{f:04}")).collect();
@@ -162,5 +172,5 @@ pub fn simulate(scene: &Scene) -> Result<Simulation> {
         "x_mm": "(ix - (n-1)/2) * voxel_mm",
         "y_mm": "(iy - (n-1)/2) * voxel_mm",
     });
-    Ok(Simulation { rig_toml, cameras, grid, delta_density, frame_names, truth, grid_json })
+    Ok(Simulation { rig_toml, cameras, grid, delta_density, frame_names, truth, grid_json, field_json })
 }

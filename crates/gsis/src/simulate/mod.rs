@@ -9,6 +9,7 @@
 pub mod background;
 pub mod builtin;
 pub mod dataset;
+pub mod field;
 pub mod phantom;
 pub mod raytrace;
 pub mod render;
@@ -19,5 +20,6 @@ pub mod truth;
 
 pub use builtin::{builtin_scene, BUILTIN_SCENES};
 pub use dataset::{simulate, Simulation};
+pub use field::{CameraConditions, Field, RandomBounds};
 pub use phantom::{Blob, Jet, Phantom, Profile};
 pub use scene::{Misalignment, Scene};

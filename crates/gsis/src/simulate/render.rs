@@ -35,7 +35,7 @@ pub struct CameraRender {
 }
 
 /// Seeds of the images of camera `k`: one pattern per camera, one noise stream per image.
-fn seed(scene_seed: u64, k: usize, image: u64) -> u64 {
+pub(crate) fn seed(scene_seed: u64, k: usize, image: u64) -> u64 {
     scene_seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
         ^ ((k as u64 + 1) << 40)
         ^ image.wrapping_mul(0xD1B5_4A32_D192_ED03)
@@ -108,8 +108,32 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
         })
     };
     let reference = to_counts(&reference_i, &scene.pattern, seed(scene.seed, k, 1));
+    // Field conditions (section 8) change the frames only: the reference was taken before.
+    let field = scene.field.applied(&cam.name);
+    let geometry = super::field::FrameGeometry { centre_px: c, misalignment: mis };
+    // A moved camera sees the background and the plume exactly where its rays now go: the
+    // analytic background at the moved positions, the plume traced there (no resampling).
+    let moved_i = field.moves().then(|| {
+        let w_raw = |s: [f64; 2]| {
+            if mis.is_identity() {
+                w_ray(&view, phantoms, s[0], s[1])
+            } else {
+                let q = mis.raw_to_aligned(s, c);
+                mis.w_to_raw(w_ray(&view, phantoms, q[0], q[1]))
+            }
+        };
+        bg.render(w, h, |u, v| geometry.background_shift(&field, [u as f64, v as f64], w_raw))
+    });
     let frames = (0..scene.frames)
-        .map(|f| to_counts(&flow_i, &scene.pattern, seed(scene.seed, k, 2 + f as u64)))
+        .map(|f| {
+            let s = seed(scene.seed, k, 2 + f as u64);
+            if field.leaves_pixels() {
+                to_counts(&flow_i, &scene.pattern, s)
+            } else {
+                let moved = moved_i.clone().unwrap_or_else(|| flow_i.clone());
+                super::field::render_frame(moved, &field, &scene.pattern, s, seed(scene.seed, k, 3_000_000))
+            }
+        })
         .collect();
 
     // Markers on the axis row, i − (m−1)/2 spacings from u_c (section 5), drawn where the

@@ -11,6 +11,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::background::DotPattern;
+use super::field::Field;
 use super::phantom::Phantom;
 use crate::error::{Error, Result};
 use crate::geometry::Rig;
@@ -113,6 +114,8 @@ pub struct Scene {
     pub seed: u64,
     /// Number of flow frames (same plume, fresh sensor noise each).
     pub frames: usize,
+    /// Field conditions of the frames (`[field]`, see [`super::field`]); references stay ideal.
+    pub field: Field,
 }
 
 /// `[scene]` of a scene file.
@@ -219,6 +222,10 @@ impl Scene {
             Some(_) => return Err(Error::config(path, "misalignment", "must be an array of tables")),
             None => Vec::new(),
         };
+        let field = match table.remove("field") {
+            Some(v) => Field::from_toml(v, path)?,
+            None => Field::default(),
+        };
         let rig_text = toml::to_string(&table).map_err(|e| Error::config(path, "(rig)", e.to_string()))?;
         let loaded = crate::io::rig::parse_rig(&rig_text, path)?;
         let rig = loaded.rig;
@@ -268,6 +275,7 @@ impl Scene {
             marker_diameter_mm: section.marker_diameter_mm,
             seed: section.seed,
             frames: section.frames,
+            field,
         };
         let scene = scene.finish().map_err(|e| match e {
             Error::Param { name, reason } => Error::config(path, name, reason),
@@ -328,6 +336,8 @@ impl Scene {
                 ));
             }
         }
+        let names: Vec<String> = self.rig.cameras.iter().map(|c| c.name.clone()).collect();
+        self.field.validate(&names)?;
         Ok(self)
     }
 
@@ -368,6 +378,9 @@ impl Scene {
             .collect();
         if !mis.is_empty() {
             t.insert("misalignment".into(), mis.into());
+        }
+        if self.field.present {
+            t.insert("field".into(), self.field.to_toml());
         }
         toml::to_string(&t).map_err(|e| err(e.to_string()))
     }
