@@ -9,6 +9,7 @@
 //! | --- | --- | --- |
 //! | displacement `w` from reference and flow image | [`flow`] | Sect. 2.3 |
 //! | gas constants, ambient state | [`physics`] | App. A, Table 1 |
+//! | field conditions: brightness, masks, camera motion, refusals | [`field`] | (BOS practice; DATASET.md §8) |
 //! | line-integrated density ρ* (Poisson) | [`poisson`] | Sect. 2.4, App. B |
 //! | marker alignment | [`align`] | Sect. 2.5 |
 //! | slice reconstruction | [`tomo`] | Sect. 2.6 |
@@ -24,6 +25,7 @@
 
 pub mod align;
 pub mod error;
+pub mod field;
 pub mod flow;
 pub mod geometry;
 pub mod io;

@@ -238,7 +238,28 @@ impl RefineReference {
         }
         self.check_init(w_ray_init)?;
         super::image_stats(flow, "flow image")?;
-        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init)
+        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init, None)
+    }
+
+    /// [`Self::refine_ray`] of a frame whose camera moved: the reference is sampled at
+    /// `p + o(p) − w_ray(p)` with the affine offset `o(p) = (o[0] + o[1]·u + o[2]·v,
+    /// o[3] + o[4]·u + o[5]·v)` (pixels of this reference's grid), the motion-free position of
+    /// the frame's pixel `p` minus `p` (see [`crate::field::motion`]). The reference is then
+    /// read at the positions its own quintic spline interpolates well and the frame is never
+    /// resampled; the result is the plume's `w_ray` on the frame's grid.
+    pub fn refine_ray_offset(
+        &self,
+        flow: ArrayView2<f32>,
+        w_ray_init: ArrayView3<f32>,
+        offset: [f64; 6],
+    ) -> Result<Array3<f32>> {
+        let (h, w) = (self.h, self.w);
+        if flow.dim() != (h, w) {
+            return Err(super::flow_shape_error(&[h, w], flow.shape()));
+        }
+        self.check_init(w_ray_init)?;
+        super::image_stats(flow, "flow image")?;
+        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init, Some(offset))
     }
 
     /// [`Self::refine_ray`] of a flow image that [`super::Reference::displacement_and_plane`]
@@ -261,7 +282,7 @@ impl RefineReference {
             ));
         }
         self.check_init(w_ray_init)?;
-        self.refine_checked(plane, w_ray_init)
+        self.refine_checked(plane, w_ray_init, None)
     }
 
     /// `w_ray_init` must be `(H, W, 2)` of the reference.
@@ -277,10 +298,15 @@ impl RefineReference {
     }
 
     /// The refinement of a checked, normalised flow plane from a checked first estimate.
-    fn refine_checked(&self, plane: &Plane, w_ray_init: ArrayView3<f32>) -> Result<Array3<f32>> {
+    fn refine_checked(
+        &self,
+        plane: &Plane,
+        w_ray_init: ArrayView3<f32>,
+        offset: Option<[f64; 6]>,
+    ) -> Result<Array3<f32>> {
         let mut ws = self.workspace()?;
         let phi = initial_potential(w_ray_init, &mut ws.poisson)?;
-        let phi = self.refine_in(plane, phi, &mut ws);
+        let phi = self.refine_in(plane, phi, &mut ws, offset.as_ref());
         self.pool.lock().map(|mut p| p.push(ws)).ok();
         Ok(ray_from_potential(&phi?))
     }
@@ -294,7 +320,13 @@ impl RefineReference {
     }
 
     /// Gauss–Newton on the potential from `phi` for the normalised flow plane.
-    fn refine_in(&self, flow: &Plane, phi: Array2<f64>, ws: &mut Workspace) -> Result<Array2<f64>> {
+    fn refine_in(
+        &self,
+        flow: &Plane,
+        phi: Array2<f64>,
+        ws: &mut Workspace,
+        offset: Option<&[f64; 6]>,
+    ) -> Result<Array2<f64>> {
         let blurred;
         let flow = match self.kernel.as_deref() {
             Some(k) => {
@@ -305,8 +337,8 @@ impl RefineReference {
         };
         let mut phi = phi;
         match self.spline.degree() {
-            5 => gauss_newton::<6>(&self.spline, flow, &mut phi, &self.params, ws),
-            _ => gauss_newton::<4>(&self.spline, flow, &mut phi, &self.params, ws),
+            5 => gauss_newton::<6>(&self.spline, flow, &mut phi, &self.params, ws, offset),
+            _ => gauss_newton::<4>(&self.spline, flow, &mut phi, &self.params, ws, offset),
         }
         let mean = phi.mean().unwrap_or(0.0);
         phi.mapv_inplace(|x| x - mean);
@@ -344,6 +376,7 @@ fn gauss_newton<const N: usize>(
     phi: &mut Array2<f64>,
     p: &RefineParams,
     ws: &mut Workspace,
+    offset: Option<&[f64; 6]>,
 ) {
     let (h, w) = (flow.h, flow.w);
     let n = h * w;
@@ -363,7 +396,7 @@ fn gauss_newton<const N: usize>(
             .enumerate()
             .with_min_len(8)
             .map(|(v, (((g00, g01), g11), (ru, rv)))| {
-                let row = SampleRow { spline, phi: phi_ro, w, h, v, flow: &fl[v * w..(v + 1) * w] };
+                let row = SampleRow { spline, phi: phi_ro, w, h, v, flow: &fl[v * w..(v + 1) * w], offset };
                 sample_row::<N>(&row, [g00, g01, g11], ru, rv)
             })
             .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
@@ -483,6 +516,8 @@ struct SampleRow<'a> {
     h: usize,
     v: usize,
     flow: &'a [f32],
+    /// The affine sampling offset of [`RefineReference::refine_ray_offset`].
+    offset: Option<&'a [f64; 6]>,
 }
 
 /// Residual times texture gradient (`ru`, `rv`) and texture tensor (`gg`) along one row;
@@ -534,7 +569,12 @@ fn sample_row_body<const N: usize, const FMA: bool>(
             0.5 * (cur[u + 1] - cur[u - 1])
         };
         let dv = fv * (down[u] - up[u]);
-        let (x, y) = (u as f64 + du, v as f64 + dv);
+        let (mut x, mut y) = (u as f64 + du, v as f64 + dv);
+        if let Some(o) = row.offset {
+            let (uf, vf) = (u as f64, v as f64);
+            x += o[0] + o[1] * uf + o[2] * vf;
+            y += o[3] + o[4] * uf + o[5] * vf;
+        }
         #[cfg(target_arch = "x86_64")]
         // SAFETY: FMA is set only by the caller that checked AVX2 and FMA.
         let (j, gu, gv) = if FMA {
@@ -634,7 +674,7 @@ pub fn refine_potential(
     }
     let r = RefineReference::from_plane(reference.clone(), 0.0, 1.0, p)?;
     let mut ws = r.workspace()?;
-    r.refine_in(flow, phi, &mut ws)
+    r.refine_in(flow, phi, &mut ws, None)
 }
 
 /// `w_ray = −∇φ` as the `(H, W, 2)` f32 array of the contract.

@@ -48,6 +48,32 @@ pub fn refine_columns(
     Some((start, end))
 }
 
+/// The part `(u0, u1, v0, v1)` (raw pixels, half-open) of a camera's image that the
+/// reconstruction reads: the columns of the reconstructed Z range (plus one for the
+/// interpolation) by the rows of the reconstruction disc.
+pub fn plume_window(
+    cam: &Camera,
+    grid: &Grid,
+    size: (usize, usize),
+    al: Option<&Alignment>,
+) -> (usize, usize, usize, usize) {
+    let (w, h) = size;
+    let [uc, vc] = cam.principal_point(w, h);
+    let s_mm = cam.object_pixel_mm();
+    let z_lo = grid.z0_mm.min(grid.z_mm(grid.nz.saturating_sub(1)));
+    let z_hi = grid.z0_mm.max(grid.z_mm(grid.nz.saturating_sub(1)));
+    let r_px = grid.diameter_mm / 2.0 / s_mm;
+    let (a_lo, a_hi) = (uc + z_lo / s_mm - 1.0, uc + z_hi / s_mm + 1.0);
+    let corners = [[a_lo, vc - r_px], [a_lo, vc + r_px], [a_hi, vc - r_px], [a_hi, vc + r_px]];
+    let raw = corners.map(|q| al.map(|a| a.aligned_to_raw(q)).unwrap_or(q));
+    let lo = |k: usize| raw.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
+    let hi = |k: usize, n: usize| {
+        (raw.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max).ceil() + 1.0).clamp(0.0, n as f64)
+            as usize
+    };
+    (lo(0).min(w), hi(0, w), lo(1).min(h), hi(1, h))
+}
+
 /// Pastes a refinement of columns `[start, end)` into the full field, leaving out
 /// [`GUARD_PX`] columns at each edge that is not the image's own.
 pub fn paste(full: &mut Array3<f32>, band: ArrayView3<f32>, start: usize) {

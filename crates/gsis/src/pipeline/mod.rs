@@ -24,7 +24,7 @@ use crate::error::{Error, Result};
 use crate::geometry::Grid;
 use crate::io::dataset::Dataset;
 use crate::io::image::{read_rgb, to_canonical};
-use crate::{flow, physics, plume, poisson, tomo};
+use crate::{field, flow, physics, plume, poisson, tomo};
 
 pub use options::RunOptions;
 pub use progress::{Progress, Silent};
@@ -50,6 +50,9 @@ struct Setup {
     /// Per camera, the reference prepared for the displacement estimator (pyramid and
     /// polynomial expansion of the reference), once for every frame.
     flow_refs: Vec<flow::Reference>,
+    /// Per camera, the reference's share of the field corrections ([`crate::field`]).
+    field_refs: Vec<field::FieldReference>,
+    field_params: field::FieldParams,
 }
 
 fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -132,7 +135,20 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
                 .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
         })
         .collect::<Result<Vec<_>>>()?;
+    let field_params = field::FieldParams::default();
+    let field_refs = rig
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(k, cam)| {
+            let window = band::plume_window(cam, &grid, sizes[k], alignments[k].as_ref());
+            let centre = cam.principal_point(sizes[k].0, sizes[k].1);
+            field::FieldReference::new(&cam.name, references[k].view(), centre, window, &field_params)
+        })
+        .collect();
     Ok(Setup {
+        field_refs,
+        field_params,
         flow_refs,
         refine_bands,
         refine_refs,
@@ -199,10 +215,14 @@ fn turn_rgb(rgb: Array3<f32>, z: crate::geometry::ZAxis) -> Array3<f32> {
 
 /// Per-camera results of one frame.
 pub struct CameraFrame {
-    /// Measured w in the aligned frame, `(H, W, 2)` px.
+    /// Measured w in the aligned frame, `(H, W, 2)` px, the camera's own motion removed.
     pub displacement: Array3<f32>,
-    /// ρ* in the aligned frame, `(H, W)` kg/m².
+    /// ρ* in the aligned frame, `(H, W)` kg/m² (NaN where the camera is left out).
     pub line_integral: Array2<f32>,
+    /// The field corrections' figures (DATASET.md section 8).
+    pub field: field::CameraField,
+    /// Why the camera is left out of the frame's reconstruction, if it is.
+    pub refusal: Option<field::Warning>,
 }
 
 /// One processed frame.
@@ -227,11 +247,36 @@ pub struct FrameWriter {
     opts: RunOptions,
 }
 
-/// A frame whose files are written: its index entries and figures, for [`Runner::finish`].
+/// A frame whose files are written: its index entries, figures and field figures and
+/// warnings, for [`Runner::finish`].
 #[derive(Debug)]
 pub struct WrittenFrame {
     entries: Vec<crate::volume::IndexEntry>,
     figures: plume::FrameFigures,
+    fields: Vec<field::CameraField>,
+    warnings: Vec<field::Warning>,
+}
+
+/// The field figures and the warnings of a frame's cameras (a refused camera's, and a
+/// `camera_excluded` for each camera left out for another reason).
+fn frame_field(cameras: &[CameraFrame]) -> (Vec<field::CameraField>, Vec<field::Warning>) {
+    let fields = cameras.iter().map(|c| c.field.clone()).collect();
+    let mut warnings = Vec::new();
+    for c in cameras {
+        let Some(r) = &c.refusal else { continue };
+        warnings.push(r.clone());
+        if r.code != "camera_excluded" && !c.field.used {
+            warnings.push(field::Warning {
+                code: "camera_excluded".into(),
+                message: format!(
+                    "{}: left out; the frame is reconstructed from the other cameras",
+                    c.field.camera
+                ),
+                ..r.clone()
+            });
+        }
+    }
+    (fields, warnings)
 }
 
 impl FrameWriter {
@@ -247,12 +292,14 @@ impl FrameWriter {
         let entries = timed(timings, "write", || {
             outputs::write_frame(frame_dir, &self.rig, &self.grid, self.rho0_kg_m3, &result, &self.opts)
         })?;
-        Ok(WrittenFrame { entries, figures: result.figures })
+        let (fields, warnings) = frame_field(&result.cameras);
+        Ok(WrittenFrame { entries, figures: result.figures, fields, warnings })
     }
 }
 
-/// One camera of one frame: displacement, ray displacement, alignment, line integral. The
-/// timings add up CPU-side wall time per stage (cameras run in parallel).
+/// One camera of one frame: brightness, displacement, field corrections (mask, motion),
+/// ray displacement, alignment, line integral. The timings add up CPU-side wall time per
+/// stage (cameras run in parallel).
 fn process_camera(
     st: &Setup,
     rig: &crate::geometry::Rig,
@@ -263,11 +310,61 @@ fn process_camera(
     timings: &mut BTreeMap<String, f64>,
 ) -> Result<CameraFrame> {
     let cam_name = &rig.cameras[k].name;
-    let (wref, plane) = timed(timings, "flow", || {
+    // The frame at the reference's brightness (field::photometry), before the estimate reads a
+    // gain change as a displacement.
+    let (photo, normalised) = timed(timings, "field", || {
+        Ok(field::normalise_brightness(&st.field_refs[k], img.view(), &st.field_params))
+    })?;
+    let img = normalised.as_ref().unwrap_or(img);
+    let (mut wref, plane) = timed(timings, "flow", || {
         st.flow_refs[k]
             .displacement_and_plane(img.view())
             .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame})"), e.to_string()))
     })?;
+    // What no longer matches is masked, the camera's motion removed from w (in place).
+    let corr = timed(timings, "field", || {
+        Ok(field::correct(
+            &st.field_refs,
+            k,
+            cam_name,
+            frame,
+            img.view(),
+            &photo,
+            &mut wref,
+            &st.field_params,
+        ))
+    })?;
+    if corr.refusal.is_some() && !corr.report.used {
+        // Left out of the frame: its w is kept for inspection, its ρ* is unknown.
+        let w_meas = match &st.alignments[k] {
+            Some(al) => align::apply_to_displacement(wref.view(), al)?,
+            None => wref,
+        };
+        let (h, w) = (w_meas.dim().0, w_meas.dim().1);
+        return Ok(CameraFrame {
+            displacement: w_meas,
+            line_integral: Array2::from_elem((h, w), f32::NAN),
+            field: corr.report,
+            refusal: corr.refusal,
+        });
+    }
+    if let (Some(m), Some(prepared)) = (&corr.applied, &st.refine_refs[k]) {
+        return moved_camera(st, rig, k, frame, img, opts, timings, wref, corr.clone(), *m, prepared);
+    }
+    // The frame the refinement reads over columns `cols` where part of it is masked: the
+    // reference there, so the masked part pulls the fit toward no displacement instead of
+    // toward an occluder's edges; `None` when nothing is masked.
+    let refine_frame = |cols: std::ops::Range<usize>| -> Option<Array2<f32>> {
+        let valid = corr.valid.as_ref()?;
+        let mut part = img.slice(ndarray::s![.., cols.clone()]).to_owned();
+        let reference = &st.field_refs[k].image;
+        for ((v, j), x) in part.indexed_iter_mut() {
+            if !valid[[v, cols.start + j]] {
+                *x = reference[[v, cols.start + j]];
+            }
+        }
+        Some(part)
+    };
     // w_ray: the windowed flow carried to the flow-image grid, then refined at pixel scale
     // on the image equation itself (flow::refine). Windowed estimators mis-integrate the
     // near-caustic spike of w_ray at a sharp edge (a pipe's shear layer) by a
@@ -280,16 +377,23 @@ fn process_camera(
             |e: Error| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string());
         match st.refine_bands[k] {
             Some((a, b)) => {
-                let part = prepared
-                    .refine_ray(img.slice(ndarray::s![.., a..b]), init.slice(ndarray::s![.., a..b, ..]))
-                    .map_err(failed)?;
+                let corrected = refine_frame(a..b);
+                let part_img = match &corrected {
+                    Some(p) => p.view(),
+                    None => img.slice(ndarray::s![.., a..b]),
+                };
+                let part =
+                    prepared.refine_ray(part_img, init.slice(ndarray::s![.., a..b, ..])).map_err(failed)?;
                 let mut full = init;
                 band::paste(&mut full, part.view(), a);
                 Ok(full)
             }
             // The whole image: the refinement's reference is the flow reference's, so the
             // flow image checked and normalised for the windowed estimate is taken over.
-            None => prepared.refine_ray_normalised(&plane, init.view()).map_err(failed),
+            None => match refine_frame(0..img.ncols()) {
+                Some(p) => prepared.refine_ray(p.view(), init.view()).map_err(failed),
+                None => prepared.refine_ray_normalised(&plane, init.view()).map_err(failed),
+            },
         }
     })?;
     let (w_meas, w_ray) = timed(timings, "align", || {
@@ -302,12 +406,99 @@ fn process_camera(
             None => (wref, w_ray),
         })
     })?;
-    let params = poisson::PoissonParams { binning: opts.binning, ..Default::default() };
+    // Masked pixels are unknowns of the solve, filled harmonically from their surroundings.
+    let valid = match (&corr.valid, &st.alignments[k]) {
+        (Some(v), Some(al)) => Some(field::mask::aligned_mask(v, al)),
+        (v, _) => v.clone(),
+    };
+    let params = poisson::PoissonParams { binning: opts.binning, valid, ..Default::default() };
     let rho_star = timed(timings, "poisson", || {
         poisson::line_integral(w_ray.view(), st.c_kg_m2[k], &params)
             .map_err(|e| Error::stage(format!("poisson ({cam_name}, {frame})"), e.to_string()))
     })?;
-    Ok(CameraFrame { displacement: w_meas, line_integral: rho_star })
+    Ok(CameraFrame {
+        displacement: w_meas,
+        line_integral: rho_star,
+        field: corr.report,
+        refusal: corr.refusal,
+    })
+}
+
+/// [`process_camera`] for a camera that moved (`m` fitted and removed from `wref` by
+/// [`field::correct`]) when the run refines `w_ray`: the refinement reads the frame as taken and
+/// samples the reference at the motion-free positions (`refine_ray_offset`), so neither image
+/// is resampled; its `w_ray` and the line integral are on the frame's grid, and ρ* (continuous)
+/// is read back on the reference's (and aligned) grid.
+#[allow(clippy::too_many_arguments)]
+fn moved_camera(
+    st: &Setup,
+    rig: &crate::geometry::Rig,
+    k: usize,
+    frame: &str,
+    img: &Array2<f32>,
+    opts: &RunOptions,
+    timings: &mut BTreeMap<String, f64>,
+    wref: Array3<f32>,
+    corr: field::Correction,
+    m: field::motion::Motion,
+    prepared: &flow::refine::RefineReference,
+) -> Result<CameraFrame> {
+    let cam_name = &rig.cameras[k].name;
+    let failed = |e: Error| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string());
+    let valid_f = corr.valid.as_ref().map(|v| field::motion::mask_to_frame_grid(v, &m));
+    let w_ray_f = timed(timings, "flow", || {
+        let init = field::motion::to_frame_grid(flow::ray_from_measured(&wref).view(), &m);
+        let mut img_f = img.clone();
+        if let Some(valid) = &valid_f {
+            let reference = &st.field_refs[k].image;
+            for ((v, u), x) in img_f.indexed_iter_mut() {
+                if !valid[[v, u]] {
+                    *x = reference[[v, u]];
+                }
+            }
+        }
+        match st.refine_bands[k] {
+            Some((a, b)) => {
+                let part = prepared
+                    .refine_ray_offset(
+                        img_f.slice(ndarray::s![.., a..b]),
+                        init.slice(ndarray::s![.., a..b, ..]),
+                        m.offset_coeffs(a),
+                    )
+                    .map_err(failed)?;
+                let mut full = init;
+                band::paste(&mut full, part.view(), a);
+                Ok(full)
+            }
+            None => prepared.refine_ray_offset(img_f.view(), init.view(), m.offset_coeffs(0)).map_err(failed),
+        }
+    })?;
+    let params = poisson::PoissonParams { binning: opts.binning, valid: valid_f, ..Default::default() };
+    let rho_f = timed(timings, "poisson", || {
+        poisson::line_integral(w_ray_f.view(), st.c_kg_m2[k], &params)
+            .map_err(|e| Error::stage(format!("poisson ({cam_name}, {frame})"), e.to_string()))
+    })?;
+    // Aligned q → raw reference x → frame p = T(x); ρ* scales by the alignment's scale² (its
+    // gradient carries w_al = scale·R·w_raw, section 5).
+    let (rho_star, w_meas) = timed(timings, "align", || {
+        Ok(match &st.alignments[k] {
+            Some(al) => (
+                field::motion::from_frame_grid(
+                    rho_f.view(),
+                    |q| m.map(al.aligned_to_raw(q)),
+                    al.scale * al.scale,
+                ),
+                align::apply_to_displacement(wref.view(), al)?,
+            ),
+            None => (field::motion::from_frame_grid(rho_f.view(), |q| m.map(q), 1.0), wref),
+        })
+    })?;
+    Ok(CameraFrame {
+        displacement: w_meas,
+        line_integral: rho_star,
+        field: corr.report,
+        refusal: corr.refusal,
+    })
 }
 
 /// The images of one frame, every camera's, canonical orientation, checked against the
@@ -339,7 +530,9 @@ pub struct Runner<'a> {
     opts: RunOptions,
     timings: BTreeMap<String, f64>,
     frames: Vec<plume::FrameFigures>,
-    warnings: Vec<String>,
+    /// Per frame of `frames`, its cameras' field figures.
+    frame_fields: Vec<Vec<field::CameraField>>,
+    warnings: Vec<field::Warning>,
     index: Vec<crate::volume::IndexEntry>,
     t0: Instant,
 }
@@ -351,10 +544,10 @@ impl<'a> Runner<'a> {
         let t0 = Instant::now();
         let mut timings = BTreeMap::new();
         opts.validate().map_err(|(k, why)| Error::param(k, why))?;
-        let warnings = ds.warnings.clone();
-        for w in &warnings {
+        for w in &ds.warnings {
             progress.warn(w);
         }
+        let warnings = ds.warnings.iter().map(|w| field::Warning::run("dataset", w.clone())).collect();
         let st = timed(&mut timings, "setup", || setup(ds, opts, progress))?;
         Ok(Runner {
             ds,
@@ -362,6 +555,7 @@ impl<'a> Runner<'a> {
             opts: opts.clone(),
             timings,
             frames: Vec::new(),
+            frame_fields: Vec::new(),
             warnings,
             index: Vec::new(),
             t0,
@@ -437,7 +631,8 @@ impl<'a> Runner<'a> {
         entries.extend(pictures);
         entries.extend(camera_files.0?);
         *timings.entry("write".to_string()).or_insert(0.0) += camera_files.1 + volume_files.1;
-        Ok(WrittenFrame { entries, figures })
+        let (fields, warnings) = frame_field(&cameras);
+        Ok(WrittenFrame { entries, figures, fields, warnings })
     }
 
     /// The cameras of one frame, in parallel: displacement, ray displacement, alignment, ρ*.
@@ -473,6 +668,15 @@ impl<'a> Runner<'a> {
             }
             cameras.push(cf);
         }
+        for w in frame_field(&cameras).1 {
+            progress.warn(&format!("frame `{frame}`: [{}] {}", w.code, w.message));
+        }
+        if cameras.iter().all(|c| !c.field.used) {
+            return Err(Error::stage(
+                frame,
+                "every camera is left out (see the warnings): nothing to reconstruct",
+            ));
+        }
         Ok(cameras)
     }
 
@@ -483,8 +687,16 @@ impl<'a> Runner<'a> {
         progress: &dyn Progress,
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<Array3<f32>> {
-        let views: Vec<_> = cameras.iter().map(|c| c.line_integral.view()).collect();
-        timed(timings, "tomo", || reconstruct(&views, &self.ds.rig.rig, &self.st, progress))
+        // Only the cameras in use: tomo takes the views it is given with their geometry.
+        let rig = &self.ds.rig.rig;
+        let used: Vec<usize> = (0..cameras.len()).filter(|&k| cameras[k].field.used).collect();
+        let views: Vec<_> = used.iter().map(|&k| cameras[k].line_integral.view()).collect();
+        if used.len() == cameras.len() {
+            return timed(timings, "tomo", || reconstruct(&views, rig, &self.st, progress));
+        }
+        let mut subset = rig.clone();
+        subset.cameras = used.iter().map(|&k| rig.cameras[k].clone()).collect();
+        timed(timings, "tomo", || reconstruct(&views, &subset, &self.st, progress))
     }
 
     /// The plume figures of one frame's volume.
@@ -516,15 +728,22 @@ impl<'a> Runner<'a> {
     /// Takes a written frame into the run: its index entries, its figures for the summary
     /// (returned), a warning if no slice held a plume.
     pub fn finish(&mut self, written: WrittenFrame, progress: &dyn Progress) -> plume::FrameFigures {
-        let WrittenFrame { entries, mut figures } = written;
+        let WrittenFrame { entries, mut figures, fields, warnings } = written;
         self.index.extend(entries);
+        self.warnings.extend(warnings);
         if figures.slices.is_empty() {
             let w = format!("frame `{}`: no slice has a plume standing clear of the noise", figures.frame);
             progress.warn(&w);
-            self.warnings.push(w);
+            self.warnings.push(field::Warning {
+                frame: Some(figures.frame.clone()),
+                camera: None,
+                code: "no_plume".into(),
+                message: w,
+            });
         }
         figures.slice_figures = Vec::new();
         self.frames.push(figures.clone());
+        self.frame_fields.push(fields);
         figures
     }
 
@@ -536,13 +755,14 @@ impl<'a> Runner<'a> {
     }
 
     /// Records a warning for the summary (already shown by the caller).
-    pub fn push_warning(&mut self, warning: String) {
+    pub fn push_warning(&mut self, warning: field::Warning) {
         self.warnings.push(warning);
     }
 
     /// Figures of frames processed in an earlier, interrupted run (streaming resume), kept
     /// in the summary before this run's.
     pub fn adopt_frames(&mut self, frames: Vec<plume::FrameFigures>) {
+        self.frame_fields.splice(0..0, frames.iter().map(|_| Vec::new()));
         self.frames.splice(0..0, frames);
     }
 
@@ -574,7 +794,12 @@ impl<'a> Runner<'a> {
                 diameter_mm: st.grid.diameter_mm,
             },
             alignment: st.alignments.iter().flatten().cloned().collect(),
-            frames: self.frames.clone(),
+            frames: self
+                .frames
+                .iter()
+                .zip(&self.frame_fields)
+                .map(|(f, c)| summary::FrameSummary { figures: f.clone(), cameras: c.clone() })
+                .collect(),
             timing_s: timings,
             methods,
             cameras: rig

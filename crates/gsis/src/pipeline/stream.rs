@@ -219,7 +219,12 @@ fn fail(
 ) {
     let w = format!("frame `{frame}` failed and is left out: {e}");
     progress.warn(&w);
-    runner.push_warning(w);
+    runner.push_warning(crate::field::Warning {
+        frame: Some(frame.to_string()),
+        camera: None,
+        code: "frame_failed".into(),
+        message: w,
+    });
     failed.push((frame.to_string(), e.to_string()));
 }
 

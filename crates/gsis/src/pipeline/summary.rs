@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use crate::align::Alignment;
+use crate::field::{CameraField, Warning};
 use crate::plume::FrameFigures;
 
 /// The ambient state the run used.
@@ -71,13 +72,31 @@ pub struct Summary {
     /// Fitted alignment per camera (empty when images are taken as aligned).
     pub alignment: Vec<Alignment>,
     /// One entry per processed frame.
-    pub frames: Vec<FrameFigures>,
+    pub frames: Vec<FrameSummary>,
     /// Wall time per stage and in total, s.
     pub timing_s: BTreeMap<String, f64>,
     /// Methods used (extra key).
     pub methods: BTreeMap<String, String>,
     /// Per-camera geometry (extra key).
     pub cameras: Vec<CameraSummary>,
-    /// Warnings raised during the run (extra key).
-    pub warnings: Vec<String>,
+    /// Warnings raised during the run (DATASET.md section 8: code, camera, frame, message).
+    pub warnings: Vec<Warning>,
+}
+
+/// One entry of `frames`: the plume figures (section 6) and the per-camera field figures
+/// (section 8, `cameras`; empty for a frame adopted from an interrupted run).
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameSummary {
+    /// The plume figures.
+    #[serde(flatten)]
+    pub figures: FrameFigures,
+    /// Per camera, in rig order: motion, roll, gain, mask, background residual.
+    pub cameras: Vec<CameraField>,
+}
+
+impl std::ops::Deref for FrameSummary {
+    type Target = FrameFigures;
+    fn deref(&self) -> &FrameFigures {
+        &self.figures
+    }
 }

@@ -1,0 +1,166 @@
+//! What cannot be used. Where the frame still shows the reference's background, the measured
+//! displacement carries one onto the other: `I_frame(q + w(q)) ≈ I_ref(q)` (DATASET.md section
+//! 2), so their normalised cross-correlation over a block is close to 1 whatever the plume,
+//! the camera's motion or the exposure did. A vehicle body, a shadow edge, a saturated or dark
+//! patch break that match: such blocks, and those whose contrast collapsed
+//! ([`super::photometry`]), are masked. The mask is widened by the flow's reach, and the line
+//! integral treats masked pixels as unknowns ([`crate::poisson`]'s masked solve fills them
+//! harmonically from the valid surroundings).
+
+use ndarray::{Array2, ArrayView2, ArrayView3};
+
+use super::{Blocks, FieldParams};
+
+/// Per block, the normalised cross-correlation of `reference(q)` and `frame(q + w(q))`
+/// (bilinear look-up; `frame` brought to the reference's brightness). A block without
+/// contrast in either image gets 0.
+pub fn flow_ncc(
+    reference: ArrayView2<f32>,
+    frame: ArrayView2<f32>,
+    w: ArrayView3<f32>,
+    blocks: &Blocks,
+) -> Vec<f64> {
+    let (h, wd) = reference.dim();
+    let sample = |x: f64, y: f64| -> f64 {
+        let x = x.clamp(0.0, (wd - 1) as f64);
+        let y = y.clamp(0.0, (h - 1) as f64);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(wd - 1), (y0 + 1).min(h - 1));
+        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+        let a = frame[[y0, x0]] as f64 * (1.0 - fx) + frame[[y0, x1]] as f64 * fx;
+        let b = frame[[y1, x0]] as f64 * (1.0 - fx) + frame[[y1, x1]] as f64 * fx;
+        a * (1.0 - fy) + b * fy
+    };
+    let mut out = Vec::with_capacity(blocks.len());
+    for iv in 0..blocks.nv {
+        for iu in 0..blocks.nu {
+            let (u0, u1, v0, v1) = blocks.range(iu, iv);
+            let (mut sr, mut sf, mut srr, mut sff, mut srf, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0f64);
+            for v in v0..v1 {
+                for u in u0..u1 {
+                    let (du, dv) = (w[[v, u, 0]] as f64, w[[v, u, 1]] as f64);
+                    if !(du.is_finite() && dv.is_finite()) {
+                        continue;
+                    }
+                    let r = reference[[v, u]] as f64;
+                    let f = sample(u as f64 + du, v as f64 + dv);
+                    sr += r;
+                    sf += f;
+                    srr += r * r;
+                    sff += f * f;
+                    srf += r * f;
+                    n += 1.0;
+                }
+            }
+            if n < 2.0 {
+                out.push(0.0);
+                continue;
+            }
+            let vr = srr - sr * sr / n;
+            let vf = sff - sf * sf / n;
+            let cov = srf - sr * sf / n;
+            out.push(if vr > 0.0 && vf > 0.0 { cov / (vr * vf).sqrt() } else { 0.0 });
+        }
+    }
+    out
+}
+
+/// The pixel mask of usable pixels (`true`) from the unusable blocks, each widened by
+/// `params.dilate_px`; `None` when every block is usable.
+pub fn pixel_mask(blocks: &Blocks, unusable: &[bool], params: &FieldParams) -> Option<Array2<bool>> {
+    if !unusable.iter().any(|&x| x) {
+        return None;
+    }
+    let (w, h) = (blocks.w, blocks.h);
+    let d = params.dilate_px;
+    let mut valid = Array2::from_elem((h, w), true);
+    for (i, _) in unusable.iter().enumerate().filter(|(_, &x)| x) {
+        let (u0, u1, v0, v1) = blocks.range(i % blocks.nu, i / blocks.nu);
+        for v in v0.saturating_sub(d)..(v1 + d).min(h) {
+            for u in u0.saturating_sub(d)..(u1 + d).min(w) {
+                valid[[v, u]] = false;
+            }
+        }
+    }
+    Some(valid)
+}
+
+/// The raw mask carried to the aligned frame (section 5): an aligned pixel is usable when the
+/// raw pixel nearest its raw position is (outside the raw image: usable, as the displacement
+/// there takes the nearest edge value).
+pub fn aligned_mask(valid: &Array2<bool>, al: &crate::align::Alignment) -> Array2<bool> {
+    let (h, w) = valid.dim();
+    Array2::from_shape_fn((h, w), |(v, u)| {
+        let x = al.aligned_to_raw([u as f64, v as f64]);
+        let (iu, iv) = (x[0].round(), x[1].round());
+        if iu < 0.0 || iv < 0.0 || iu >= w as f64 || iv >= h as f64 {
+            return true;
+        }
+        valid[[iv as usize, iu as usize]]
+    })
+}
+
+/// Share of `false` in `valid` over `[u0, u1) × [v0, v1)` (0 for an empty window).
+pub fn masked_share(valid: &Array2<bool>, u: (usize, usize), v: (usize, usize)) -> f64 {
+    let (h, w) = valid.dim();
+    let (u0, u1) = (u.0.min(w), u.1.min(w));
+    let (v0, v1) = (v.0.min(h), v.1.min(h));
+    if u1 <= u0 || v1 <= v0 {
+        return 0.0;
+    }
+    let bad = (v0..v1).map(|r| (u0..u1).filter(|&c| !valid[[r, c]]).count()).sum::<usize>();
+    bad as f64 / ((u1 - u0) * (v1 - v0)) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::photometry::tests::texture;
+    use super::*;
+    use ndarray::Array3;
+
+    /// A frame that is the reference moved by a known field, with a textured occluder of
+    /// another pattern over one corner: the compensated correlation stays high everywhere but
+    /// under the occluder, which is masked (widened), and nothing else is.
+    #[test]
+    fn an_occluder_is_masked_and_a_moved_background_is_not() {
+        let (w, h) = (256, 192);
+        let r = texture(w, h);
+        let shift = [0.6f64, -0.4f64];
+        // frame(x) = r(x − shift): content at q is at q + shift; bilinear look-up of r.
+        let look = |x: f64, y: f64| {
+            let (x0, y0) = (
+                x.floor().clamp(0.0, (w - 2) as f64) as usize,
+                y.floor().clamp(0.0, (h - 2) as f64) as usize,
+            );
+            let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+            let g = |a: usize, b: usize| r[[b, a]] as f64;
+            (g(x0, y0) * (1.0 - fx) + g(x0 + 1, y0) * fx) * (1.0 - fy)
+                + (g(x0, y0 + 1) * (1.0 - fx) + g(x0 + 1, y0 + 1) * fx) * fy
+        };
+        let mut f =
+            Array2::from_shape_fn((h, w), |(v, u)| look(u as f64 - shift[0], v as f64 - shift[1]) as f32);
+        let other = texture(w + 37, h + 11);
+        for v in 0..64 {
+            for u in 192..w {
+                f[[v, u]] = other[[v + 5, u + 30]];
+            }
+        }
+        let wf = Array3::from_shape_fn((h, w, 2), |(_, _, k)| shift[k] as f32);
+        let blocks = Blocks::new(w, h, 16);
+        let ncc = flow_ncc(r.view(), f.view(), wf.view(), &blocks);
+        let p = FieldParams::default();
+        let bad: Vec<bool> = ncc.iter().map(|&c| c < p.min_ncc).collect();
+        for (i, &c) in ncc.iter().enumerate() {
+            let q = blocks.centre(i % blocks.nu, i / blocks.nu);
+            let under = q[0] > 192.0 && q[1] < 64.0;
+            assert_eq!(bad[i], under, "block at {q:?}: ncc {c}");
+        }
+        let valid = pixel_mask(&blocks, &bad, &p).unwrap();
+        assert!(!valid[[10, 200]] && !valid[[70, 200]] && !valid[[10, 186]]);
+        assert!(valid[[100, 100]] && valid[[10, 180]]);
+        let share = masked_share(&valid, (0, w), (0, h));
+        let expect = ((64 + 8) * (64 + 8)) as f64 / (w * h) as f64;
+        assert!((share - expect).abs() < 1e-9, "{share} {expect}");
+        assert!(pixel_mask(&blocks, &vec![false; blocks.len()], &p).is_none());
+    }
+}
