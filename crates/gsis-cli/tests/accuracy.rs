@@ -119,3 +119,54 @@ fn co2_and_hot_air_peak_densities_within_target() {
         assert!((got / want - 1.0).abs() < tol, "{scene}: {got:.4} against {want:.4} kg/m³");
     }
 }
+
+/// Issue 24: on the independent lab pipe every beam's column interval holds the truth, its
+/// path interval is no wider than 3 % of the path and the beam is valid. (The path interval,
+/// 21.66–21.94 mm when measured, misses the true 22.00 mm: the −0.9 % that the flow chain
+/// leaves in every camera alike is no spread over the cameras, which is all the jackknife sees.)
+#[test]
+fn independent_lab_pipe_intervals_stay_narrow_and_hold_the_column() {
+    let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/lab-pipe-independent");
+    let tmp = tempfile::tempdir().unwrap();
+    let s = run_ok(&example, &tmp.path().join("out"));
+    let truth = json(&example.join("truth/truth.json"));
+    let pair = |v: &serde_json::Value| [v[0].as_f64().unwrap(), v[1].as_f64().unwrap()];
+    for (b, tb) in s["frames"][0]["beams"].as_array().unwrap().iter().zip(truth["beams"].as_array().unwrap())
+    {
+        let (lt, ct) = (f64_at(tb, "path_length_mm"), f64_at(tb, "column_density_kg_m2"));
+        let ci = pair(&b["path_length_ci95_mm"]);
+        let cc = pair(&b["column_density_ci95_kg_m2"]);
+        assert!(cc[0] <= ct && ct <= cc[1], "{}: column {ct} outside {cc:?}", b["name"]);
+        assert!(ci[1] - ci[0] <= 0.03 * lt, "{}: path interval {ci:?} wider than 3 %", b["name"]);
+        assert_eq!(b["valid"], true, "{}: {}", b["name"], b["flags"]);
+    }
+    for sl in s["frames"][0]["slices"].as_array().unwrap() {
+        let d = pair(&sl["diameter_ci95_mm"]);
+        assert!(d[0] <= d[1] && d[1] - d[0] < 0.05 * f64_at(sl, "diameter_mm"), "{d:?}");
+    }
+}
+
+/// Issue 24: a non-round plume on the two-camera roadside rig (Abel inversion assumes a round
+/// one): every beam that crosses the plume is flagged `low_confidence` or its interval holds
+/// the truth.
+#[test]
+fn road_kidney_two_cameras_is_flagged_or_bracketed() {
+    let (s, truth, _tmp) = simulate_and_run("road-kidney");
+    assert_eq!(s["methods"]["tomo"], "abel");
+    for (b, tb) in s["frames"][0]["beams"].as_array().unwrap().iter().zip(truth["beams"].as_array().unwrap())
+    {
+        let lt = f64_at(tb, "path_length_mm");
+        let flags: Vec<&str> = b["flags"].as_array().unwrap().iter().map(|f| f.as_str().unwrap()).collect();
+        let ci =
+            [b["path_length_ci95_mm"][0].as_f64().unwrap(), b["path_length_ci95_mm"][1].as_f64().unwrap()];
+        let holds = ci[0] <= lt && lt <= ci[1];
+        assert!(
+            flags.contains(&"low_confidence") || holds,
+            "{}: path {lt}, interval {ci:?}, flags {flags:?}",
+            b["name"]
+        );
+        if flags.contains(&"low_confidence") {
+            assert_eq!(b["valid"], false);
+        }
+    }
+}

@@ -38,6 +38,10 @@ pub struct Args {
     /// Skip the PNG pictures, iso-surface and index.html.
     #[arg(long)]
     no_pictures: bool,
+    /// Skip the 95 % intervals (DATASET.md section 8: path length, column density, diameter),
+    /// which reconstruct the frame again without each camera in turn.
+    #[arg(long)]
+    no_intervals: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
@@ -129,6 +133,9 @@ fn options(ds: &gsis::io::dataset::Dataset, dataset: &Path, a: &Args) -> anyhow:
     if a.no_pictures {
         opts.pictures = false;
     }
+    if a.no_intervals {
+        opts.intervals = false;
+    }
     opts.validate().map_err(|(k, why)| anyhow::anyhow!("--{}: {why}", k.replace('_', "-")))?;
     Ok(opts)
 }
@@ -178,12 +185,31 @@ pub fn print_summary(s: &Summary) {
             fmt_opt(mean_dia, 2)
         );
         for b in &f.beams {
+            let ci = |c: Option<[f64; 2]>, p: usize| match c {
+                Some([lo, hi]) => format!(" [{lo:.p$}, {hi:.p$}]"),
+                None => String::new(),
+            };
+            let ci_col = match b.column_density_ci95_kg_m2 {
+                Some([lo, hi]) => format!(" [{lo:.3e}, {hi:.3e}]"),
+                None => String::new(),
+            };
             println!(
-                "  beam {}: path {:.2} mm, column {:.4e} kg/m², equivalent path {} mm",
+                "  beam {}: path {:.2}{} mm, column {:.4e}{} kg/m², equivalent path {} mm, {}",
                 b.name,
                 b.path_length_mm,
+                ci(b.path_length_ci95_mm, 2),
                 b.column_density_kg_m2,
-                fmt_opt(b.equivalent_path_length_mm, 2)
+                ci_col,
+                fmt_opt(b.equivalent_path_length_mm, 2),
+                if b.flags.is_empty() {
+                    if b.valid {
+                        "valid".to_string()
+                    } else {
+                        "not valid".to_string()
+                    }
+                } else {
+                    format!("{} ({})", if b.valid { "valid" } else { "not valid" }, b.flags.join(", "))
+                }
             );
         }
     }

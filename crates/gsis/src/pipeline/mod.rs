@@ -50,6 +50,8 @@ struct Setup {
     /// Per camera, the reference prepared for the displacement estimator (pyramid and
     /// polynomial expansion of the reference), once for every frame.
     flow_refs: Vec<flow::Reference>,
+    /// Per camera, what its aligned image covers (for the beams' `outside_view`).
+    view_extents: Vec<plume::confidence::ViewExtent>,
 }
 
 fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -132,7 +134,22 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
                 .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
         })
         .collect::<Result<Vec<_>>>()?;
+    let view_extents = rig
+        .cameras
+        .iter()
+        .zip(&sizes)
+        .map(|(cam, &(w, h))| {
+            let s = cam.object_pixel_mm();
+            let [uc, vc] = cam.principal_point(w, h);
+            plume::confidence::ViewExtent {
+                angle_deg: cam.angle_deg,
+                t_range_mm: [-vc * s, (h as f64 - 1.0 - vc) * s],
+                z_range_mm: [-uc * s, (w as f64 - 1.0 - uc) * s],
+            }
+        })
+        .collect();
     Ok(Setup {
+        view_extents,
         flow_refs,
         refine_bands,
         refine_refs,
@@ -321,13 +338,46 @@ fn reconstruct(
     rig: &crate::geometry::Rig,
     st: &Setup,
     progress: &dyn Progress,
-) -> Result<Array3<f32>> {
+) -> Result<(Array3<f32>, Option<tomo::FillCheck>)> {
     let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
     let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
     progress.begin("tomography", st.grid.nz as u64);
-    let vol = tomo::reconstruct_batch(sinos.view(), &geom, st.tomo_method, &tomo::Params::default())?;
+    let vol = tomo::reconstruct_batch_checked(sinos.view(), &geom, st.tomo_method, &tomo::Params::default())?;
     progress.advance(st.grid.nz as u64);
     Ok(vol)
+}
+
+/// The figures of the frame reconstructed without each camera in turn (the jackknife of
+/// [`plume::confidence`]): the same sinograms with one view left out, the same method.
+fn leave_one_out(
+    line_integrals: &[ndarray::ArrayView2<f32>],
+    rig: &crate::geometry::Rig,
+    st: &Setup,
+    frac: f64,
+) -> Result<Vec<plume::FrameFigures>> {
+    let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
+    let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
+    let views = geom.views();
+    if views < 2 {
+        return Ok(Vec::new());
+    }
+    (0..views)
+        .map(|k| {
+            let keep: Vec<usize> = (0..views).filter(|&i| i != k).collect();
+            let sub = sinos.select(Axis(1), &keep);
+            let angles = keep.iter().map(|&i| geom.angles_deg[i]).collect();
+            let g = tomo::Geometry::new(
+                angles,
+                geom.bins,
+                geom.pixel_mm,
+                geom.n,
+                geom.voxel_mm,
+                geom.diameter_mm,
+            )?;
+            let vol = tomo::reconstruct_batch(sub.view(), &g, st.tomo_method, &tomo::Params::default())?;
+            plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
+        })
+        .collect()
 }
 
 /// A run prepared for one dataset: references, alignments, grid and physics are set up once
@@ -384,8 +434,8 @@ impl<'a> Runner<'a> {
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<FrameResult> {
         let cameras = self.process_cameras(frame, images, progress, timings)?;
-        let volume = self.reconstruct(&cameras, progress, timings)?;
-        let figures = self.figures(frame, &volume, timings)?;
+        let (volume, fill) = self.reconstruct(&cameras, progress, timings)?;
+        let figures = self.figures(frame, &volume, &cameras, fill, timings)?;
         Ok(FrameResult { cameras, volume, figures })
     }
 
@@ -420,14 +470,14 @@ impl<'a> Runner<'a> {
             let volume = this.reconstruct(&cameras, progress, timings);
             (volume, joined(cameras_job))
         });
-        let volume = volume?;
+        let (volume, fill) = volume?;
         let (figures, volume_files) = std::thread::scope(|scope| {
             let volume_job = scope.spawn(|| {
                 timed_write(&|| {
                     Ok(vec![outputs::write_volume_files(frame_dir, frame, grid, &volume, rho0_kg_m3)?])
                 })
             });
-            (this.figures(frame, &volume, timings), joined(volume_job))
+            (this.figures(frame, &volume, &cameras, fill, timings), joined(volume_job))
         });
         let figures = figures?;
         let mut entries = volume_files.0?;
@@ -476,28 +526,41 @@ impl<'a> Runner<'a> {
         Ok(cameras)
     }
 
-    /// Δρ of one frame from its cameras' ρ*.
+    /// Δρ of one frame from its cameras' ρ*, and what the wedge-fill test found.
     fn reconstruct(
         &self,
         cameras: &[CameraFrame],
         progress: &dyn Progress,
         timings: &mut BTreeMap<String, f64>,
-    ) -> Result<Array3<f32>> {
+    ) -> Result<(Array3<f32>, Option<tomo::FillCheck>)> {
         let views: Vec<_> = cameras.iter().map(|c| c.line_integral.view()).collect();
         timed(timings, "tomo", || reconstruct(&views, &self.ds.rig.rig, &self.st, progress))
     }
 
-    /// The plume figures of one frame's volume.
+    /// The plume figures of one frame's volume, with their intervals (from the cameras' ρ*,
+    /// [`leave_one_out`]) unless the options turn them off, and every beam's validity.
     fn figures(
         &self,
         frame: &str,
         volume: &Array3<f32>,
+        cameras: &[CameraFrame],
+        fill: Option<tomo::FillCheck>,
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<plume::FrameFigures> {
         let (rig, st) = (&self.ds.rig.rig, &self.st);
         let mut figures = timed(timings, "plume", || {
             plume::frame_figures(volume.view(), &st.grid, &rig.beams, self.opts.threshold, st.rho0_kg_m3)
         })?;
+        if self.opts.intervals {
+            let views: Vec<_> = cameras.iter().map(|c| c.line_integral.view()).collect();
+            let loo = timed(timings, "intervals", || leave_one_out(&views, rig, st, self.opts.threshold))?;
+            plume::confidence::set_intervals(&mut figures, &loo);
+        }
+        // No camera is left out of a frame here; field corrections that exclude one pass its
+        // name.
+        let excluded: &[String] = &[];
+        plume::confidence::set_validity(&mut figures, &st.grid, &st.view_extents, excluded);
+        figures.wedge_fill = fill;
         figures.frame = frame.to_string();
         Ok(figures)
     }
@@ -520,6 +583,21 @@ impl<'a> Runner<'a> {
         self.index.extend(entries);
         if figures.slices.is_empty() {
             let w = format!("frame `{}`: no slice has a plume standing clear of the noise", figures.frame);
+            progress.warn(&w);
+            self.warnings.push(w);
+        }
+        let doubtful: Vec<&str> = figures
+            .beams
+            .iter()
+            .filter(|b| b.flags.iter().any(|f| f == plume::confidence::LOW_CONFIDENCE))
+            .map(|b| b.name.as_str())
+            .collect();
+        if !doubtful.is_empty() {
+            let w = format!(
+                "low_confidence: frame `{}`: the 95 % interval of beam(s) {} is wider than 10 % of the value",
+                figures.frame,
+                doubtful.join(", ")
+            );
             progress.warn(&w);
             self.warnings.push(w);
         }

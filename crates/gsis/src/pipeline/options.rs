@@ -26,6 +26,10 @@ pub struct RunOptions {
     /// seam with the windowed field reaching into the band through the Poisson solve) or
     /// `none` (the windowed estimate carried to the ray grid).
     pub refine: String,
+    /// 95 % intervals on every figure (DATASET.md section 8, from reconstructions without each
+    /// camera in turn; default true). `--no-intervals` skips them and the `low_confidence`
+    /// flag with them.
+    pub intervals: bool,
 }
 
 impl Default for RunOptions {
@@ -37,6 +41,7 @@ impl Default for RunOptions {
             binning: 1,
             pictures: true,
             refine: "full".into(),
+            intervals: true,
         }
     }
 }
@@ -46,7 +51,7 @@ impl RunOptions {
     /// naming them, since a mistyped stage choice would silently change the result.
     pub fn from_processing(table: Option<&toml::Table>, rig_path: &std::path::Path) -> Result<Self> {
         let Some(t) = table else { return Ok(RunOptions::default()) };
-        let known = ["flow_method", "tomo_method", "threshold", "binning", "pictures", "refine"];
+        let known = ["flow_method", "tomo_method", "threshold", "binning", "pictures", "refine", "intervals"];
         if let Some(k) = t.keys().find(|k| !known.contains(&k.as_str())) {
             return Err(Error::config(
                 rig_path,

@@ -36,6 +36,18 @@ pub struct BeamFigures {
     pub peak_delta_density_kg_m3: Option<f64>,
     /// Extra key: length of the beam inside the volume (disc × Z range), mm.
     pub volume_length_mm: f64,
+    /// 95 % interval of the path length, mm (DATASET.md section 8; left out without intervals).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_length_ci95_mm: Option<[f64; 2]>,
+    /// 95 % interval of the column density, kg/m² (left out without intervals).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub column_density_ci95_kg_m2: Option<[f64; 2]>,
+    /// Whether the figure may be used (section 8): false with any flag but `camera_excluded`.
+    #[serde(default = "super::confidence::valid_default")]
+    pub valid: bool,
+    /// Why not (section 8's list; empty when nothing is wrong).
+    #[serde(default)]
+    pub flags: Vec<String>,
 }
 
 /// The volume, its slices' figures and the threshold: everything a point test needs.
@@ -235,6 +247,10 @@ pub(crate) fn beam_figures(field: &Field, beam: &Beam) -> BeamFigures {
         mean_delta_density_kg_m3: None,
         peak_delta_density_kg_m3: None,
         volume_length_mm: 0.0,
+        path_length_ci95_mm: None,
+        column_density_ci95_kg_m2: None,
+        valid: true,
+        flags: Vec::new(),
     };
     let norm = beam.direction.iter().map(|x| x * x).sum::<f64>().sqrt();
     if !(norm > 0.0) || !norm.is_finite() || beam.origin_mm.iter().any(|x| !x.is_finite()) {

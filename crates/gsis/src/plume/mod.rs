@@ -6,6 +6,7 @@
 //! contract's keys (a few extra keys are added, as the contract allows).
 
 mod beam;
+pub mod confidence;
 mod slice;
 #[cfg(test)]
 mod tests;
@@ -36,6 +37,9 @@ pub struct SliceSummary {
     pub peak_delta_density_kg_m3: f64,
     /// Extra key: mask area, mm².
     pub area_mm2: f64,
+    /// 95 % interval of the diameter, mm (DATASET.md section 8; left out without intervals).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diameter_ci95_mm: Option<[f64; 2]>,
 }
 
 /// One frame's figures (`frames[]` of summary.json, without `frame`, which the caller adds
@@ -53,6 +57,9 @@ pub struct FrameFigures {
     pub slices: Vec<SliceSummary>,
     /// One entry per beam, in the order given.
     pub beams: Vec<BeamFigures>,
+    /// Extra key: what the hold-out test of the wedge fill found (`tv` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wedge_fill: Option<crate::tomo::FillCheck>,
     /// Every slice's figures and masks, index `iz` (not serialised; for pictures and reuse).
     #[serde(skip)]
     pub slice_figures: Vec<SliceFigures>,
@@ -126,6 +133,7 @@ pub fn frame_figures(
             centre_mm: s.centre_mm.unwrap_or([0.0, 0.0]),
             peak_delta_density_kg_m3: p,
             area_mm2: s.area_mm2,
+            diameter_ci95_mm: None,
         });
     }
     let field = beam::Field { volume, grid, slices: &slices, plume, frac };
@@ -136,6 +144,7 @@ pub fn frame_figures(
         peak_density_kg_m3: peak.map(|p| rho0_kg_m3 + p),
         slices: summaries,
         beams,
+        wedge_fill: None,
         slice_figures: slices,
     })
 }

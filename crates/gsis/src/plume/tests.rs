@@ -226,3 +226,46 @@ fn a_line_gives_the_same_figures_from_either_end() {
     let (e, x) = (a.entry_mm.unwrap(), b.exit_mm.unwrap());
     assert!((0..3).all(|k| (e[k] - x[k]).abs() < 1e-3), "{e:?} {x:?}");
 }
+
+#[test]
+fn beams_are_flagged_where_they_miss_leave_or_lie_outside_a_view() {
+    // A 22 mm cylinder on the axis and one touching the rim of a 50 mm disc.
+    let g = grid(100, 0.5, -2.0, 1.0, 5);
+    let mut v = cylinder(&g, 0.0, 0.0, 0.0, 11.0, 0.6);
+    v += &cylinder(&g, 0.0, 21.0, 0.0, 5.0, 0.6);
+    let beams = vec![
+        Beam { name: "through".into(), origin_mm: [-500.0, 0.0, 0.0], direction: [1.0, 0.0, 0.0] },
+        Beam { name: "misses".into(), origin_mm: [-500.0, -15.0, 0.0], direction: [1.0, 0.0, 0.0] },
+        Beam { name: "rim".into(), origin_mm: [0.0, -500.0, 0.3], direction: [0.0, 1.0, 0.0] },
+    ];
+    let mut f = frame_figures(v.view(), &g, &beams, 0.5, 1.0).unwrap();
+    // A camera at 90° whose rows cover t = −X in [−20, 20] mm and Z in [−3, 3] mm: it sees the
+    // whole first beam's crossing; a second camera at 0° (t = Y) covering Y in [−30, 12] mm
+    // misses the top of the rim beam's plume part (Y up to 25.9 mm).
+    let wide = confidence::ViewExtent { angle_deg: 45.0, t_range_mm: [-40.0, 40.0], z_range_mm: [-3.0, 3.0] };
+    let views = [
+        confidence::ViewExtent { angle_deg: 90.0, t_range_mm: [-20.0, 20.0], z_range_mm: [-3.0, 3.0] },
+        confidence::ViewExtent { angle_deg: 0.0, t_range_mm: [-30.0, 12.0], z_range_mm: [-3.0, 3.0] },
+        wide,
+    ];
+    confidence::set_validity(&mut f, &g, &views, &[]);
+    assert!(f.beams[0].valid && f.beams[0].flags.is_empty(), "{:?}", f.beams[0].flags);
+    assert_eq!(f.beams[1].flags, vec![confidence::MISSES_PLUME.to_string()]);
+    assert!(!f.beams[1].valid);
+    let rim = &f.beams[2].flags;
+    assert!(rim.contains(&confidence::LEAVES_VOLUME.to_string()), "{rim:?}");
+    assert!(rim.contains(&confidence::OUTSIDE_VIEW.to_string()), "{rim:?}");
+    // An interval wider than 10 % of the path is low confidence; an excluded camera is said.
+    f.beams[0].path_length_ci95_mm = Some([20.0, 24.5]);
+    confidence::set_validity(&mut f, &g, &views, &["cam2".to_string()]);
+    assert_eq!(
+        f.beams[0].flags,
+        vec![confidence::LOW_CONFIDENCE.to_string(), confidence::CAMERA_EXCLUDED.to_string()]
+    );
+    assert!(!f.beams[0].valid);
+    // Two cameras cannot test the shape: every beam through the plume is low confidence.
+    f.beams[0].path_length_ci95_mm = Some([21.9, 22.1]);
+    confidence::set_validity(&mut f, &g, &views[..2], &[]);
+    assert_eq!(f.beams[0].flags, vec![confidence::LOW_CONFIDENCE.to_string()]);
+    assert_eq!(f.beams[1].flags, vec![confidence::MISSES_PLUME.to_string()]);
+}

@@ -13,8 +13,23 @@ use crate::geometry::{
 use crate::physics;
 
 /// Names of the built-in scenes, in the order `--help` lists them.
-pub const BUILTIN_SCENES: [&str; 7] =
-    ["lab-pipe", "lab-co2-50", "lab-co2-70", "lab-co2-100", "hot-air", "lab-blobs", "road-car"];
+pub const BUILTIN_SCENES: [&str; 14] = [
+    "lab-pipe",
+    "lab-co2-50",
+    "lab-co2-70",
+    "lab-co2-100",
+    "hot-air",
+    "lab-blobs",
+    "road-car",
+    // The non-round families of `simulate::shapes`.
+    "lab-ellipse",
+    "lab-elongated",
+    "lab-tailpipes",
+    "lab-kidney",
+    "lab-puffs",
+    "lab-tilted",
+    "road-kidney",
+];
 
 /// IMX477: 4056 px of 1.55 µm = 6.287 mm, stored at 640 px over the full width (DATASET.md
 /// section 4 rounds the pitch to 9.82 µm).
@@ -233,6 +248,14 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
             )
         }
         "road-car" => road_car(),
+        other if super::shapes::NON_ROUND_SCENES.contains(&other) => {
+            let lab = |name: &str, description: &str, phantoms: Vec<Phantom>, beams: Vec<Beam>| {
+                let mut rig = lab_rig(Gas::Co2, None, super::shapes::LAB_GRID);
+                rig.beams = beams;
+                scene(name, description, rig, phantoms)
+            };
+            super::shapes::non_round_scene(other, &lab, &road_car).expect("a known non-round name")
+        }
         other => Err(Error::param(
             "SCENE",
             format!(

@@ -14,6 +14,7 @@ pub mod raytrace;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod shapes;
 pub mod special;
 pub mod truth;
 

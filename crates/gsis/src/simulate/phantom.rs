@@ -110,6 +110,8 @@ pub enum Phantom {
     Jet(Jet),
     /// A Gaussian blob ([`Blob`]).
     Blob(Blob),
+    /// A sharp-edged elliptic jet ([`super::shapes::EllipticJet`]).
+    Ellipse(super::shapes::EllipticJet),
 }
 
 /// Where a component is non-negligible in the slice at one Z: a disc, and an optional inner
@@ -206,6 +208,19 @@ impl Phantom {
                     pos("sigma_mm", s)?;
                 }
             }
+            Phantom::Ellipse(e) => {
+                e.delta_density_kg_m3 =
+                    resolve_amplitude(what, e.delta_density_kg_m3, e.co2_fraction, e.temperature_c, ambient)?;
+                e.co2_fraction = None;
+                e.temperature_c = None;
+                for a in e.semi_axes_mm {
+                    pos("semi_axes_mm", a)?;
+                }
+                pos("edge_mm", e.edge_mm)?;
+                if !(e.drift[0].is_finite() && e.drift[1].is_finite() && e.angle_deg.is_finite()) {
+                    return Err(Error::param(format!("{what}.drift"), "drift and angle_deg must be finite"));
+                }
+            }
         }
         Ok(())
     }
@@ -226,6 +241,7 @@ impl Phantom {
         match self {
             Phantom::Jet(j) => j.slice(z_mm),
             Phantom::Blob(b) => b.slice(z_mm),
+            Phantom::Ellipse(e) => super::shapes::ellipse_slice(e, z_mm),
         }
     }
 
@@ -239,6 +255,7 @@ impl Phantom {
         match self {
             Phantom::Jet(j) => j.delta_density_kg_m3,
             Phantom::Blob(b) => b.delta_density_kg_m3,
+            Phantom::Ellipse(e) => e.delta_density_kg_m3,
         }
     }
 }
@@ -272,6 +289,14 @@ enum SliceKind {
         cos_sin: (f64, f64),
         inv_s2: [f64; 2],
     },
+    Ellipse(super::shapes::EllipseSlice),
+}
+
+impl Slice {
+    /// A slice of a [`super::shapes::EllipticJet`].
+    pub(crate) fn ellipse(support: Option<Support>, s: super::shapes::EllipseSlice) -> Self {
+        Slice { support, kind: SliceKind::Ellipse(s) }
+    }
 }
 
 impl Slice {
@@ -320,6 +345,7 @@ impl Slice {
                 // ∂/∂x = ∂ξ/∂x·∂/∂ξ + ∂η/∂x·∂/∂η.
                 (v, [-v * (cs * a - sn * b), -v * (sn * a + cs * b), -v * dz_over_s3])
             }
+            SliceKind::Ellipse(e) => e.value_gradient(x, y),
         }
     }
 }

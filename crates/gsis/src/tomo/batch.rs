@@ -76,7 +76,7 @@ pub(super) fn tv_runs_in_lanes(
             let filled;
             let sino = match ext {
                 Some(_) => {
-                    filled = wedge::fill_sinogram(s, &geom.angles_deg, p.fill_gap_deg);
+                    filled = wedge::fill_sinogram_by(s, &geom.angles_deg, p.fill_gap_deg, p.fill_mode);
                     filled.view()
                 }
                 None => s,

@@ -36,6 +36,7 @@ pub use paper::PaperParams;
 pub use projector::{Projector, Support};
 pub use regularised::{TvParams, TvReport};
 pub use sart::{Bounds, Order, SartParams};
+pub use wedge::FillMode;
 
 /// Reconstruction algorithm, chosen by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -116,7 +117,72 @@ fn check_sino(sino: &ArrayView2<f32>, geom: &Geometry) -> Result<()> {
     Ok(())
 }
 
-/// One slice with a projector set up already (what [`reconstruct_batch`] calls per slice).
+/// What the data said about filling the missing wedge of a volume ([`TvParams::fill_check_rel`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct FillCheck {
+    /// Relative L2 error of the fill's prediction of the held-out views that bound the wedge,
+    /// the noise's share taken out, pooled over the slices.
+    pub holdout_error_rel: f64,
+    /// The share of that error the noise alone explains (before it was taken out).
+    pub noise_rel: f64,
+    /// Whether the wedge was filled.
+    pub filled: bool,
+}
+
+/// The hold-out test of the wedge fill on a stack `(nz, views, bins)` of sinograms: each view
+/// that bounds a filled gap is predicted from the others, slice by slice, and the squared
+/// errors pooled; the noise's expected share (each slice's noise deviation from
+/// [`regularised::noise_estimate`], on the measured view and on the two blended ones) is taken
+/// out before the comparison with [`TvParams::fill_check_rel`].
+pub fn check_fill(sinos: ArrayView3<f32>, geom: &Geometry, p: &TvParams) -> FillCheck {
+    let plan = wedge::fill_plan(&geom.angles_deg, p.fill_gap_deg);
+    if plan.is_empty() || sinos.len_of(Axis(0)) == 0 {
+        return FillCheck { filled: !plan.is_empty(), ..Default::default() };
+    }
+    let mut tested: Vec<usize> = plan.iter().flat_map(|f| f.1.iter().map(|s| s.0)).collect();
+    tested.sort_unstable();
+    tested.dedup();
+    let per_slice: Vec<(f64, f64, f64)> = sinos
+        .outer_iter()
+        .into_par_iter()
+        .map(|s| {
+            let (e2, r2) = wedge::holdout_error(s, &geom.angles_deg, p.fill_gap_deg, p.fill_mode);
+            let sigma = regularised::noise_estimate(s);
+            // The measured view's noise and that of two blended views (weights summing to 1,
+            // at most doubling the variance together with the measured one).
+            (e2, r2, 2.0 * (tested.len() * geom.bins) as f64 * sigma * sigma)
+        })
+        .collect();
+    let (e2, r2, n2) = per_slice.iter().fold((0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+    if !(r2 > 0.0) {
+        return FillCheck { filled: true, ..Default::default() };
+    }
+    let err = ((e2 - n2).max(0.0) / r2).sqrt();
+    FillCheck { holdout_error_rel: err, noise_rel: (n2 / r2).sqrt(), filled: err <= p.fill_check_rel }
+}
+
+/// `params` with the wedge fill turned off where [`check_fill`] finds the data against it
+/// (only for [`Method::Tv`] with [`TvParams::fill_check_rel`] > 0 and a fill asked for).
+pub fn params_for(
+    sinos: ArrayView3<f32>,
+    geom: &Geometry,
+    method: Method,
+    params: &Params,
+) -> (Params, Option<FillCheck>) {
+    let tv = &params.tv;
+    if method != Method::Tv || !(tv.fill_check_rel > 0.0) || !(tv.fill_gap_deg > 0.0) {
+        return (params.clone(), None);
+    }
+    let check = check_fill(sinos, geom, tv);
+    let mut out = params.clone();
+    if !check.filled {
+        out.tv.fill_gap_deg = 0.0;
+    }
+    (out, Some(check))
+}
+
+/// One slice with a projector set up already; with [`Method::Tv`] the wedge is filled only
+/// where [`check_fill`] on this slice agrees.
 pub fn reconstruct_with(
     proj: &Projector,
     sino: ArrayView2<f32>,
@@ -124,6 +190,18 @@ pub fn reconstruct_with(
     params: &Params,
 ) -> Result<Array2<f32>> {
     check_sino(&sino, proj.geometry())?;
+    let stack = sino.insert_axis(Axis(0));
+    let (params, _) = params_for(stack, proj.geometry(), method, params);
+    reconstruct_checked_with(proj, sino, method, &params)
+}
+
+/// [`reconstruct_with`] with `params` as they are (no fill check).
+fn reconstruct_checked_with(
+    proj: &Projector,
+    sino: ArrayView2<f32>,
+    method: Method,
+    params: &Params,
+) -> Result<Array2<f32>> {
     match method {
         Method::Tv => match proj.filled_cached(params.tv.fill_gap_deg) {
             // The wedge-filled projector is set up once per projector, not once per slice.
@@ -187,7 +265,7 @@ fn tv_slice_into(
     let g = proj.geometry();
     match ext {
         Some(pe) => {
-            let filled = wedge::fill_sinogram(sino, &g.angles_deg, p.fill_gap_deg);
+            let filled = wedge::fill_sinogram_by(sino, &g.angles_deg, p.fill_gap_deg, p.fill_mode);
             regularised::reconstruct_tv_into(pe, filled.view(), p, init, g.views(), out, work)
         }
         None => regularised::reconstruct_tv_into(proj, sino, p, init, g.views(), out, work),
@@ -216,7 +294,27 @@ pub fn reconstruct_batch(
     method: Method,
     params: &Params,
 ) -> Result<Array3<f32>> {
-    reconstruct_batch_by(sinos, geom, method, params, true)
+    reconstruct_batch_checked(sinos, geom, method, params).map(|r| r.0)
+}
+
+/// [`reconstruct_batch`], with the wedge filled only where [`check_fill`] over the whole stack
+/// agrees, and that check's result.
+pub fn reconstruct_batch_checked(
+    sinos: ArrayView3<f32>,
+    geom: &Geometry,
+    method: Method,
+    params: &Params,
+) -> Result<(Array3<f32>, Option<FillCheck>)> {
+    let (v, b) = (sinos.len_of(Axis(1)), sinos.len_of(Axis(2)));
+    if (v, b) != (geom.views(), geom.bins) {
+        return Err(Error::Shape {
+            what: "tomo sinogram stack (nz, views, bins)".into(),
+            expected: vec![sinos.len_of(Axis(0)), geom.views(), geom.bins],
+            found: sinos.shape().to_vec(),
+        });
+    }
+    let (params, check) = params_for(sinos, geom, method, params);
+    Ok((reconstruct_batch_by(sinos, geom, method, &params, true)?, check))
 }
 
 /// [`reconstruct_batch`], its warm-started TV runs in lockstep lanes where `in_lanes` (and
@@ -272,7 +370,7 @@ fn reconstruct_batch_by(
             for iz in 0..src.len_of(Axis(0)) {
                 let s = src.index_axis(Axis(0), iz);
                 if method != Method::Tv {
-                    let x = reconstruct_with(&proj, s, method, params)?;
+                    let x = reconstruct_checked_with(&proj, s, method, params)?;
                     dst.index_axis_mut(Axis(0), iz).assign(&x);
                     continue;
                 }
@@ -299,3 +397,5 @@ fn reconstruct_batch_by(
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+pub(crate) mod tests_nonround;

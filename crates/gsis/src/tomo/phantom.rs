@@ -30,6 +30,35 @@ pub enum Blob {
         /// Δρ inside, kg/m³.
         amp_kg_m3: f64,
     },
+    /// An ellipse of semi-axes `a` (along the direction `angle_deg` from +X toward +Y) and `b`:
+    /// uniform inside (`gaussian` false: a sharp-edged plume) or
+    /// `amp·exp(−½(ξ²/a² + η²/b²))` (`gaussian` true: `a`, `b` are the σ).
+    Ellipse {
+        /// Centre X, mm.
+        x_mm: f64,
+        /// Centre Y, mm.
+        y_mm: f64,
+        /// Semi-axis (or σ) along `angle_deg`, mm.
+        a_mm: f64,
+        /// Semi-axis (or σ) across, mm.
+        b_mm: f64,
+        /// Direction of `a` from +X toward +Y, degrees.
+        angle_deg: f64,
+        /// Peak Δρ, kg/m³.
+        amp_kg_m3: f64,
+        /// Gaussian profile instead of a uniform one.
+        gaussian: bool,
+    },
+}
+
+/// Width of an ellipse of semi-axes `(a, b)` turned by `angle_deg` along the projection
+/// direction `e_t = (−sin θ, cos θ)`: `w² = a²(e_t·u)² + b²(e_t·v)²`, with `u` the `a` axis.
+fn ellipse_width_mm(a: f64, b: f64, angle_deg: f64, theta_deg: f64) -> f64 {
+    let (s, c) = theta_deg.to_radians().sin_cos();
+    let (sa, ca) = angle_deg.to_radians().sin_cos();
+    let eu = -s * ca + c * sa;
+    let ev = s * sa + c * ca;
+    (a * a * eu * eu + b * b * ev * ev).sqrt()
 }
 
 impl Blob {
@@ -43,6 +72,19 @@ impl Blob {
             Blob::Disc { x_mm, y_mm, radius_mm, amp_kg_m3 } => {
                 let r2 = (x - x_mm).powi(2) + (y - y_mm).powi(2);
                 if r2 <= radius_mm * radius_mm {
+                    amp_kg_m3
+                } else {
+                    0.0
+                }
+            }
+            Blob::Ellipse { x_mm, y_mm, a_mm, b_mm, angle_deg, amp_kg_m3, gaussian } => {
+                let (sa, ca) = angle_deg.to_radians().sin_cos();
+                let (dx, dy) = (x - x_mm, y - y_mm);
+                let (xi, eta) = (dx * ca + dy * sa, -dx * sa + dy * ca);
+                let q = (xi / a_mm).powi(2) + (eta / b_mm).powi(2);
+                if gaussian {
+                    amp_kg_m3 * (-0.5 * q).exp()
+                } else if q <= 1.0 {
                     amp_kg_m3
                 } else {
                     0.0
@@ -71,6 +113,25 @@ impl Blob {
                     2.0 * amp_kg_m3 * q.sqrt()
                 } else {
                     0.0
+                }
+            }
+            Blob::Ellipse { x_mm, y_mm, a_mm, b_mm, angle_deg, amp_kg_m3, gaussian } => {
+                let d = t_mm - (-x_mm * s + y_mm * c);
+                let w = ellipse_width_mm(a_mm, b_mm, angle_deg, theta_deg);
+                if gaussian {
+                    // The projection of an elliptic Gaussian is a Gaussian of σ = w carrying
+                    // the whole mass 2π·a·b·amp.
+                    amp_kg_m3 * 2.0 * std::f64::consts::PI * a_mm * b_mm
+                        / ((2.0 * std::f64::consts::PI).sqrt() * w)
+                        * (-d * d / (2.0 * w * w)).exp()
+                } else {
+                    // The chord of the ellipse at distance d from its centre: 2ab·√(w² − d²)/w².
+                    let q = w * w - d * d;
+                    if q > 0.0 {
+                        amp_kg_m3 * 2.0 * a_mm * b_mm * q.sqrt() / (w * w)
+                    } else {
+                        0.0
+                    }
                 }
             }
         }
@@ -105,6 +166,63 @@ impl Phantom {
         }
     }
 
+    /// Non-round cross-sections at the lab's scale (a 60 mm disc, plumes of about 20 mm), the
+    /// families of issue 24: `(name, phantom)`.
+    pub fn non_round() -> Vec<(&'static str, Self)> {
+        let e = |x_mm, y_mm, a_mm, b_mm, angle_deg, amp_kg_m3, gaussian| Blob::Ellipse {
+            x_mm,
+            y_mm,
+            a_mm,
+            b_mm,
+            angle_deg,
+            amp_kg_m3,
+            gaussian,
+        };
+        let g = |x_mm, y_mm, sigma_mm, amp_kg_m3| Blob::Gaussian { x_mm, y_mm, sigma_mm, amp_kg_m3 };
+        vec![
+            // A sharp-edged elliptic outflow, 2:1, turned 35°.
+            ("sharp-ellipse", Phantom { blobs: vec![e(1.5, -1.0, 12.0, 6.0, 35.0, 0.59, false)] }),
+            // The issue's elongated Gaussian: 7 × 2.5 mm σ at 35°.
+            ("elongated", Phantom { blobs: vec![e(-1.0, 2.0, 7.0, 2.5, 35.0, 0.6, true)] }),
+            // Two tailpipes 18 mm apart, uniform outflows of 5 mm radius.
+            (
+                "two-tailpipes",
+                Phantom {
+                    blobs: vec![
+                        Blob::Disc { x_mm: -8.0, y_mm: 4.5, radius_mm: 5.0, amp_kg_m3: 0.5 },
+                        Blob::Disc { x_mm: 7.5, y_mm: -3.5, radius_mm: 5.0, amp_kg_m3: 0.4 },
+                    ],
+                },
+            ),
+            // Two separate Gaussian blobs of different size and strength.
+            ("two-blobs", Phantom { blobs: vec![g(-8.0, 5.0, 3.5, 0.5), g(8.0, -4.0, 2.5, 0.35)] }),
+            // A jet bent by a crossflow along +X: the counter-rotating vortex pair makes a
+            // kidney, two lobes joined by a thinner bridge on the upwind side.
+            (
+                "kidney",
+                Phantom {
+                    blobs: vec![
+                        e(-0.5, 6.0, 5.0, 3.0, 70.0, 0.45, true),
+                        e(-0.5, -6.0, 5.0, 3.0, -70.0, 0.45, true),
+                        e(-3.5, 0.0, 2.0, 5.0, 0.0, 0.25, true),
+                    ],
+                },
+            ),
+            // Turbulent puffs around a drifting centreline.
+            (
+                "puffs",
+                Phantom {
+                    blobs: vec![
+                        g(2.0, 1.0, 4.0, 0.35),
+                        g(-5.0, 4.0, 2.5, 0.3),
+                        g(6.0, -5.0, 3.0, 0.25),
+                        g(-3.0, -6.0, 2.0, 0.3),
+                    ],
+                },
+            ),
+        ]
+    }
+
     /// The same phantom with every density multiplied by `factor` (−1 for a hot plume).
     pub fn scaled(&self, factor: f64) -> Self {
         let blobs = self
@@ -117,6 +235,15 @@ impl Phantom {
                 Blob::Disc { x_mm, y_mm, radius_mm, amp_kg_m3 } => {
                     Blob::Disc { x_mm, y_mm, radius_mm, amp_kg_m3: amp_kg_m3 * factor }
                 }
+                Blob::Ellipse { x_mm, y_mm, a_mm, b_mm, angle_deg, amp_kg_m3, gaussian } => Blob::Ellipse {
+                    x_mm,
+                    y_mm,
+                    a_mm,
+                    b_mm,
+                    angle_deg,
+                    amp_kg_m3: amp_kg_m3 * factor,
+                    gaussian,
+                },
             })
             .collect();
         Phantom { blobs }

@@ -69,6 +69,15 @@ pub struct TvParams {
     /// Weight of the filled views in the data term, relative to the measured ones (default 1;
     /// 0.3 and 0.5 measured the same).
     pub filled_view_weight: f64,
+    /// How the filled views are made ([`crate::tomo::wedge::FillMode`]; default `Stretch`,
+    /// exact for round and elliptic slices alike).
+    pub fill_mode: super::wedge::FillMode,
+    /// The data decide whether the wedge is filled (default 0.05; 0: always fill): the fill
+    /// must first predict the measured views that bound the wedge, each left out in turn
+    /// ([`crate::tomo::wedge::holdout_error`], pooled over a volume's slices), to within this
+    /// relative L2 error above the noise; where it does not, the plume is not of a shape the
+    /// fill knows (two blobs, puffs) and the wedge is left to TV, the hull and the sign alone.
+    pub fill_check_rel: f64,
 }
 
 impl Default for TvParams {
@@ -90,6 +99,8 @@ impl Default for TvParams {
             warm_start_batch: true,
             fill_gap_deg: 20.0,
             filled_view_weight: 1.0,
+            fill_mode: super::wedge::FillMode::Stretch,
+            fill_check_rel: 0.05,
         }
     }
 }

@@ -336,14 +336,16 @@ fn automatic_weight_keeps_the_bounds_with_noise() {
         let g = geometry(n);
         let proj = Projector::new(&g);
         let ext = wedge::fill_geometry(&g, 20.0).unwrap().map(|ge| Projector::new(&ge)).unwrap();
-        let p = TvParams::default();
+        // The paper's linear fill, always on: the explicit path against `reconstruct_with`.
+        let p = TvParams { fill_mode: FillMode::Linear, fill_check_rel: 0.0, ..TvParams::default() };
+        let params = Params { tv: p.clone(), ..Params::default() };
         let (mut sum, mut pipe) = (0.0, 0.0);
         for (i, ph) in [Phantom::jet(), Phantom::pipe(), Phantom::two_blobs()].iter().enumerate() {
             let noisy = with_noise(&ph.sinogram_kg_m2(&g), 0.01, 11 + i as u64);
             let filled = wedge::fill_sinogram(noisy.view(), &g.angles_deg, p.fill_gap_deg);
             let (rec, rep) =
                 regularised::reconstruct_tv_filled(&ext, filled.view(), &p, None, g.views()).unwrap();
-            assert_eq!(rec, reconstruct_with(&proj, noisy.view(), Method::Tv, &Params::default()).unwrap());
+            assert_eq!(rec, reconstruct_with(&proj, noisy.view(), Method::Tv, &params).unwrap());
             let e = rel_l2(&rec, &ph.sample(&g, 4));
             eprintln!("N={n} noisy {ph:?}: rel L2 {e:.4}, λ_rel {:.4}", rep.lambda_rel);
             sum += e;
