@@ -53,6 +53,8 @@ struct Setup {
     /// Per camera, the reference's share of the field corrections ([`crate::field`]).
     field_refs: Vec<field::FieldReference>,
     field_params: field::FieldParams,
+    /// Per camera, what its aligned image covers (for the beams' `outside_view`).
+    view_extents: Vec<plume::confidence::ViewExtent>,
 }
 
 fn timed<T>(timings: &mut BTreeMap<String, f64>, stage: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -146,9 +148,24 @@ fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Set
             field::FieldReference::new(&cam.name, references[k].view(), centre, window, &field_params)
         })
         .collect();
+    let view_extents = rig
+        .cameras
+        .iter()
+        .zip(&sizes)
+        .map(|(cam, &(w, h))| {
+            let s = cam.object_pixel_mm();
+            let [uc, vc] = cam.principal_point(w, h);
+            plume::confidence::ViewExtent {
+                angle_deg: cam.angle_deg,
+                t_range_mm: [-vc * s, (h as f64 - 1.0 - vc) * s],
+                z_range_mm: [-uc * s, (w as f64 - 1.0 - uc) * s],
+            }
+        })
+        .collect();
     Ok(Setup {
         field_refs,
         field_params,
+        view_extents,
         flow_refs,
         refine_bands,
         refine_refs,
@@ -512,13 +529,46 @@ fn reconstruct(
     rig: &crate::geometry::Rig,
     st: &Setup,
     progress: &dyn Progress,
-) -> Result<Array3<f32>> {
+) -> Result<(Array3<f32>, Option<tomo::FillCheck>)> {
     let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
     let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
     progress.begin("tomography", st.grid.nz as u64);
-    let vol = tomo::reconstruct_batch(sinos.view(), &geom, st.tomo_method, &tomo::Params::default())?;
+    let vol = tomo::reconstruct_batch_checked(sinos.view(), &geom, st.tomo_method, &tomo::Params::default())?;
     progress.advance(st.grid.nz as u64);
     Ok(vol)
+}
+
+/// The figures of the frame reconstructed without each camera in turn (the jackknife of
+/// [`plume::confidence`]): the same sinograms with one view left out, the same method.
+fn leave_one_out(
+    line_integrals: &[ndarray::ArrayView2<f32>],
+    rig: &crate::geometry::Rig,
+    st: &Setup,
+    frac: f64,
+) -> Result<Vec<plume::FrameFigures>> {
+    let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
+    let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
+    let views = geom.views();
+    if views < 2 {
+        return Ok(Vec::new());
+    }
+    (0..views)
+        .map(|k| {
+            let keep: Vec<usize> = (0..views).filter(|&i| i != k).collect();
+            let sub = sinos.select(Axis(1), &keep);
+            let angles = keep.iter().map(|&i| geom.angles_deg[i]).collect();
+            let g = tomo::Geometry::new(
+                angles,
+                geom.bins,
+                geom.pixel_mm,
+                geom.n,
+                geom.voxel_mm,
+                geom.diameter_mm,
+            )?;
+            let vol = tomo::reconstruct_batch(sub.view(), &g, st.tomo_method, &tomo::Params::default())?;
+            plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
+        })
+        .collect()
 }
 
 /// A run prepared for one dataset: references, alignments, grid and physics are set up once
@@ -578,8 +628,8 @@ impl<'a> Runner<'a> {
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<FrameResult> {
         let cameras = self.process_cameras(frame, images, progress, timings)?;
-        let volume = self.reconstruct(&cameras, progress, timings)?;
-        let figures = self.figures(frame, &volume, timings)?;
+        let (volume, fill) = self.reconstruct(&cameras, progress, timings)?;
+        let figures = self.figures(frame, &volume, &cameras, fill, timings)?;
         Ok(FrameResult { cameras, volume, figures })
     }
 
@@ -614,14 +664,14 @@ impl<'a> Runner<'a> {
             let volume = this.reconstruct(&cameras, progress, timings);
             (volume, joined(cameras_job))
         });
-        let volume = volume?;
+        let (volume, fill) = volume?;
         let (figures, volume_files) = std::thread::scope(|scope| {
             let volume_job = scope.spawn(|| {
                 timed_write(&|| {
                     Ok(vec![outputs::write_volume_files(frame_dir, frame, grid, &volume, rho0_kg_m3)?])
                 })
             });
-            (this.figures(frame, &volume, timings), joined(volume_job))
+            (this.figures(frame, &volume, &cameras, fill, timings), joined(volume_job))
         });
         let figures = figures?;
         let mut entries = volume_files.0?;
@@ -680,13 +730,13 @@ impl<'a> Runner<'a> {
         Ok(cameras)
     }
 
-    /// Δρ of one frame from its cameras' ρ*.
+    /// Δρ of one frame from its cameras' ρ*, and what the wedge-fill test found.
     fn reconstruct(
         &self,
         cameras: &[CameraFrame],
         progress: &dyn Progress,
         timings: &mut BTreeMap<String, f64>,
-    ) -> Result<Array3<f32>> {
+    ) -> Result<(Array3<f32>, Option<tomo::FillCheck>)> {
         // Only the cameras in use: tomo takes the views it is given with their geometry.
         let rig = &self.ds.rig.rig;
         let used: Vec<usize> = (0..cameras.len()).filter(|&k| cameras[k].field.used).collect();
@@ -694,22 +744,48 @@ impl<'a> Runner<'a> {
         if used.len() == cameras.len() {
             return timed(timings, "tomo", || reconstruct(&views, rig, &self.st, progress));
         }
-        let mut subset = rig.clone();
-        subset.cameras = used.iter().map(|&k| rig.cameras[k].clone()).collect();
+        let subset = self.used_rig(cameras);
         timed(timings, "tomo", || reconstruct(&views, &subset, &self.st, progress))
     }
 
-    /// The plume figures of one frame's volume.
+    /// The rig of the cameras in use in this frame (all of them unless the field corrections
+    /// left some out).
+    fn used_rig(&self, cameras: &[CameraFrame]) -> crate::geometry::Rig {
+        let rig = &self.ds.rig.rig;
+        let mut subset = rig.clone();
+        subset.cameras = (0..cameras.len()).filter(|&k| cameras[k].field.used).map(|k| rig.cameras[k].clone()).collect();
+        subset
+    }
+
+    /// The plume figures of one frame's volume, with their intervals (from the cameras' ρ*,
+    /// [`leave_one_out`]) unless the options turn them off, and every beam's validity.
     fn figures(
         &self,
         frame: &str,
         volume: &Array3<f32>,
+        cameras: &[CameraFrame],
+        fill: Option<tomo::FillCheck>,
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<plume::FrameFigures> {
         let (rig, st) = (&self.ds.rig.rig, &self.st);
         let mut figures = timed(timings, "plume", || {
             plume::frame_figures(volume.view(), &st.grid, &rig.beams, self.opts.threshold, st.rho0_kg_m3)
         })?;
+        // The cameras left out of this frame by the field corrections (DATASET.md section 8)
+        // take no part in the intervals, and flag every beam `camera_excluded`.
+        let used: Vec<usize> = (0..cameras.len()).filter(|&k| cameras[k].field.used).collect();
+        let excluded: Vec<String> =
+            cameras.iter().filter(|c| !c.field.used).map(|c| c.field.camera.clone()).collect();
+        if self.opts.intervals {
+            let views: Vec<_> = used.iter().map(|&k| cameras[k].line_integral.view()).collect();
+            let subset = self.used_rig(cameras);
+            let loo =
+                timed(timings, "intervals", || leave_one_out(&views, &subset, st, self.opts.threshold))?;
+            plume::confidence::set_intervals(&mut figures, &loo);
+        }
+        let extents: Vec<_> = used.iter().map(|&k| st.view_extents[k].clone()).collect();
+        plume::confidence::set_validity(&mut figures, &st.grid, &extents, &excluded);
+        figures.wedge_fill = fill;
         figures.frame = frame.to_string();
         Ok(figures)
     }
@@ -738,6 +814,26 @@ impl<'a> Runner<'a> {
                 frame: Some(figures.frame.clone()),
                 camera: None,
                 code: "no_plume".into(),
+                message: w,
+            });
+        }
+        let doubtful: Vec<&str> = figures
+            .beams
+            .iter()
+            .filter(|b| b.flags.iter().any(|f| f == plume::confidence::LOW_CONFIDENCE))
+            .map(|b| b.name.as_str())
+            .collect();
+        if !doubtful.is_empty() {
+            let w = format!(
+                "frame `{}`: the 95 % interval of beam(s) {} is wider than 10 % of the value",
+                figures.frame,
+                doubtful.join(", ")
+            );
+            progress.warn(&w);
+            self.warnings.push(field::Warning {
+                frame: Some(figures.frame.clone()),
+                camera: None,
+                code: plume::confidence::LOW_CONFIDENCE.into(),
                 message: w,
             });
         }
