@@ -1344,6 +1344,24 @@ mod tests {
     }
 
     #[test]
+    fn the_ready_made_field_scenes_read_and_apply_what_they_say() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/scenes");
+        for name in ["shift-roll", "exposure", "occluder", "all", "knocked", "swapped"] {
+            let path = dir.join(format!("field-{name}.toml"));
+            let (scene, warnings) = super::super::Scene::load(&path).unwrap();
+            assert!(warnings.is_empty(), "{name}: {warnings:?}");
+            assert!(scene.field.present && scene.rig.cameras.len() == 6, "{name}");
+            let names: Vec<String> = scene.rig.cameras.iter().map(|c| c.name.clone()).collect();
+            let t = scene.field.truth_json(&names);
+            match name {
+                "knocked" => assert_eq!(t["applied"]["cam2"]["knocked"], true),
+                "swapped" => assert_eq!(scene.field.swaps(&names), vec![(1, 4)]),
+                _ => assert!(names.iter().any(|n| !scene.field.applied(n).leaves_pixels()), "{name}"),
+            }
+        }
+    }
+
+    #[test]
     fn random_draws_stay_within_their_bounds_and_repeat() {
         let names: Vec<String> = (0..6).map(|k| format!("cam{k}")).collect();
         let b = RandomBounds {
