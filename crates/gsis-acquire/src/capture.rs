@@ -1,7 +1,7 @@
 //! The coordinator (`gsis capture`): measures every node's clock offset, schedules one burst
 //! on the coordinator's clock (each node gets the instant on its own clock), pulls every file
 //! with SHA-256 verification and `Range` resume, and moves a frame into the dataset layout of
-//! DATASET.md section 3 only when every camera's copy is verified; then acknowledges it so
+//! docs/dataset.md section 3 only when every camera's copy is verified; then acknowledges it so
 //! the nodes free it, and appends what happened to `DATASET/capture.json`.
 
 use std::collections::{BTreeMap, BTreeSet};

@@ -1,5 +1,5 @@
 //! Acquisition for gsis: camera nodes and a coordinator that triggers the ring together and
-//! collects every frame into the dataset layout of DATASET.md section 3 (the paper's Sect.
+//! collects every frame into the dataset layout of docs/dataset.md section 3 (the paper's Sect.
 //! 2.2: six Raspberry Pi 4B with HQ cameras on a Wi-Fi hotspot, triggered together).
 //!
 //! A node ([`node`]) serves HTTP/1.1 (hyper over tokio) to signed requests only

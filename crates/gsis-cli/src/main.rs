@@ -1,4 +1,4 @@
-//! `gsis`: the command line over the `gsis` library (DATASET.md section 7).
+//! `gsis`: the command line over the `gsis` library (docs/dataset.md section 7).
 
 use std::process::ExitCode;
 

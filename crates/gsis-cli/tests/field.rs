@@ -1,4 +1,4 @@
-//! Field conditions (issue 23, DATASET.md section 8) end to end: the shared `lab-pipe-field`
+//! Field conditions (issue 23, docs/dataset.md section 8) end to end: the shared `lab-pipe-field`
 //! example against the motion, roll and gain its independent generator applied
 //! (`truth/field.json`), and frames refused: a knocked camera, two cameras' frames swapped.
 

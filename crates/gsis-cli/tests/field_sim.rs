@@ -1,4 +1,4 @@
-//! `gsis simulate` with field conditions (DATASET.md section 8): a scene's `[field]` table,
+//! `gsis simulate` with field conditions (docs/dataset.md section 8): a scene's `[field]` table,
 //! `--field FILE`, the quick random flags, knocks and swaps, each written to
 //! `truth/field.json` with the values applied, references untouched.
 
@@ -90,7 +90,7 @@ fn a_scene_field_table_is_applied_and_written_to_field_json() {
     assert!(!plain.join("truth/field.json").exists(), "no [field], no field.json");
     let field = simulate(dir.path(), "field", &format!("{SMALL}{FIELD}"), &[]);
     let f = json(&field.join("truth/field.json"));
-    assert!(f["conventions"].as_str().unwrap().starts_with("DATASET.md section 8"));
+    assert!(f["conventions"].as_str().unwrap().starts_with("docs/dataset.md section 8"));
     let left = &f["applied"]["left"];
     assert_eq!(left["motion_px"], serde_json::json!([0.5, -0.25]));
     assert_eq!(left["roll_deg"], 0.12);

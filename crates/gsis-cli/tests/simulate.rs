@@ -84,7 +84,7 @@ fn small_scene_gives_a_complete_dataset() {
     let out = dir.path().join("ds");
     let o = gsis().args(["simulate"]).arg(&scene).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    // Layout of DATASET.md section 3, with truth/ like the independent example.
+    // Layout of docs/dataset.md section 3, with truth/ like the independent example.
     let rig = gsis::io::rig::load_rig(&out.join("rig.toml")).unwrap();
     assert!(rig.warnings.is_empty(), "{:?}", rig.warnings);
     assert_eq!(rig.rig.cameras.len(), 2);

@@ -1,4 +1,4 @@
-//! End-to-end tests of `gsis tomo` (DATASET.md section 7).
+//! End-to-end tests of `gsis tomo` (docs/dataset.md section 7).
 
 use std::process::Command;
 

@@ -1,4 +1,4 @@
-//! `gsis.simulate`: the dataset that `gsis simulate` writes (DATASET.md section 3), file for
+//! `gsis.simulate`: the dataset that `gsis simulate` writes (docs/dataset.md section 3), file for
 //! file. The command line keeps its writer in the binary crate, so the same steps are taken
 //! here; the Python tests compare both outputs byte by byte.
 

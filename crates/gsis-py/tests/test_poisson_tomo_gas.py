@@ -12,7 +12,7 @@ from conftest import pn_rms
 def gaussian(h=120, w=160, amp=1e-3, sigma=12.0):
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     rho = amp * np.exp(-((u - w / 2) ** 2 + (v - h / 2) ** 2) / (2 * sigma**2))
-    # grad rho* = -c w_ray (DATASET.md section 2), analytically.
+    # grad rho* = -c w_ray (docs/dataset.md section 2), analytically.
     gu, gv = -(u - w / 2) / sigma**2 * rho, -(v - h / 2) / sigma**2 * rho
     return rho, gu, gv
 
@@ -115,7 +115,7 @@ def test_gas_identical_to_cli_and_table_1(cli):
         out = json.loads(cli("gas", "--temperature-c", "22", "--pressure-pa", "96800", "--rh", "0.56",
                              "--co2", str(co2)))
         assert gsis.gas(22, 96800, 0.56, co2=co2) == out
-    # The paper's Table 1 (DATASET.md section 2): 1.436, 1.556, 1.736 kg/m^3.
+    # The paper's Table 1 (docs/dataset.md section 2): 1.436, 1.556, 1.736 kg/m^3.
     for co2, rho in [(0.5, 1.436), (0.7, 1.556), (1.0, 1.736)]:
         assert round(gsis.gas(22.0, 96800.0, 0.56, co2=co2)["mixture_density_kg_m3"], 3) == rho
     with pytest.raises(gsis.GsisError, match="rh 56 must be a fraction in 0..1"):

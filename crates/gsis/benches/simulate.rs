@@ -1,5 +1,5 @@
 //! Benchmarks of the forward model: one lab-pipe camera (trace, Newton solve of w, images)
-//! and the whole 6-camera lab-pipe simulation with its truth (Sect. 2.8; DATASET.md section 3).
+//! and the whole 6-camera lab-pipe simulation with its truth (Sect. 2.8; docs/dataset.md section 3).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use gsis::simulate::{builtin_scene, render::render_camera, simulate};

@@ -1,5 +1,5 @@
 //! The rig and its derived optics: camera pose, object pixel `s`, BOS lever `K`, the Poisson
-//! constant `c`, and the reconstruction grid (DATASET.md sections 1, 2 and 4).
+//! constant `c`, and the reconstruction grid (docs/dataset.md sections 1, 2 and 4).
 //!
 //! Array conventions, stated once for the whole crate: images are `(H, W)` row-major, index
 //! `[v, u]` (row `v` along `e_t`, column `u` along +Z); displacement fields are `(H, W, 2)` with

@@ -9,7 +9,7 @@
 //! | --- | --- | --- |
 //! | displacement `w` from reference and flow image | [`flow`] | Sect. 2.3 |
 //! | gas constants, ambient state | [`physics`] | App. A, Table 1 |
-//! | field conditions: brightness, masks, camera motion, refusals | [`field`] | (BOS practice; DATASET.md §8) |
+//! | field conditions: brightness, masks, camera motion, refusals | [`field`] | (BOS practice; docs/dataset.md §8) |
 //! | line-integrated density ρ* (Poisson) | [`poisson`] | Sect. 2.4, App. B |
 //! | marker alignment | [`align`] | Sect. 2.5 |
 //! | slice reconstruction | [`tomo`] | Sect. 2.6 |
@@ -17,7 +17,7 @@
 //! | diameter, centre, beam path length | [`plume`] | Sect. 3.3 |
 //! | synthetic datasets with truth | [`simulate`] | Sect. 2.8–2.9 |
 //!
-//! The contract (rig file, dataset layout, frames, signs, outputs) is `DATASET.md`; its
+//! The contract (rig file, dataset layout, frames, signs, outputs) is `docs/dataset.md`; its
 //! conventions are restated in [`geometry`].
 #![deny(missing_docs)]
 // `!(x > 0.0)` is deliberate throughout: it rejects NaN, which `x <= 0.0` lets through.

@@ -1,5 +1,5 @@
 //! Marker alignment against synthetic calibration images with known injected rotation, shift and
-//! scale: anti-aliased marker discs on a random-dot background (DATASET.md section 5).
+//! scale: anti-aliased marker discs on a random-dot background (docs/dataset.md section 5).
 
 use gsis::align::{align_camera, apply_to_displacement, apply_to_displacements, fit, Alignment};
 use gsis::geometry::{AlignmentSpec, Camera, MarkerColor};

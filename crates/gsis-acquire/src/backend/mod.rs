@@ -32,7 +32,7 @@ pub fn frame_number(frame: &str) -> Option<usize> {
     digits.chars().rev().collect::<String>().parse().ok()
 }
 
-/// True for the background frames of DATASET.md section 3 (`reference*`).
+/// True for the background frames of docs/dataset.md section 3 (`reference*`).
 pub fn is_reference(frame: &str) -> bool {
     frame.starts_with("reference")
 }

@@ -1,5 +1,5 @@
 //! A simulated camera: the forward model of `gsis::simulate` (ray tracing through the scene's
-//! phantom, DATASET.md section 2) renders this camera's reference and flow images once; frame
+//! phantom, docs/dataset.md section 2) renders this camera's reference and flow images once; frame
 //! `n` is flow image `(n − 1) mod count` (same plume, its own sensor noise), written as the
 //! 16-bit PNG that `gsis simulate` writes, so a captured frame is byte-identical to it.
 

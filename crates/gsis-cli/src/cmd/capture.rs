@@ -1,6 +1,6 @@
 //! `gsis capture --rig rig.toml --out DATASET`: triggers every camera node of the rig at one
 //! instant (bursts at a rate), pulls every file with verification and resume, and writes the
-//! dataset layout of DATASET.md section 3, a frame only when every camera's copy is there.
+//! dataset layout of docs/dataset.md section 3, a frame only when every camera's copy is there.
 
 use std::path::PathBuf;
 

@@ -1,4 +1,4 @@
-//! `gsis flow`: the measured displacement `w` of one image pair (DATASET.md sections 2 and 7).
+//! `gsis flow`: the measured displacement `w` of one image pair (docs/dataset.md sections 2 and 7).
 
 use std::path::PathBuf;
 

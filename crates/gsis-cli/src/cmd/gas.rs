@@ -1,4 +1,4 @@
-//! `gsis gas`: the gas physics of DATASET.md section 2 as JSON.
+//! `gsis gas`: the gas physics of docs/dataset.md section 2 as JSON.
 
 use gsis::geometry::Ambient;
 use gsis::physics;

@@ -1,5 +1,5 @@
 //! `gsis import-displacement FILE --shape HxW --out W.npy`: a displacement field of PIVlab,
-//! OpenPIV or DaVis resampled onto the image grid in the contract's convention (DATASET.md
+//! OpenPIV or DaVis resampled onto the image grid in the contract's convention (docs/dataset.md
 //! section 2); the axis and sign mapping of each tool is in `gsis::io::interop`.
 
 use std::path::PathBuf;

@@ -1,5 +1,5 @@
 //! `gsis integrate W.npy --rig rig.toml --camera NAME --out RHO.npy`: the line-integrated
-//! density ρ* of one displacement field (DATASET.md section 2), the step between `gsis flow`
+//! density ρ* of one displacement field (docs/dataset.md section 2), the step between `gsis flow`
 //! (or `gsis import-displacement`) and `gsis tomo`.
 
 use std::path::PathBuf;

@@ -1,4 +1,4 @@
-//! `gsis run DATASET [--out OUT]`: the whole pipeline (DATASET.md sections 6 and 7).
+//! `gsis run DATASET [--out OUT]`: the whole pipeline (docs/dataset.md sections 6 and 7).
 
 use std::path::{Path, PathBuf};
 
@@ -43,7 +43,7 @@ pub struct Args {
     /// Skip the PNG pictures, iso-surface and index.html.
     #[arg(long)]
     no_pictures: bool,
-    /// Skip the 95 % intervals (DATASET.md section 8: path length, column density, diameter),
+    /// Skip the 95 % intervals (docs/dataset.md section 8: path length, column density, diameter),
     /// which reconstruct the frame again without each camera in turn.
     #[arg(long)]
     no_intervals: bool,

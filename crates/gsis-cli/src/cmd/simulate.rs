@@ -1,4 +1,4 @@
-//! `gsis simulate SCENE --out DATASET`: writes a synthetic dataset (DATASET.md section 3:
+//! `gsis simulate SCENE --out DATASET`: writes a synthetic dataset (docs/dataset.md section 3:
 //! rig.toml, images, calibration, `truth/`) of a built-in scene or a scene file.
 
 use std::path::{Path, PathBuf};
@@ -37,7 +37,7 @@ pub struct Args {
     /// everything in it); a folder holding anything else is never replaced.
     #[arg(long)]
     pub force: bool,
-    /// Field conditions of the frames (DATASET.md section 8): a TOML file with `[field.all]`
+    /// Field conditions of the frames (docs/dataset.md section 8): a TOML file with `[field.all]`
     /// and `[field.CAM]` tables (or `[all]`, `[CAM]`), over the scene's own `[field]`.
     #[arg(long, value_name = "FILE.toml")]
     pub field: Option<PathBuf>,

@@ -1,4 +1,4 @@
-//! `gsis tomo`: one cross-section from a sinogram of line-integrated density (DATASET.md
+//! `gsis tomo`: one cross-section from a sinogram of line-integrated density (docs/dataset.md
 //! section 7) by any of the library's tomography methods.
 
 use std::path::PathBuf;

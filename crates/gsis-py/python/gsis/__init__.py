@@ -3,7 +3,7 @@ density of a gas plume, the absorption path length of remote-emission-sensing la
 
 NumPy in, NumPy out. Inputs are float32 or float64 arrays (float32 is used as a view without a
 copy, whatever its strides; float64 is converted to float32 once, the library's type); outputs
-are float32 arrays. Conventions are those of the data contract (DATASET.md): images are (H, W)
+are float32 arrays. Conventions are those of the data contract (docs/dataset.md): images are (H, W)
 with row index v (down) and column index u (along +Z); displacements are (H, W, 2) in pixels,
 ``[..., 0] = w_u`` and ``[..., 1] = w_v``, and the content at q of the reference is found at
 ``q + w(q)`` in the flow image. Errors are :class:`GsisError` (a ``ValueError``) with the
@@ -82,7 +82,7 @@ def line_integral(
     mask_nan: bool = False,
 ) -> np.ndarray:
     """Line-integrated density rho* (kg/m^2) from the ray displacement: solves the Poisson
-    equation ``grad rho* = -c * w_ray`` (DATASET.md section 2, paper eq. 3 / B11).
+    equation ``grad rho* = -c * w_ray`` (docs/dataset.md section 2, paper eq. 3 / B11).
 
     w_ray: float (H, W, 2), pixels. c_kg_m2: the camera's Poisson constant
         ``c = pitch * s * n0 / (K * G)`` in kg/m^2 (:func:`camera_c_kg_m2` reads it off a rig).
@@ -253,7 +253,7 @@ def run(
 
 
 class Result:
-    """The outputs of a ``gsis run`` folder (DATASET.md section 6) as arrays.
+    """The outputs of a ``gsis run`` folder (docs/dataset.md section 6) as arrays.
 
     ``Result(out)`` reads OUT/summary.json. ``volume(frame)`` is the delta rho volume (kg/m^3,
     (nz, ny, nx), index [iz, iy, ix]), ``density(frame)`` adds the ambient density;

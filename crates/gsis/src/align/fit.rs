@@ -1,5 +1,5 @@
 //! Least-squares similarity (Umeyama's closed form, in 2-D as complex numbers) that puts the
-//! marker centroids on the axis row `v = v_c` at the rig's spacing (DATASET.md section 5).
+//! marker centroids on the axis row `v = v_c` at the rig's spacing (docs/dataset.md section 5).
 
 use super::{Alignment, MAX_RESIDUAL_PX, MAX_ROTATION_DEG, MAX_SCALE_ERROR};
 use crate::error::{Error, Result};

@@ -1,4 +1,4 @@
-//! Marker centroids in a calibration image (Sect. 2.5 of the paper, DATASET.md section 5):
+//! Marker centroids in a calibration image (Sect. 2.5 of the paper, docs/dataset.md section 5):
 //! background suppression, thresholding of the marker colour, connected components and
 //! intensity-weighted sub-pixel centroids.
 

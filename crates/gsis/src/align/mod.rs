@@ -1,5 +1,5 @@
 //! Marker alignment of each camera to the common reconstruction axis (Sect. 2.5 of the paper;
-//! DATASET.md section 5): marker centroids, the least-squares similarity onto the axis row, and
+//! docs/dataset.md section 5): marker centroids, the least-squares similarity onto the axis row, and
 //! its application to the displacement field.
 //!
 //! The raw → aligned map is `q = scale·R(a)·(x − c) + c + shift_px`, `c = (u_c, v_c)`,

@@ -1,4 +1,4 @@
-//! Applying an alignment to a camera's fields (DATASET.md section 5): resampling by the inverse
+//! Applying an alignment to a camera's fields (docs/dataset.md section 5): resampling by the inverse
 //! of `q = scale·R(a)·(x − c) + c + shift_px` and turning the vectors, `w_al(q) = scale·R(a)·w_raw(x)`.
 
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3};

@@ -1,5 +1,5 @@
 //! What cannot be used. Where the frame still shows the reference's background, the measured
-//! displacement carries one onto the other: `I_frame(q + w(q)) ≈ I_ref(q)` (DATASET.md section
+//! displacement carries one onto the other: `I_frame(q + w(q)) ≈ I_ref(q)` (docs/dataset.md section
 //! 2), so their normalised cross-correlation over a block is close to 1 whatever the plume,
 //! the camera's motion or the exposure did. A vehicle body, a shadow edge, a saturated or dark
 //! patch break that match: such blocks, and those whose contrast collapsed

@@ -1,4 +1,4 @@
-//! Field conditions (DATASET.md section 8): a frame taken minutes after its reference, outdoors,
+//! Field conditions (docs/dataset.md section 8): a frame taken minutes after its reference, outdoors,
 //! differs from it by more than the plume. The camera has moved by a fraction of a pixel and
 //! rolled, the exposure and the daylight have changed, a vehicle body covers part of the view.
 //! BOS practice, applied here per frame and camera before the line integral:
@@ -205,7 +205,7 @@ impl FieldReference {
     }
 }
 
-/// One camera's field figures for one frame (DATASET.md section 8, `frames[].cameras[]`).
+/// One camera's field figures for one frame (docs/dataset.md section 8, `frames[].cameras[]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CameraField {
     /// Camera name.
@@ -224,7 +224,7 @@ pub struct CameraField {
     pub used: bool,
 }
 
-/// A warning of the run (DATASET.md section 8, `warnings[]`).
+/// A warning of the run (docs/dataset.md section 8, `warnings[]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Warning {
     /// The frame it concerns, or `null` for the whole run.

@@ -24,7 +24,7 @@ pub struct Photometry {
     coeffs: [f64; TERMS],
     centre_px: [f64; 2],
     size: (usize, usize),
-    /// Frame mean brightness over the reference's over the usable blocks (DATASET.md
+    /// Frame mean brightness over the reference's over the usable blocks (docs/dataset.md
     /// section 8 `gain`).
     pub gain: f64,
     /// Per block, whether its contrast collapsed (dark, saturated, featureless).

@@ -1,4 +1,4 @@
-//! Dense displacement between a reference and a flow image (paper Sect. 2.3; DATASET.md
+//! Dense displacement between a reference and a flow image (paper Sect. 2.3; docs/dataset.md
 //! section 2): the measured `w` on the reference grid by Farnebäck optical flow or multi-pass
 //! correlation (DIC), and the ray displacement `w_ray` with `w(q) = w_ray(q + w(q))`.
 // Index loops over small fixed arrays (coefficients, taps) read as the equations do.
@@ -61,7 +61,7 @@ impl Method {
     }
 }
 
-/// The measured displacement `w` (DATASET.md section 2), shape `(H, W, 2)`, `[.., 0] = w_u`,
+/// The measured displacement `w` (docs/dataset.md section 2), shape `(H, W, 2)`, `[.., 0] = w_u`,
 /// `[.., 1] = w_v`, pixels: the content at `q` of `reference` is at `q + w(q)` in `flow`.
 /// Errors: images of different sizes or under 16 px a side (`Shape`), a flat or non-finite
 /// image (`Param`), invalid parameters (`Param`). For many flow images against one reference
@@ -201,7 +201,7 @@ fn normalised(img: ArrayView2<f32>, mean: f32, inv_sd: f32) -> Plane {
     Plane { w, h, data: img.iter().map(|&x| (x - mean) * inv_sd).collect() }
 }
 
-/// The ray displacement `w_ray` (DATASET.md section 2: `I_flow(p) = I_ref(p − w_ray(p))`),
+/// The ray displacement `w_ray` (docs/dataset.md section 2: `I_flow(p) = I_ref(p − w_ray(p))`),
 /// same layout as [`displacement`]: the measured `w` carried to the flow-image grid by
 /// solving `w_ray(p) = w(p − w_ray(p))` by fixed-point iteration.
 pub fn ray_displacement(

@@ -1,4 +1,4 @@
-//! The ray displacement from the measured one: `w_ray(p) = w(p − w_ray(p))` (DATASET.md
+//! The ray displacement from the measured one: `w_ray(p) = w(p − w_ray(p))` (docs/dataset.md
 //! section 2), solved per pixel by fixed-point iteration with `w` sampled bilinearly.
 //!
 //! Each pixel is its own fixed-point problem, so eight neighbours of a row are iterated side

@@ -1,4 +1,4 @@
-//! Dense pixel-scale refinement of the ray displacement (DATASET.md section 2): the potential
+//! Dense pixel-scale refinement of the ray displacement (docs/dataset.md section 2): the potential
 //! `φ = ρ*/c` (px²) with `w_ray = −∇φ` is fitted by Gauss–Newton to the image equation
 //! `I_flow(p) = I_ref(p + ∇φ(p))` itself, so that a near-caustic spike of `w_ray` at a sharp
 //! edge is resolved at pixel scale instead of being averaged over a texture-weighted window.

@@ -1,4 +1,4 @@
-//! Dataset discovery (DATASET.md section 3): cameras, averaged references, frames common to
+//! Dataset discovery (docs/dataset.md section 3): cameras, averaged references, frames common to
 //! every camera, calibration images.
 
 use std::collections::BTreeMap;
@@ -63,7 +63,7 @@ pub fn open_dataset_with_rig(root: &Path, rig_path: &Path) -> Result<Dataset> {
         return Err(Error::dataset(root, "is not a dataset folder"));
     }
     let rig_path = rig_path.to_path_buf();
-    regular_file(&rig_path, "every dataset needs a rig.toml (DATASET.md section 4)")?;
+    regular_file(&rig_path, "every dataset needs a rig.toml (docs/dataset.md section 4)")?;
     let rig = load_rig(&rig_path)?;
     let mut warnings = rig.warnings.clone();
     let mut cameras = Vec::new();

@@ -1,5 +1,5 @@
 //! Displacement fields of other tools (PIVlab, OpenPIV, LaVision DaVis) read and resampled onto
-//! the image grid in the contract's convention (DATASET.md section 2): `(H, W, 2)`, pixels,
+//! the image grid in the contract's convention (docs/dataset.md section 2): `(H, W, 2)`, pixels,
 //! `[.., 0] = w_u` along the image columns, `[.., 1] = w_v` along the rows (down), the content
 //! at `q` of the reference found at `q + w(q)` in the flow image.
 //!

@@ -1,4 +1,4 @@
-//! Reading and validating rig.toml (DATASET.md section 4).
+//! Reading and validating rig.toml (docs/dataset.md section 4).
 
 use std::path::Path;
 
@@ -17,7 +17,7 @@ pub struct LoadedRig {
 /// Reads `path` and validates it; unknown keys become warnings, invalid values errors.
 pub fn load_rig(path: &Path) -> Result<LoadedRig> {
     // A FIFO would block the read and a folder gives an unhelpful message: name them.
-    crate::io::dataset::regular_file(path, "rig.toml must be a file (DATASET.md section 4)")?;
+    crate::io::dataset::regular_file(path, "rig.toml must be a file (docs/dataset.md section 4)")?;
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     parse_rig(&text, path)
 }

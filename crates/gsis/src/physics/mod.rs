@@ -1,5 +1,5 @@
 //! Gas physics: humid-air and CO₂ densities, Gladstone–Dale constants against wavelength, n0
-//! (DATASET.md section 2; eq. (A1) of the paper).
+//! (docs/dataset.md section 2; eq. (A1) of the paper).
 
 use crate::geometry::{Ambient, Gas, PlumeSpec};
 

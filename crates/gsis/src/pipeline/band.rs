@@ -1,4 +1,4 @@
-//! The image columns a run's reconstruction reads (DATASET.md section 1: the slice at Z takes
+//! The image columns a run's reconstruction reads (docs/dataset.md section 1: the slice at Z takes
 //! camera k's data at column `u_c + Z/s_k`), so that the costly pixel-scale refinement of
 //! `w_ray` is done where it changes the result and nowhere else.
 //!

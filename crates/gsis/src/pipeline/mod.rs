@@ -1,4 +1,4 @@
-//! The whole chain of `gsis run` for one dataset (DATASET.md section 6): displacement →
+//! The whole chain of `gsis run` for one dataset (docs/dataset.md section 6): displacement →
 //! alignment → line integrals → sinograms → tomography → volume → plume figures → files.
 //!
 //! Work shared by every frame is done once: references are read and turned once per camera,
@@ -236,7 +236,7 @@ pub struct CameraFrame {
     pub displacement: Array3<f32>,
     /// ρ* in the aligned frame, `(H, W)` kg/m² (NaN where the camera is left out).
     pub line_integral: Array2<f32>,
-    /// The field corrections' figures (DATASET.md section 8).
+    /// The field corrections' figures (docs/dataset.md section 8).
     pub field: field::CameraField,
     /// Why the camera is left out of the frame's reconstruction, if it is.
     pub refusal: Option<field::Warning>,
@@ -771,7 +771,7 @@ impl<'a> Runner<'a> {
         let mut figures = timed(timings, "plume", || {
             plume::frame_figures(volume.view(), &st.grid, &rig.beams, self.opts.threshold, st.rho0_kg_m3)
         })?;
-        // The cameras left out of this frame by the field corrections (DATASET.md section 8)
+        // The cameras left out of this frame by the field corrections (docs/dataset.md section 8)
         // take no part in the intervals, and flag every beam `camera_excluded`.
         let used: Vec<usize> = (0..cameras.len()).filter(|&k| cameras[k].field.used).collect();
         let excluded: Vec<String> =

@@ -26,7 +26,7 @@ pub struct RunOptions {
     /// seam with the windowed field reaching into the band through the Poisson solve) or
     /// `none` (the windowed estimate carried to the ray grid).
     pub refine: String,
-    /// 95 % intervals on every figure (DATASET.md section 8, from reconstructions without each
+    /// 95 % intervals on every figure (docs/dataset.md section 8, from reconstructions without each
     /// camera in turn; default true). `--no-intervals` skips them and the `low_confidence`
     /// flag with them.
     pub intervals: bool,

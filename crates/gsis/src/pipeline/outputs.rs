@@ -1,4 +1,4 @@
-//! The files of one frame (DATASET.md section 6) and the pictures people look at.
+//! The files of one frame (docs/dataset.md section 6) and the pictures people look at.
 //!
 //! Three parts that depend on different results: each camera's files (ready once the cameras
 //! are processed), the volume's raw files (once the tomography is done) and the volume's

@@ -1,4 +1,4 @@
-//! summary.json of `gsis run` (DATASET.md section 6): exactly the contract's keys, plus a few
+//! summary.json of `gsis run` (docs/dataset.md section 6): exactly the contract's keys, plus a few
 //! extra ones the contract allows.
 
 use std::collections::BTreeMap;
@@ -79,7 +79,7 @@ pub struct Summary {
     pub methods: BTreeMap<String, String>,
     /// Per-camera geometry (extra key).
     pub cameras: Vec<CameraSummary>,
-    /// Warnings raised during the run (DATASET.md section 8: code, camera, frame, message).
+    /// Warnings raised during the run (docs/dataset.md section 8: code, camera, frame, message).
     pub warnings: Vec<Warning>,
 }
 

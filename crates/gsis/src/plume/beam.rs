@@ -1,5 +1,5 @@
 //! A laser beam through the reconstructed volume: path length inside the plume, entry and
-//! exit, column density `∫Δρ dl` and the equivalent path length (DATASET.md section 6; the
+//! exit, column density `∫Δρ dl` and the equivalent path length (docs/dataset.md section 6; the
 //! absorption path length of the paper's Sect. 3.3).
 
 use ndarray::ArrayView3;
@@ -14,7 +14,7 @@ const SAMPLES_PER_VOXEL: f64 = 20.0;
 /// Bisection steps for a crossing that linear interpolation cannot place (hole boundaries).
 const BISECTIONS: usize = 40;
 
-/// One beam's figures; the field names are the summary.json keys of DATASET.md section 6.
+/// One beam's figures; the field names are the summary.json keys of docs/dataset.md section 6.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BeamFigures {
     /// The beam's name from rig.toml.
@@ -36,7 +36,7 @@ pub struct BeamFigures {
     pub peak_delta_density_kg_m3: Option<f64>,
     /// Extra key: length of the beam inside the volume (disc × Z range), mm.
     pub volume_length_mm: f64,
-    /// 95 % interval of the path length, mm (DATASET.md section 8; left out without intervals).
+    /// 95 % interval of the path length, mm (docs/dataset.md section 8; left out without intervals).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path_length_ci95_mm: Option<[f64; 2]>,
     /// 95 % interval of the column density, kg/m² (left out without intervals).

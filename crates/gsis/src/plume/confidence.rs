@@ -1,4 +1,4 @@
-//! Intervals and validity of the plume figures (DATASET.md section 8).
+//! Intervals and validity of the plume figures (docs/dataset.md section 8).
 //!
 //! The interval is the jackknife over the cameras: the frame is reconstructed again without
 //! each camera in turn, and the spread of a figure over those reconstructions, each as
@@ -121,7 +121,7 @@ impl ViewExtent {
     }
 }
 
-/// Sets `valid` and `flags` of every beam of `fig` (DATASET.md section 8): `views` are the
+/// Sets `valid` and `flags` of every beam of `fig` (docs/dataset.md section 8): `views` are the
 /// cameras' extents, `excluded` the names of cameras left out of this frame. A beam is valid
 /// unless flagged for anything but `camera_excluded` (the interval already holds what the
 /// missing camera costs). With fewer than [`MIN_VIEWS_FOR_SHAPE`] cameras every beam through

@@ -1,5 +1,5 @@
 //! Plume figures: per-slice mask, diameter and centre, and each laser beam's path length and
-//! column density (DATASET.md section 6; the paper's Sect. 3.3).
+//! column density (docs/dataset.md section 6; the paper's Sect. 3.3).
 //!
 //! [`slice_figures`] reads one cross-section, [`frame_figures`] a whole volume and its beams;
 //! the serialised [`FrameFigures`] is one entry of summary.json's `frames` with exactly the
@@ -37,7 +37,7 @@ pub struct SliceSummary {
     pub peak_delta_density_kg_m3: f64,
     /// Extra key: mask area, mm².
     pub area_mm2: f64,
-    /// 95 % interval of the diameter, mm (DATASET.md section 8; left out without intervals).
+    /// 95 % interval of the diameter, mm (docs/dataset.md section 8; left out without intervals).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diameter_ci95_mm: Option<[f64; 2]>,
 }

@@ -1,5 +1,5 @@
 //! One cross-section's plume figures: signed peak, robust noise σ, half-maximum mask with holes
-//! filled, diameter and centre (DATASET.md section 6; the paper's threshold-and-fill mask of
+//! filled, diameter and centre (docs/dataset.md section 6; the paper's threshold-and-fill mask of
 //! Sect. 2.7 and the diameter of Sect. 3.3.1).
 
 use ndarray::{Array2, ArrayView2};
@@ -174,7 +174,7 @@ fn bounding_box(mask: ArrayView2<bool>) -> Option<(usize, usize, usize, usize)> 
 }
 
 /// The plume figures of one Δρ cross-section `(n, n)` `[iy, ix]` (kg/m³) on `grid`, with the
-/// mask threshold `frac` of the peak (DATASET.md section 6; `frac` = 0.5 by default).
+/// mask threshold `frac` of the peak (docs/dataset.md section 6; `frac` = 0.5 by default).
 ///
 /// Voxels outside the disc and non-finite values are ignored. A slice of a shape other than
 /// `(n, n)` is read on its own shape with the grid's voxel size.

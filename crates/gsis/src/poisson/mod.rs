@@ -1,5 +1,5 @@
 //! Line-integrated density ρ* from the ray displacement by the Poisson equation (3)/(B11) of the
-//! paper, in the contract's form `∇ρ* = −c·w_ray`, `∇²ρ* = −c·div w_ray` (DATASET.md section 2).
+//! paper, in the contract's form `∇ρ* = −c·w_ray`, `∇²ρ* = −c·div w_ray` (docs/dataset.md section 2).
 //!
 //! The stage integrates the gradient field `g = −c·w_ray` (kg/m² per pixel). The discrete problem
 //! is the 5-point Laplacian with the cell flux balance of [`rhs`] (equivalently, least-squares
@@ -167,7 +167,7 @@ fn finish(mut rho: Array2<f64>, rows: EdgeData, cols: EdgeData, params: &Poisson
 }
 
 /// The Poisson constant `c = pitch·s·n0/(K·G)` of `camera` (kg/m²) with the rig's ambient state,
-/// wavelength and plume Gladstone–Dale constant (DATASET.md section 2).
+/// wavelength and plume Gladstone–Dale constant (docs/dataset.md section 2).
 pub fn camera_c_kg_m2(rig: &Rig, camera: &Camera) -> f64 {
     let lambda = rig.rig.wavelength_nm;
     let n0 = physics::ambient_refractive_index(&rig.ambient, lambda);

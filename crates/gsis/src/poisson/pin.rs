@@ -1,5 +1,5 @@
 //! Discrete harmonic corrections that pin ρ* = 0 on plume-free image edges after the
-//! measured-flux solve (the 5-point problem of eq. (2)/(B10), DATASET.md section 2, boundary
+//! measured-flux solve (the 5-point problem of eq. (2)/(B10), docs/dataset.md section 2, boundary
 //! data): subtracting the harmonic function that carries the solution's values on an edge turns
 //! that edge's flux condition into ρ* = 0 and leaves every other equation as it was.
 

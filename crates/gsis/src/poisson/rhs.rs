@@ -1,5 +1,5 @@
 //! Right-hand side of the Poisson problem from the measured gradient `∇ρ* = −c·w_ray`
-//! (DATASET.md section 2): the discrete divergence with the boundary data of each mode.
+//! (docs/dataset.md section 2): the discrete divergence with the boundary data of each mode.
 //!
 //! The gradient `g` is known per pixel; on the edge between two neighbours it is taken as their
 //! mean, `g_e`. The equation of node `i` is the flux balance of its cell,

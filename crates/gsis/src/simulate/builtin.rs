@@ -31,7 +31,7 @@ pub const BUILTIN_SCENES: [&str; 14] = [
     "road-kidney",
 ];
 
-/// IMX477: 4056 px of 1.55 µm = 6.287 mm, stored at 640 px over the full width (DATASET.md
+/// IMX477: 4056 px of 1.55 µm = 6.287 mm, stored at 640 px over the full width (docs/dataset.md
 /// section 4 rounds the pitch to 9.82 µm).
 const PITCH_UM: f64 = 9.82;
 const FOCAL_MM: f64 = 16.0;

@@ -1,4 +1,4 @@
-//! A whole synthetic dataset in memory (DATASET.md section 3): every camera's images and
+//! A whole synthetic dataset in memory (docs/dataset.md section 3): every camera's images and
 //! truth, the exact Δρ grid, rig.toml text and `truth.json`; the CLI writes it out.
 
 use ndarray::Array3;
@@ -29,7 +29,7 @@ pub struct Simulation {
     pub truth: Value,
     /// `truth/grid.json`.
     pub grid_json: Value,
-    /// `truth/field.json` (DATASET.md section 8: the field conditions applied to the frames),
+    /// `truth/field.json` (docs/dataset.md section 8: the field conditions applied to the frames),
     /// when the scene has a `[field]`.
     pub field_json: Option<Value>,
 }

@@ -1,5 +1,5 @@
 //! Field conditions: flow frames as an outdoor camera takes them, minutes after its reference
-//! (DATASET.md section 8). The camera moves and rolls a little, auto-exposure and daylight
+//! (docs/dataset.md section 8). The camera moves and rolls a little, auto-exposure and daylight
 //! change the brightness, a vehicle body covers part of the view, a camera gets knocked or
 //! cabled to the wrong port. References stay ideal; only the frames change.
 //!
@@ -54,7 +54,7 @@ pub const KNOCK_ROLL_DEG: f64 = 2.0;
 
 /// The conventions written to `truth/field.json`: the shared example's sentence, then the
 /// extra keys this simulator writes.
-pub const FIELD_CONVENTIONS: &str = "DATASET.md section 8: content at q in the reference is found at R(roll)(q - c) + c + motion_px in the frame, c = the image centre, roll positive from +u toward +v; then brightness x gain; occluded: a dark body over rows >= the first fraction of H and columns < the second fraction of W. Extra keys (gsis simulate): c = (u_c, v_c) of the camera (the image centre unless the rig sets it), motion_px and roll_deg in the aligned frame and including a knock; occluder_rect: [u0, v0, u1, v1] fractions of W and H, body over u0*W <= u < u1*W and v0*H <= v < v1*H; brightness: I <- gain * L(u, v) * I + offset (fraction of full scale), illumination L = from + (to - from) * s, s from 0 to 1 across the image along angle_deg (0 = +u, 90 = +v); blur_sigma_px: Gaussian optics blur after the photometry; noise_sigma: extra Gaussian noise (fraction of full scale) after the blur; bit_depth, jpeg_quality: requantisation of the stored frame; knocked: the camera was bumped (motion and roll include it); swapped_with: this camera's frame files hold the other camera's frames (values listed under the camera that took them); references are ideal";
+pub const FIELD_CONVENTIONS: &str = "docs/dataset.md section 8: content at q in the reference is found at R(roll)(q - c) + c + motion_px in the frame, c = the image centre, roll positive from +u toward +v; then brightness x gain; occluded: a dark body over rows >= the first fraction of H and columns < the second fraction of W. Extra keys (gsis simulate): c = (u_c, v_c) of the camera (the image centre unless the rig sets it), motion_px and roll_deg in the aligned frame and including a knock; occluder_rect: [u0, v0, u1, v1] fractions of W and H, body over u0*W <= u < u1*W and v0*H <= v < v1*H; brightness: I <- gain * L(u, v) * I + offset (fraction of full scale), illumination L = from + (to - from) * s, s from 0 to 1 across the image along angle_deg (0 = +u, 90 = +v); blur_sigma_px: Gaussian optics blur after the photometry; noise_sigma: extra Gaussian noise (fraction of full scale) after the blur; bit_depth, jpeg_quality: requantisation of the stored frame; knocked: the camera was bumped (motion and roll include it); swapped_with: this camera's frame files hold the other camera's frames (values listed under the camera that took them); references are ideal";
 
 /// A smooth multiplicative illumination field: a linear ramp across the image.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

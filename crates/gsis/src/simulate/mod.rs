@@ -1,4 +1,4 @@
-//! Ray-traced forward model (Sect. 2.8 of the paper, DATASET.md sections 1–6): phantoms of Δρ,
+//! Ray-traced forward model (Sect. 2.8 of the paper, docs/dataset.md sections 1–6): phantoms of Δρ,
 //! BOS images rendered through them with known truth, calibration images with an injected
 //! misalignment, built-in and user scenes.
 //!

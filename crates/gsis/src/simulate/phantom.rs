@@ -1,4 +1,4 @@
-//! 3D phantoms of the density excess Δρ = ρ − ρ0 (DATASET.md section 2): smoothed top-hat pipe
+//! 3D phantoms of the density excess Δρ = ρ − ρ0 (docs/dataset.md section 2): smoothed top-hat pipe
 //! jets, Gaussian round jets that spread and decay along Z, hot (lighter) plumes, and
 //! anisotropic Gaussian blobs, each with its analytic gradient and the region it occupies.
 

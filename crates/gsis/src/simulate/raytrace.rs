@@ -1,6 +1,6 @@
 //! The BOS ray tracer: integrates Δρ and ∇⊥Δρ numerically along each pixel's parallel ray
 //! through any phantom, giving ρ* = ∫Δρ dl and `w_ray = −(K/pitch)·(G/n0)·∫∇⊥Δρ dl`
-//! (DATASET.md section 2; eqs. (A2), (A8) and (B4) of the paper), and solves `w(q) = w_ray(q + w(q))`.
+//! (docs/dataset.md section 2; eqs. (A2), (A8) and (B4) of the paper), and solves `w(q) = w_ray(q + w(q))`.
 
 use super::phantom::Phantom;
 use crate::geometry::Camera;

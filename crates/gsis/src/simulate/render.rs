@@ -1,5 +1,5 @@
 //! One camera's synthetic images and per-pixel truth: the flow image as the background seen
-//! through the traced rays, `I_flow(p) = I_ref(p − w_ray(p))` (DATASET.md section 2), stored in
+//! through the traced rays, `I_flow(p) = I_ref(p − w_ray(p))` (docs/dataset.md section 2), stored in
 //! the camera's raw (misaligned) frame, a calibration image of the marker pipe (section 5), and
 //! ρ*, `w_ray` and `w` in the aligned frame.
 

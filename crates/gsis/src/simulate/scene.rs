@@ -1,4 +1,4 @@
-//! Scenes: a rig (DATASET.md section 4), a phantom, a background pattern and the injected
+//! Scenes: a rig (docs/dataset.md section 4), a phantom, a background pattern and the injected
 //! camera misalignment (section 5), read from a scene TOML file or taken from the built-ins.
 //!
 //! A scene file is a rig.toml with four more tables (see `data/scenes/README.md`):

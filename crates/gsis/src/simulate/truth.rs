@@ -1,4 +1,4 @@
-//! The expected plume figures of DATASET.md section 6 computed from the exact (continuous)
+//! The expected plume figures of docs/dataset.md section 6 computed from the exact (continuous)
 //! phantom: per-slice peak, half-maximum diameter and centre, and each beam's path length,
 //! entry, exit, column density, equivalent path length and mean Δρ; and the exact Δρ grid.
 

@@ -1,4 +1,4 @@
-//! Parallel-beam slice geometry of DATASET.md sections 1–2: view angles, detector bins on the
+//! Parallel-beam slice geometry of docs/dataset.md sections 1–2: view angles, detector bins on the
 //! projection coordinate `t = −X sin θ + Y cos θ`, and the `n × n` slice grid inside its disc.
 
 use crate::error::{Error, Result};

@@ -1,7 +1,7 @@
 //! Tomographic reconstruction of one cross-section per Z from few views (Sect. 2.6 of the
 //! paper): geometry, projector and algorithm are separate ideas, as in ASTRA and TIGRE.
 //!
-//! - [`Geometry`]: views, detector and slice grid (DATASET.md sections 1–2);
+//! - [`Geometry`]: views, detector and slice grid (docs/dataset.md sections 1–2);
 //! - [`Projector`]: the matched pair `A`, `Aᵀ` of that geometry, set up once per volume;
 //! - [`sinogram::build`]: sinograms per Z from every camera's aligned ρ*;
 //! - [`reconstruct`] / [`reconstruct_batch`]: one slice or a stack by a [`Method`].

@@ -1,4 +1,4 @@
-//! Sinograms per reconstructed Z from the aligned line integrals ρ* of all cameras (DATASET.md
+//! Sinograms per reconstructed Z from the aligned line integrals ρ* of all cameras (docs/dataset.md
 //! section 2, "Tomography"), each camera sampled at its own object pixel `s_k`, and the paper's
 //! out-of-disc correction (Sect. 2.6.3, Fig. 7).
 

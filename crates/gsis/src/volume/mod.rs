@@ -1,5 +1,5 @@
 //! Slices stacked to a volume and the files people open: VTK ImageData, iso-surfaces, STL,
-//! pictures and an index page (Sect. 2.7 of the paper; DATASET.md section 6).
+//! pictures and an index page (Sect. 2.7 of the paper; docs/dataset.md section 6).
 //!
 //! Everything here takes arrays and a [`Grid`] and either returns owned data or writes one
 //! file atomically through [`crate::io::atomic_write`].

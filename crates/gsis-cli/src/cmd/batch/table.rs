@@ -1,5 +1,5 @@
 //! The campaign table: one row per dataset, frame and beam, collated from each dataset's
-//! `summary.json` (DATASET.md sections 6 and 8), written as Parquet and CSV.
+//! `summary.json` (docs/dataset.md sections 6 and 8), written as Parquet and CSV.
 //!
 //! Every column is read from the summary by name and is null where the summary has no such
 //! value (a frame without beams, a run without intervals), so the table follows the summary
@@ -87,7 +87,7 @@ fn fold(
     cams.iter().filter_map(map).reduce(pick)
 }
 
-/// The warnings of `frame` in `summary`: objects `{frame, camera, code}` of DATASET.md
+/// The warnings of `frame` in `summary`: objects `{frame, camera, code}` of docs/dataset.md
 /// section 8 (a warning without a frame belongs to every frame), or plain strings.
 fn frame_warnings(summary: &Value, frame: &str) -> Option<String> {
     let list = summary.get("warnings")?.as_array()?;

@@ -1,4 +1,4 @@
-//! VTK XML files for ParaView: the density volume as ImageData (`.vti`, DATASET.md section 6)
+//! VTK XML files for ParaView: the density volume as ImageData (`.vti`, docs/dataset.md section 6)
 //! and iso-surfaces as PolyData (`.vtp`), both with raw appended little-endian binary data.
 
 use std::path::Path;
