@@ -47,7 +47,8 @@ pub struct FieldParams {
     /// edge over its window).
     pub dilate_px: usize,
     /// A motion whose largest displacement over the image stays under this is not corrected
-    /// (px): it lies within the fit's own noise, and leaving it keeps a clean frame's bits.
+    /// (px): fifty times the fit's own noise on a clean pair (about 1e-4 px), and leaving it
+    /// keeps a clean frame's bits.
     pub min_motion_px: f64,
     /// A gain field within this of 1 everywhere is not applied.
     pub min_gain_change: f64,
@@ -70,7 +71,7 @@ impl Default for FieldParams {
             min_ncc: 0.4,
             min_contrast: 0.3,
             dilate_px: 8,
-            min_motion_px: 0.003,
+            min_motion_px: 0.005,
             min_gain_change: 0.003,
             max_motion_px: 10.0,
             max_roll_deg: 1.0,
@@ -332,7 +333,10 @@ pub fn correct(
         );
         return Correction { applied: None, valid, report, refusal: Some(warn("camera_moved", msg)) };
     }
-    let applied = (m.max_displacement_px(blocks.w, blocks.h) >= params.min_motion_px).then_some(m);
+    // The rigid part (shift and roll) is what a camera's motion is; the fit's scale and shear
+    // absorb, where a plume covers much of the view, part of its far field, and are not removed.
+    let rigid = motion::Motion::rigid(m.t, report.roll_deg, m.c);
+    let applied = (rigid.max_displacement_px(blocks.w, blocks.h) >= params.min_motion_px).then_some(rigid);
     if let Some(m) = &applied {
         motion::remove(w, m);
     }
