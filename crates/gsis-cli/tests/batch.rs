@@ -20,8 +20,9 @@ fn ok(o: Output, what: &str) -> Output {
 
 const PASS: &str = include_str!("data/campaign-pass.toml");
 
-/// The three scenes of the campaign: the pass as written, a hot-air jet, a thinner CO₂ jet
-/// off the axis with other noise.
+/// The three scenes of the campaign: the pass as written, a hot-air jet whose frames are taken
+/// as outdoor cameras take them (moved, rolled, re-exposed), a thinner CO₂ jet off the axis
+/// with other noise.
 fn scenes() -> Vec<(&'static str, String)> {
     let hot = PASS.replace("co2_fraction = 0.7", "temperature_c = 95.0").replace("seed = 11", "seed = 12");
     let thin = PASS
@@ -70,7 +71,14 @@ fn campaign() -> &'static Campaign {
             std::fs::create_dir_all(&sims).unwrap();
             std::fs::write(&scene, text).unwrap();
             let out = sims.join(name);
-            ok(gsis().arg("simulate").arg(&scene).arg("--out").arg(&out).output().unwrap(), "simulate");
+            let field: &[&str] = if name == "hot" {
+                &["--shift-px", "0.8", "--roll-deg", "0.15", "--gain-range", "0.85,1.15"]
+            } else {
+                &[]
+            };
+            let o = gsis().arg("simulate").arg(&scene).arg("--out").arg(&out).args(field).output().unwrap();
+            ok(o, "simulate");
+            assert_eq!(out.join("truth/field.json").is_file(), name == "hot", "{name}: field.json");
             made.insert(name, out);
         }
         let root = tmp.path().join("campaign");
@@ -198,6 +206,15 @@ fn check_against_own_runs(c: &Campaign, rows: &[BTreeMap<String, String>], own: 
                     );
                 }
                 assert!(r["time"].starts_with("20") && r["time"].ends_with('Z'), "{id}: time {}", r["time"]);
+                // Every pass reports its cameras' field figures; the moved, re-exposed passes
+                // of site-b report what was applied to them (gain 0.85-1.15).
+                let (lo, hi) = (num(r, "min_gain").unwrap(), num(r, "max_gain").unwrap());
+                assert!(num(r, "max_motion_px").is_some(), "{id}: no camera motion in the row");
+                if id.starts_with("site-b") {
+                    assert!(0.83 < lo && hi < 1.17 && hi - lo > 0.01, "{id}: gains {lo}..{hi}");
+                } else {
+                    assert!((lo - 1.0).abs() < 0.01 && (hi - 1.0).abs() < 0.01, "{id}: gains {lo}..{hi}");
+                }
             }
         }
         assert_eq!(mine.len(), expected, "{id}: one row per frame and beam");

@@ -753,7 +753,8 @@ impl<'a> Runner<'a> {
     fn used_rig(&self, cameras: &[CameraFrame]) -> crate::geometry::Rig {
         let rig = &self.ds.rig.rig;
         let mut subset = rig.clone();
-        subset.cameras = (0..cameras.len()).filter(|&k| cameras[k].field.used).map(|k| rig.cameras[k].clone()).collect();
+        subset.cameras =
+            (0..cameras.len()).filter(|&k| cameras[k].field.used).map(|k| rig.cameras[k].clone()).collect();
         subset
     }
 
