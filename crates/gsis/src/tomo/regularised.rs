@@ -69,10 +69,13 @@ pub struct TvParams {
     /// Weight of the filled views in the data term, relative to the measured ones (default 1;
     /// 0.3 and 0.5 measured the same).
     pub filled_view_weight: f64,
-    /// How the filled views are made ([`crate::tomo::wedge::FillMode`]; default `Stretch`,
-    /// exact for round and elliptic slices alike).
+    /// How the filled views are made ([`crate::tomo::wedge::FillMode`]; default `Linear`, the
+    /// paper's interpolation in angle; `Stretch` ([`TvParams::auto_fill`]) is exact for
+    /// elliptic slices too but moved the simulated lab pipe's vertical beam from −0.96 % to
+    /// −1.35 %, so it is not the default yet).
     pub fill_mode: super::wedge::FillMode,
-    /// The data decide whether the wedge is filled (default 0.05; 0: always fill): the fill
+    /// The data decide whether the wedge is filled (0: always fill, the default; 0.05 in
+    /// [`TvParams::auto_fill`]): the fill
     /// must first predict the measured views that bound the wedge, each left out in turn
     /// ([`crate::tomo::wedge::holdout_error`], pooled over a volume's slices), to within this
     /// relative L2 error above the noise; where it does not, the plume is not of a shape the
@@ -99,9 +102,19 @@ impl Default for TvParams {
             warm_start_batch: true,
             fill_gap_deg: 20.0,
             filled_view_weight: 1.0,
-            fill_mode: super::wedge::FillMode::Stretch,
-            fill_check_rel: 0.05,
+            fill_mode: super::wedge::FillMode::Linear,
+            fill_check_rel: 0.0,
         }
+    }
+}
+
+impl TvParams {
+    /// The default with the wedge fill that lets the data decide: views stretched to the
+    /// widths the measured views' second moments predict, and filled only where that fill
+    /// predicts the measured views bounding the wedge (each left out in turn) to within 0.05
+    /// above the noise; elsewhere TV, the hull and the sign alone fill the wedge.
+    pub fn auto_fill() -> Self {
+        TvParams { fill_mode: super::wedge::FillMode::Stretch, fill_check_rel: 0.05, ..TvParams::default() }
     }
 }
 

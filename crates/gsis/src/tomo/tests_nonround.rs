@@ -129,7 +129,7 @@ fn slice_harness_table() {
         let mut linear = Params::default();
         linear.tv.fill_mode = FillMode::Linear;
         linear.tv.fill_check_rel = 0.0;
-        let mut stretch = Params::default();
+        let mut stretch = auto();
         stretch.tv.fill_check_rel = 0.0;
         let mut long = nofill.clone();
         long.tv.coarse_iterations = 300;
@@ -145,7 +145,7 @@ fn slice_harness_table() {
             ("highlam", high),
             ("stretch", stretch),
             ("linear", linear),
-            ("auto", Params::default()),
+            ("auto", auto()),
         ]
     };
     for noise in [0.0, 0.01] {
@@ -153,7 +153,7 @@ fn slice_harness_table() {
             let s = sinogram(&ph, &g, noise, 7);
             let st = s.view().insert_axis(ndarray::Axis(0));
             let cl = check_fill(st, &g, &TvParams { fill_mode: FillMode::Linear, ..TvParams::default() });
-            let cs = check_fill(st, &g, &TvParams::default());
+            let cs = check_fill(st, &g, &TvParams::auto_fill());
             let mut line = format!(
                 "noise {noise:.2} {name:14} holdout lin {:.3} str {:.3} (noise {:.3}) |",
                 cl.holdout_error_rel, cs.holdout_error_rel, cs.noise_rel
@@ -209,7 +209,7 @@ fn stretched_fill_predicts_round_and_elliptic_views_and_not_two_blobs() {
     let g = lab_geometry(six_views());
     let check = |name: &str, mode: FillMode| {
         let s = phantom(name).sinogram_kg_m2(&g);
-        let p = TvParams { fill_mode: mode, ..TvParams::default() };
+        let p = TvParams { fill_mode: mode, ..TvParams::auto_fill() };
         check_fill(s.view().insert_axis(ndarray::Axis(0)), &g, &p).holdout_error_rel
     };
     for name in ["round-pipe", "round-gauss", "sharp-ellipse", "elongated"] {
@@ -226,22 +226,22 @@ fn stretched_fill_predicts_round_and_elliptic_views_and_not_two_blobs() {
     }
 }
 
+/// Tomography parameters with the data-decided wedge fill ([`TvParams::auto_fill`]).
+fn auto() -> Params {
+    Params { tv: TvParams::auto_fill(), ..Params::default() }
+}
+
 #[test]
-fn default_holds_for_round_and_non_round_slices() {
+fn auto_fill_holds_for_round_and_non_round_slices() {
     // Issue 24 on exact sinograms, six views over 40–140°: the round slices keep today's
     // accuracy (the linear fill's: 0.076 for the sharp pipe, 0.022 for the Gaussian), the
     // non-round ones reach a relative L2 of 0.15 at most and two blobs keep their centre of
     // mass within 1 mm.
     let g = lab_geometry(six_views());
-    let today = {
-        let mut p = Params::default();
-        p.tv.fill_mode = FillMode::Linear;
-        p.tv.fill_check_rel = 0.0;
-        p
-    };
+    let today = { Params::default() };
     for (name, ph) in round() {
         let s = ph.sinogram_kg_m2(&g);
-        let now = score(&reconstruct(s.view(), &g, Method::Tv, &Params::default()).unwrap(), &ph, &g);
+        let now = score(&reconstruct(s.view(), &g, Method::Tv, &auto()).unwrap(), &ph, &g);
         let before = score(&reconstruct(s.view(), &g, Method::Tv, &today).unwrap(), &ph, &g);
         assert!(now.rel_l2 <= before.rel_l2 + 1e-3, "{name}: {} against {}", now.rel_l2, before.rel_l2);
         assert!(now.path_rel.iter().all(|p| p.abs() < 0.015), "{name}: {:?}", now.path_rel);
@@ -249,7 +249,7 @@ fn default_holds_for_round_and_non_round_slices() {
     for name in ["sharp-ellipse", "elongated", "two-blobs", "kidney", "puffs"] {
         let ph = phantom(name);
         let s = ph.sinogram_kg_m2(&g);
-        let sc = score(&reconstruct(s.view(), &g, Method::Tv, &Params::default()).unwrap(), &ph, &g);
+        let sc = score(&reconstruct(s.view(), &g, Method::Tv, &auto()).unwrap(), &ph, &g);
         assert!(sc.rel_l2 <= 0.15, "{name}: relative L2 {}", sc.rel_l2);
         if name == "two-blobs" {
             assert!(sc.centre_mm <= 1.0, "two blobs: centre {} mm off", sc.centre_mm);
