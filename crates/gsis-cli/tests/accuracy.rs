@@ -128,7 +128,17 @@ fn co2_and_hot_air_peak_densities_within_target() {
 fn independent_lab_pipe_intervals_stay_narrow_and_hold_the_column() {
     let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/lab-pipe-independent");
     let tmp = tempfile::tempdir().unwrap();
-    let s = run_ok(&example, &tmp.path().join("out"));
+    let out = tmp.path().join("out");
+    let o = gsis()
+        .arg("run")
+        .arg(&example)
+        .arg("--out")
+        .arg(&out)
+        .args(["--no-pictures", "-q", "--intervals"])
+        .output();
+    let o = o.unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = json(&out.join("summary.json"));
     let truth = json(&example.join("truth/truth.json"));
     let pair = |v: &serde_json::Value| [v[0].as_f64().unwrap(), v[1].as_f64().unwrap()];
     for (b, tb) in s["frames"][0]["beams"].as_array().unwrap().iter().zip(truth["beams"].as_array().unwrap())

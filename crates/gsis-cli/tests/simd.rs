@@ -71,7 +71,8 @@ fn portable_simd_is_bit_identical_without_the_refinement() {
     let listed = files(&native);
     assert_eq!(listed, files(&portable));
     assert!(listed.len() >= 14, "{listed:?}");
-    for f in listed.iter().filter(|f| !f.ends_with("summary.json")) {
+    // summary.json (timings) and the output markers (the run's PID and time) differ by design.
+    for f in listed.iter().filter(|f| !f.ends_with("summary.json") && !f.ends_with(".gsis-output.json")) {
         assert!(
             std::fs::read(native.join(f)).unwrap() == std::fs::read(portable.join(f)).unwrap(),
             "{} differs",

@@ -43,10 +43,11 @@ pub struct Args {
     /// Skip the PNG pictures, iso-surface and index.html.
     #[arg(long)]
     no_pictures: bool,
-    /// Skip the 95 % intervals (docs/dataset.md section 8: path length, column density, diameter),
-    /// which reconstruct the frame again without each camera in turn.
+    /// Add 95 % intervals (docs/dataset.md section 8: path length, column density, diameter) and
+    /// the `low_confidence` flag, by reconstructing the frame again without each camera in
+    /// turn (about 1.25× the frame time; default: rig.toml [processing] `intervals`, else off).
     #[arg(long)]
-    no_intervals: bool,
+    intervals: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
@@ -155,8 +156,8 @@ fn options(ds: &gsis::io::dataset::Dataset, a: &Args) -> anyhow::Result<RunOptio
     if a.no_pictures {
         opts.pictures = false;
     }
-    if a.no_intervals {
-        opts.intervals = false;
+    if a.intervals {
+        opts.intervals = true;
     }
     opts.validate().map_err(|(k, why)| anyhow::anyhow!("--{}: {why}", k.replace('_', "-")))?;
     Ok(opts)

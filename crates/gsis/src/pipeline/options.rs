@@ -27,8 +27,10 @@ pub struct RunOptions {
     /// `none` (the windowed estimate carried to the ray grid).
     pub refine: String,
     /// 95 % intervals on every figure (docs/dataset.md section 8, from reconstructions without each
-    /// camera in turn; default true). `--no-intervals` skips them and the `low_confidence`
-    /// flag with them.
+    /// camera in turn; `--intervals`). Off by default: the jackknife over cameras is not yet
+    /// calibrated where the field corrections masked part of a view (lab-pipe-field's
+    /// horizontal beam: 20.2–24.2 mm around a measured 21.8 mm, a false `low_confidence`),
+    /// and it costs six more reconstructions a frame.
     pub intervals: bool,
 }
 
@@ -41,7 +43,7 @@ impl Default for RunOptions {
             binning: 1,
             pictures: true,
             refine: "full".into(),
-            intervals: true,
+            intervals: false,
         }
     }
 }
