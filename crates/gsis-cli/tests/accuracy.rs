@@ -85,11 +85,24 @@ fn road_car_two_cameras_diameter_within_3_percent() {
 
 /// Simulates `scene` into a temporary folder and runs the pipeline on it.
 fn simulate_and_run(scene: &str) -> (serde_json::Value, serde_json::Value, tempfile::TempDir) {
+    simulate_and_run_with(scene, &[])
+}
+
+/// [`simulate_and_run`] with `extra` options of `gsis run`.
+fn simulate_and_run_with(
+    scene: &str,
+    extra: &[&str],
+) -> (serde_json::Value, serde_json::Value, tempfile::TempDir) {
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join(scene);
     let o = gsis().args(["simulate", scene, "--out"]).arg(&ds).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s = run_ok(&ds, &tmp.path().join("out"));
+    let out = tmp.path().join("out");
+    let o =
+        gsis().arg("run").arg(&ds).arg("--out").arg(&out).args(["--no-pictures", "-q"]).args(extra).output();
+    let o = o.unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = json(&out.join("summary.json"));
     let truth = json(&ds.join("truth/truth.json"));
     (s, truth, tmp)
 }
@@ -161,7 +174,7 @@ fn independent_lab_pipe_intervals_stay_narrow_and_hold_the_column() {
 /// the truth.
 #[test]
 fn road_kidney_two_cameras_is_flagged_or_bracketed() {
-    let (s, truth, _tmp) = simulate_and_run("road-kidney");
+    let (s, truth, _tmp) = simulate_and_run_with("road-kidney", &["--intervals"]);
     assert_eq!(s["methods"]["tomo"], "abel");
     for (b, tb) in s["frames"][0]["beams"].as_array().unwrap().iter().zip(truth["beams"].as_array().unwrap())
     {
