@@ -119,7 +119,7 @@ fn read_csv(path: &Path) -> Vec<BTreeMap<String, String>> {
     let header: Vec<String> = lines.next().unwrap().split(',').map(str::to_string).collect();
     let mut rows = Vec::new();
     // Quoted fields (errors) may hold commas and newlines: a small RFC 4180 reader.
-    let body: String = text.splitn(2, '\n').nth(1).unwrap_or_default().to_string();
+    let body: String = text.split_once('\n').map(|(_, b)| b).unwrap_or_default().to_string();
     let (mut field, mut row, mut quoted, mut chars) =
         (String::new(), Vec::new(), false, body.chars().peekable());
     while let Some(c) = chars.next() {
