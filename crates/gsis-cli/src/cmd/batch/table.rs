@@ -94,10 +94,8 @@ fn frame_warnings(summary: &Value, frame: &str) -> Option<String> {
     let mut out = Vec::new();
     for w in list {
         match w {
-            Value::String(s) => {
-                if s.contains(&format!("`{frame}`")) || !s.contains("frame `") {
-                    out.push(s.replace(';', ","));
-                }
+            Value::String(s) if s.contains(&format!("`{frame}`")) || !s.contains("frame `") => {
+                out.push(s.replace(';', ","));
             }
             Value::Object(o) => {
                 let wf = o.get("frame").and_then(Value::as_str);
