@@ -58,8 +58,13 @@ def test_run_bad_input(example, tmp_path):
 
 
 def same_tree(a, b):
-    names = sorted(os.path.relpath(os.path.join(d, f), a) for d, _, fs in os.walk(a) for f in fs)
-    assert names == sorted(os.path.relpath(os.path.join(d, f), b) for d, _, fs in os.walk(b) for f in fs)
+    # `.gsis-output.json` names the run that wrote a folder (command, PID, time): it differs
+    # between any two runs by design, so it is left out of the comparison.
+    def listing(root):
+        return sorted(os.path.relpath(os.path.join(d, f), root) for d, _, fs in os.walk(root)
+                      for f in fs if f != ".gsis-output.json")
+    names = listing(a)
+    assert names == listing(b)
     match, mismatch, errors = filecmp.cmpfiles(a, b, names, shallow=False)
     assert not mismatch and not errors, (mismatch, errors)
 
