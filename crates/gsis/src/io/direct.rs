@@ -3,9 +3,9 @@
 //! A run writes about 30 MB per frame (six cameras' `displacement.npy` and `line_integral.npy`,
 //! the volume twice), 160 MB with the volume over every column. Through the page cache every
 //! new file needs fresh kernel pages, and a 100-frame stream leaves 3 GB of cached output that
-//! the machine never reads back. On the virtual machines this project is measured on, taking a
-//! fresh page costs far more than copying it: a buffered write of a new 2.4 MB file ran at
-//! about 100 MB/s of system time, about 0.13 CPU-s per frame (`bench/pipeline/REALTIME.md`).
+//! the machine never reads back. Where taking a fresh kernel page costs far more than copying
+//! it (virtual machines), a buffered write of a new 2.4 MB file runs at about 100 MB/s of
+//! system time, about 0.13 CPU-s per frame (BENCHMARKS.md, end to end).
 //! With `O_DIRECT` the device reads the bytes straight from our buffer (1.2-2.5 GB/s, about
 //! 15 ms of system time per 72 MB). Where the filesystem refuses `O_DIRECT` (tmpfs, some
 //! network filesystems) or its alignment, the file is written the ordinary way.

@@ -385,8 +385,8 @@ fn process_camera(
     // w_ray: the windowed flow carried to the flow-image grid, then refined at pixel scale
     // on the image equation itself (flow::refine). Windowed estimators mis-integrate the
     // near-caustic spike of w_ray at a sharp edge (a pipe's shear layer) by a
-    // texture-dependent few per cent of ρ*; the refinement resolves it (measured on the
-    // independent lab-pipe example: bench/flow/RHO_RESULTS.md).
+    // texture-dependent few per cent of ρ*; the refinement resolves it (BENCHMARKS.md,
+    // line integral).
     let w_ray = timed(timings, "flow", || {
         let init = flow::ray_from_measured(&wref);
         let Some(prepared) = &st.refine_refs[k] else { return Ok(init) };

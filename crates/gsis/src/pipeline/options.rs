@@ -27,10 +27,10 @@ pub struct RunOptions {
     /// `none` (the windowed estimate carried to the ray grid).
     pub refine: String,
     /// 95 % intervals on every figure (docs/dataset.md section 8, from reconstructions without each
-    /// camera in turn; `--intervals`). Off by default: the jackknife over cameras is not yet
-    /// calibrated where the field corrections masked part of a view (lab-pipe-field's
-    /// horizontal beam: 20.2–24.2 mm around a measured 21.8 mm, a false `low_confidence`),
-    /// and it costs six more reconstructions a frame.
+    /// camera in turn; `--intervals`). Off by default: a jackknife over cameras takes a view
+    /// that the field corrections masked in part for a disagreement between the views, so it
+    /// widens the interval of a well-measured beam past 10 % (a false `low_confidence`); and
+    /// it costs one more reconstruction per camera and frame.
     pub intervals: bool,
 }
 

@@ -64,15 +64,15 @@ pub struct TvParams {
     /// Fill the missing wedge ([`crate::tomo::wedge`]): views are added, interpolated in angle,
     /// wherever neighbouring directions lie more than this many degrees apart (0: off; default
     /// 20: on six views over 40–140° it adds 160°, 180° and 200°; the jets' peak error goes
-    /// from −8 % to −1 %, see bench/tomo/PIPELINE_RESULTS.md).
+    /// from −8 % to −1 %, BENCHMARKS.md, tomography).
     pub fill_gap_deg: f64,
     /// Weight of the filled views in the data term, relative to the measured ones (default 1;
-    /// 0.3 and 0.5 measured the same).
+    /// the reconstructions are insensitive to it between 0.3 and 1).
     pub filled_view_weight: f64,
     /// How the filled views are made ([`crate::tomo::wedge::FillMode`]; default `Linear`, the
-    /// paper's interpolation in angle; `Stretch` ([`TvParams::auto_fill`]) is exact for
-    /// elliptic slices too but moved the simulated lab pipe's vertical beam from −0.96 % to
-    /// −1.35 %, so it is not the default yet).
+    /// paper's interpolation in angle, exact for round plumes; `Stretch`
+    /// ([`TvParams::auto_fill`]) is exact for elliptic slices too, but on the simulated lab
+    /// pipe its stretched views bias the vertical beam's path beyond 1 %).
     pub fill_mode: super::wedge::FillMode,
     /// The data decide whether the wedge is filled (0: always fill, the default; 0.05 in
     /// [`TvParams::auto_fill`]): the fill
