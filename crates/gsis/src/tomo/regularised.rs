@@ -67,7 +67,7 @@ pub struct TvParams {
     /// from −8 % to −1 %, BENCHMARKS.md, tomography).
     pub fill_gap_deg: f64,
     /// Weight of the filled views in the data term, relative to the measured ones (default 1;
-    /// the reconstructions are insensitive to it between 0.3 and 1).
+    /// weights of 0.3 and 0.5 give the same reconstructions).
     pub filled_view_weight: f64,
     /// How the filled views are made ([`crate::tomo::wedge::FillMode`]; default `Linear`, the
     /// paper's interpolation in angle, exact for round plumes; `Stretch`
