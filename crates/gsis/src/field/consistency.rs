@@ -81,6 +81,49 @@ pub fn coarse_search(a: ArrayView2<f32>, b: ArrayView2<f32>, reach: isize) -> ((
     best
 }
 
+/// `b` rotated back by `roll_deg` about its centre, `out(q) = b(R(roll)(q − c) + c)`
+/// (bilinear, edges replicated): a frame whose content was rolled by `roll_deg` comes back
+/// upright.
+pub fn unrolled(b: ArrayView2<f32>, roll_deg: f64) -> Array2<f32> {
+    let (h, w) = b.dim();
+    let (cu, cv) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    let (sn, cs) = roll_deg.to_radians().sin_cos();
+    Array2::from_shape_fn((h, w), |(v, u)| {
+        let (x, y) = (u as f64 - cu, v as f64 - cv);
+        let (pu, pv) = (
+            (cs * x - sn * y + cu).clamp(0.0, w as f64 - 1.0),
+            (sn * x + cs * y + cv).clamp(0.0, h as f64 - 1.0),
+        );
+        let (u0, v0) = (pu.floor() as usize, pv.floor() as usize);
+        let (u1, v1) = ((u0 + 1).min(w - 1), (v0 + 1).min(h - 1));
+        let (fu, fv) = (pu - u0 as f64, pv - v0 as f64);
+        let top = b[[v0, u0]] as f64 * (1.0 - fu) + b[[v0, u1]] as f64 * fu;
+        let bottom = b[[v1, u0]] as f64 * (1.0 - fu) + b[[v1, u1]] as f64 * fu;
+        (top * (1.0 - fv) + bottom * fv) as f32
+    })
+}
+
+/// [`coarse_search`] over rolls too: the frame unrolled by each of `rolls_deg` in turn.
+/// Returns the best binned shift, its correlation and the roll (°). A knock turns a camera
+/// as well as shifting it; 2° moves the corners of a 640-px image by 11 px, enough to
+/// decorrelate a shift-only search.
+pub fn coarse_search_rolled(
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    reach: isize,
+    rolls_deg: &[f64],
+) -> ((isize, isize), f64, f64) {
+    let (s, c) = coarse_search(a, b, reach);
+    let mut best = (s, c, 0.0);
+    for &r in rolls_deg {
+        let (s, c) = coarse_search(a, unrolled(b, r).view(), reach);
+        if c > best.1 {
+            best = (s, c, r);
+        }
+    }
+    best
+}
+
 /// A binned correlation at which two images show the same background.
 pub const SAME_BACKGROUND: f64 = 0.5;
 

@@ -164,3 +164,18 @@ mod tests {
         assert!(pixel_mask(&blocks, &vec![false; blocks.len()], &p).is_none());
     }
 }
+
+/// `w` set to zero where `valid` is false: the start of the pixel-scale refinement over a
+/// frame whose masked part was replaced by the reference (so the image equation there holds
+/// at `w = 0`). The windowed estimate over an occluder is meaningless, often many pixels;
+/// started from it, the Gauss–Newton fit of the curl-free potential locks onto a far
+/// minimum of the dot pattern, and the potential carries that error into valid pixels.
+pub fn zero_where_masked(w: &mut ndarray::Array3<f32>, valid: Option<&Array2<bool>>) {
+    let Some(valid) = valid else { return };
+    for ((v, u), &ok) in valid.indexed_iter() {
+        if !ok {
+            w[[v, u, 0]] = 0.0;
+            w[[v, u, 1]] = 0.0;
+        }
+    }
+}

@@ -21,6 +21,7 @@
 //!    (`texture_lost`), a view whose usable part does not cover the plume (`camera_excluded`);
 //!    such a camera is left out of the frame's reconstruction.
 
+pub mod blur;
 pub mod consistency;
 pub mod mask;
 pub mod motion;
@@ -61,6 +62,10 @@ pub struct FieldParams {
     /// A view whose mask covers more than this share of the image part the reconstruction
     /// reads (the reconstructed Z columns × the disc's rows) is excluded (`camera_excluded`).
     pub max_masked_in_plume: f64,
+    /// Contrast ratio (frame over reference, relative) within which no blur is looked for.
+    pub blur_tolerance: f64,
+    /// Relative blur (σ, px) from which the sharper image is blurred to match ([`blur`]).
+    pub min_blur_px: f64,
 }
 
 impl Default for FieldParams {
@@ -73,10 +78,12 @@ impl Default for FieldParams {
             dilate_px: 8,
             min_motion_px: 0.005,
             min_gain_change: 0.003,
-            max_motion_px: 10.0,
-            max_roll_deg: 1.0,
+            max_motion_px: 5.0,
+            max_roll_deg: 0.5,
             max_masked_fraction: 0.5,
             max_masked_in_plume: 0.02,
+            blur_tolerance: 0.02,
+            min_blur_px: 0.2,
         }
     }
 }
@@ -217,6 +224,9 @@ pub struct CameraField {
     pub roll_deg: f64,
     /// Frame / reference mean brightness over the background, before normalisation.
     pub gain: f64,
+    /// Extra key: relative optics blur, σ px; > 0 when the frame is the blurrier (the
+    /// reference was blurred by it to match), < 0 when the reference is ([`blur`]).
+    pub blur_px: f64,
     /// Share of the image not used (occluded, saturated, textureless).
     pub masked_fraction: f64,
     /// RMS of w over the plume-free background after correction, px.
@@ -306,6 +316,7 @@ pub fn correct(
         motion_px: [0.0, 0.0],
         roll_deg: 0.0,
         gain: photo.gain,
+        blur_px: 0.0,
         masked_fraction,
         background_residual_px: f64::NAN,
         used: false,
@@ -319,7 +330,7 @@ pub fn correct(
     let fit = motion::fit(w.view(), blocks, &unusable, fref.centre_px, params);
     let fit_failed = fit.inliers() < 6 || (fit.inliers() as f64) < 0.2 * fit.candidates as f64;
     if lost_share > params.max_masked_fraction || fit_failed {
-        let refusal = lost_texture(refs, k, camera, frame_n, lost_share, &mut report, params);
+        let refusal = lost_texture(refs, k, camera, frame_n, lost_share, &mut report);
         return Correction { applied: None, valid, report, refusal: Some(warn(refusal.0, refusal.1)) };
     }
     let m = fit.motion;
@@ -390,11 +401,10 @@ fn lost_texture(
     frame_n: ArrayView2<f32>,
     lost_share: f64,
     report: &mut CameraField,
-    params: &FieldParams,
 ) -> (&'static str, String) {
     let fb = consistency::binned(frame_n);
     let bin = consistency::BIN as f64;
-    let reach = (4.0 * params.max_motion_px / bin).ceil() as isize;
+    let reach = (KNOCK_SEARCH_PX / bin).ceil() as isize;
     let own = consistency::coarse_search(refs[k].binned.view(), fb.view(), reach);
     let others: Vec<(usize, f64)> = refs
         .iter()
@@ -414,14 +424,24 @@ fn lost_texture(
             );
         }
     }
+    // Not found by shifts alone: rolls of up to ±4° too (the frame is refused either way; the
+    // search only decides what it is called).
+    let own = if own.1 >= consistency::SAME_BACKGROUND {
+        (own.0, own.1, 0.0)
+    } else {
+        let rolls: Vec<f64> = (1..=8).flat_map(|i| [0.5 * i as f64, -0.5 * i as f64]).collect();
+        consistency::coarse_search_rolled(refs[k].binned.view(), fb.view(), reach, &rolls)
+    };
     if own.1 >= consistency::SAME_BACKGROUND {
         let s = [own.0 .0 as f64 * bin, own.0 .1 as f64 * bin];
         report.motion_px = s;
+        report.roll_deg = own.2;
         let shift = s[0].hypot(s[1]);
         return (
             "camera_moved",
             format!(
-                "{camera} moved about {shift:.0} px against its reference (the background is found again only by a coarse search; rolled too if the match is poor): take a new reference; left out of this frame"
+                "{camera} moved about {shift:.0} px / {:.1} deg against its reference (the background is found again only by a coarse search): take a new reference; left out of this frame",
+                own.2
             ),
         );
     }
@@ -433,6 +453,9 @@ fn lost_texture(
         ),
     )
 }
+
+/// How far (px) a knocked camera's background is searched for, to name it `camera_moved`.
+const KNOCK_SEARCH_PX: f64 = 48.0;
 
 /// Solves the small dense system `a x = b` (n×n, row-major) by Gaussian elimination with
 /// partial pivoting; `None` when it is singular.

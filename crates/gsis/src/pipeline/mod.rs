@@ -333,13 +333,23 @@ fn process_camera(
         Ok(field::normalise_brightness(&st.field_refs[k], img.view(), &st.field_params))
     })?;
     let img = normalised.as_ref().unwrap_or(img);
+    // Optics blur between reference and frame (field::blur): the sharper side is blurred to
+    // match before either estimator compares textures.
+    let matched = timed(timings, "field", || matched_blur(st, k, img, &photo.inlier, opts))?;
+    let img = matched.frame.as_ref().unwrap_or(img);
+    let flow_ref = matched.flow.as_ref().unwrap_or(&st.flow_refs[k]);
+    let refine_ref = match &matched.refine {
+        Some(r) => r.as_ref(),
+        None => st.refine_refs[k].as_ref(),
+    };
+    let field_image = matched.reference.as_ref().unwrap_or(&st.field_refs[k].image);
     let (mut wref, plane) = timed(timings, "flow", || {
-        st.flow_refs[k]
+        flow_ref
             .displacement_and_plane(img.view())
             .map_err(|e| Error::stage(format!("flow ({cam_name}, {frame})"), e.to_string()))
     })?;
     // What no longer matches is masked, the camera's motion removed from w (in place).
-    let corr = timed(timings, "field", || {
+    let mut corr = timed(timings, "field", || {
         Ok(field::correct(
             &st.field_refs,
             k,
@@ -351,6 +361,7 @@ fn process_camera(
             &st.field_params,
         ))
     })?;
+    corr.report.blur_px = matched.blur_px;
     if corr.refusal.is_some() && !corr.report.used {
         // Left out of the frame: its w is kept for inspection, its ρ* is unknown.
         let w_meas = match &st.alignments[k] {
@@ -365,8 +376,21 @@ fn process_camera(
             refusal: corr.refusal,
         });
     }
-    if let (Some(m), Some(prepared)) = (&corr.applied, &st.refine_refs[k]) {
-        return moved_camera(st, rig, k, frame, img, opts, timings, wref, corr.clone(), *m, prepared);
+    if let (Some(m), Some(prepared)) = (&corr.applied, refine_ref) {
+        return moved_camera(
+            st,
+            rig,
+            k,
+            frame,
+            img,
+            field_image,
+            opts,
+            timings,
+            wref,
+            corr.clone(),
+            *m,
+            prepared,
+        );
     }
     // The frame the refinement reads over columns `cols` where part of it is masked: the
     // reference there, so the masked part pulls the fit toward no displacement instead of
@@ -374,7 +398,7 @@ fn process_camera(
     let refine_frame = |cols: std::ops::Range<usize>| -> Option<Array2<f32>> {
         let valid = corr.valid.as_ref()?;
         let mut part = img.slice(ndarray::s![.., cols.clone()]).to_owned();
-        let reference = &st.field_refs[k].image;
+        let reference = field_image;
         for ((v, j), x) in part.indexed_iter_mut() {
             if !valid[[v, cols.start + j]] {
                 *x = reference[[v, cols.start + j]];
@@ -388,8 +412,9 @@ fn process_camera(
     // texture-dependent few per cent of ρ*; the refinement resolves it (BENCHMARKS.md,
     // line integral).
     let w_ray = timed(timings, "flow", || {
-        let init = flow::ray_from_measured(&wref);
-        let Some(prepared) = &st.refine_refs[k] else { return Ok(init) };
+        let mut init = flow::ray_from_measured(&wref);
+        field::mask::zero_where_masked(&mut init, corr.valid.as_ref());
+        let Some(prepared) = refine_ref else { return Ok(init) };
         let failed =
             |e: Error| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string());
         match st.refine_bands[k] {
@@ -441,6 +466,47 @@ fn process_camera(
     })
 }
 
+/// The estimators' inputs for one camera and frame with the optics blur matched
+/// ([`field::blur`]): a frame blurrier than its reference gets references prepared from the
+/// reference blurred by the same σ (`flow`, `refine`, `reference`); a reference blurrier than
+/// the frame gets the frame blurred (`frame`). All `None` when the two agree.
+struct BlurMatched {
+    blur_px: f64,
+    frame: Option<Array2<f32>>,
+    reference: Option<Array2<f32>>,
+    flow: Option<flow::Reference>,
+    refine: Option<Option<flow::refine::RefineReference>>,
+}
+
+fn matched_blur(
+    st: &Setup,
+    k: usize,
+    img: &Array2<f32>,
+    inlier: &[bool],
+    opts: &RunOptions,
+) -> Result<BlurMatched> {
+    let p = &st.field_params;
+    let blur_px = field::blur::relative_blur_px(&st.field_refs[k], img.view(), inlier, p.blur_tolerance);
+    let mut out = BlurMatched { blur_px, frame: None, reference: None, flow: None, refine: None };
+    if blur_px <= -p.min_blur_px {
+        out.frame = Some(field::blur::gaussian_blur(img.view(), -blur_px));
+    } else if blur_px >= p.min_blur_px {
+        let blurred = field::blur::gaussian_blur(st.field_refs[k].image.view(), blur_px);
+        out.flow = Some(flow::Reference::new(blurred.view(), &st.flow_method)?);
+        out.refine = Some(if opts.refine == "none" {
+            None
+        } else {
+            let part = match st.refine_bands[k] {
+                Some((a, b)) => blurred.slice(ndarray::s![.., a..b]),
+                None => blurred.view(),
+            };
+            Some(flow::refine::RefineReference::new(part, &flow::RefineParams::default())?)
+        });
+        out.reference = Some(blurred);
+    }
+    Ok(out)
+}
+
 /// [`process_camera`] for a camera that moved (`m` fitted and removed from `wref` by
 /// [`field::correct`]) when the run refines `w_ray`: the refinement reads the frame as taken and
 /// samples the reference at the motion-free positions (`refine_ray_offset`), so neither image
@@ -453,6 +519,7 @@ fn moved_camera(
     k: usize,
     frame: &str,
     img: &Array2<f32>,
+    field_image: &Array2<f32>,
     opts: &RunOptions,
     timings: &mut BTreeMap<String, f64>,
     wref: Array3<f32>,
@@ -464,10 +531,11 @@ fn moved_camera(
     let failed = |e: Error| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string());
     let valid_f = corr.valid.as_ref().map(|v| field::motion::mask_to_frame_grid(v, &m));
     let w_ray_f = timed(timings, "flow", || {
-        let init = field::motion::to_frame_grid(flow::ray_from_measured(&wref).view(), &m);
+        let mut init = field::motion::to_frame_grid(flow::ray_from_measured(&wref).view(), &m);
+        field::mask::zero_where_masked(&mut init, valid_f.as_ref());
         let mut img_f = img.clone();
         if let Some(valid) = &valid_f {
-            let reference = &st.field_refs[k].image;
+            let reference = field_image;
             for ((v, u), x) in img_f.indexed_iter_mut() {
                 if !valid[[v, u]] {
                     *x = reference[[v, u]];
