@@ -15,7 +15,9 @@ def figures(s, t):
     tb = {b["name"]: b for b in t["beams"]}
     paths = [(b["path_length_mm"], tb[b["name"]]["path_length_mm"]) for b in f["beams"] if b["name"] in tb]
     path_err = max((abs(m / tv - 1) for m, tv in paths if tv > 0), default=float("nan"))
-    return (f["peak_delta_density_kg_m3"] / t["peak_delta_density_kg_m3"] - 1, dia / t["diameter_mm"] - 1, path_err)
+    peak = f.get("peak_delta_density_kg_m3")
+    peak_err = peak / t["peak_delta_density_kg_m3"] - 1 if peak is not None else float("nan")
+    return (peak_err, dia / t["diameter_mm"] - 1, path_err)
 
 
 def corrections(s, field):
@@ -34,8 +36,9 @@ def corrections(s, field):
     return worst
 
 
-print("| scene | seed | conditions | peak | diameter | worst path | motion px | roll ° | gain | warnings |")
-print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
+print("| scene | seed | conditions | peak | diameter | worst path | vs clean: peak, dia, path | motion px | roll ° | gain | warnings |")
+print("| --- | --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | --- |")
+clean = {}
 fails = []
 for base in bases:
     for seed in seeds:
@@ -50,10 +53,14 @@ for base in bases:
             fj = ds / "truth/field.json"
             field = json.loads(fj.read_text()) if fj.exists() else None
             peak, dia, path = figures(s, t)
+            if fam == "clean":
+                clean[(base, seed)] = (peak, dia, path)
+            c0 = clean.get((base, seed), (float("nan"),) * 3)
+            rel = f"{100*(peak-c0[0]):+.2f}, {100*(dia-c0[1]):+.2f}, {100*(path-c0[2]):+.2f}"
             mo, ro, ga = corrections(s, field)
             warns = sorted({(w["code"], w.get("camera") or "") for w in s.get("warnings", [])})
             wtext = ", ".join(f"{c}:{cam}" for c, cam in warns) or "none"
-            print(f"| {base} | {seed} | {fam} | {100*peak:+.2f} % | {100*dia:+.2f} % | {100*path:.2f} % "
+            print(f"| {base} | {seed} | {fam} | {100*peak:+.2f} % | {100*dia:+.2f} % | {100*path:.2f} % | {rel} "
                   f"| {mo:.3f} | {ro:.4f} | {100*ga:.2f} % | {wtext} |")
             if fam in EXPECT:
                 code, cams = EXPECT[fam]

@@ -66,6 +66,9 @@ pub struct FieldParams {
     pub blur_tolerance: f64,
     /// Relative blur (σ, px) from which the sharper image is blurred to match ([`blur`]).
     pub min_blur_px: f64,
+    /// Margin (px) around masked pixels within which the refinement starts from zero
+    /// displacement ([`mask::zero_where_masked`]): the windowed estimator's reach.
+    pub init_margin_px: usize,
 }
 
 impl Default for FieldParams {
@@ -84,6 +87,7 @@ impl Default for FieldParams {
             max_masked_in_plume: 0.02,
             blur_tolerance: 0.02,
             min_blur_px: 0.2,
+            init_margin_px: 24,
         }
     }
 }

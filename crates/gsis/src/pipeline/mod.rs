@@ -413,7 +413,7 @@ fn process_camera(
     // line integral).
     let w_ray = timed(timings, "flow", || {
         let mut init = flow::ray_from_measured(&wref);
-        field::mask::zero_where_masked(&mut init, corr.valid.as_ref());
+        field::mask::zero_where_masked(&mut init, corr.valid.as_ref(), st.field_params.init_margin_px);
         let Some(prepared) = refine_ref else { return Ok(init) };
         let failed =
             |e: Error| Error::stage(format!("flow ({cam_name}, {frame}, refinement)"), e.to_string());
@@ -532,10 +532,12 @@ fn moved_camera(
     let valid_f = corr.valid.as_ref().map(|v| field::motion::mask_to_frame_grid(v, &m));
     let w_ray_f = timed(timings, "flow", || {
         let mut init = field::motion::to_frame_grid(flow::ray_from_measured(&wref).view(), &m);
-        field::mask::zero_where_masked(&mut init, valid_f.as_ref());
+        field::mask::zero_where_masked(&mut init, valid_f.as_ref(), st.field_params.init_margin_px);
         let mut img_f = img.clone();
         if let Some(valid) = &valid_f {
-            let reference = field_image;
+            // The masked part shows the reference as the moved camera would see it,
+            // I_ref(T⁻¹(p)), so that the image equation holds there at w_ray = 0.
+            let reference = field::motion::from_frame_grid(field_image.view(), |p| m.inverse_map(p), 1.0);
             for ((v, u), x) in img_f.indexed_iter_mut() {
                 if !valid[[v, u]] {
                     *x = reference[[v, u]];
