@@ -4,7 +4,7 @@
 //! are processed), the volume's raw files (once the tomography is done) and the volume's
 //! pictures (which show the plume figures). [`write_frame`] writes all three together; a run's
 //! last frame, which has no next frame to hide its writes behind, writes the first two while
-//! the tomography and the plume figures are computed (`Runner::process_and_write`).
+//! the tomography and the plume figures are computed (`schedule::EarlyWriter`).
 
 use std::path::Path;
 

@@ -17,7 +17,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 
-use super::{read_frame, Progress, RunOptions, Runner, Summary, WrittenFrame};
+use super::schedule::add;
+use super::{read_frame, Progress, RunOptions, Runner, Summary, Timings, WrittenFrame};
 use crate::error::{Error, Result};
 use crate::io::dataset::{open_dataset_with_rig, Dataset};
 use crate::io::{owned, StagedDir};
@@ -44,14 +45,17 @@ impl Default for StreamOptions {
 }
 
 /// One line of `frames.jsonl`: the frame's figures as in summary.json's `frames[]`, its stage
-/// times, and when it completed.
+/// times (wall and CPU, as summary.json's `timing_s` and `cpu_s`), and when it completed.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FrameRow {
     /// The frame's figures (`frames[]` of summary.json).
     #[serde(flatten)]
     pub figures: FrameFigures,
-    /// Seconds per stage for this frame (CPU-side, summed over cameras) and `total` (wall).
+    /// Wall seconds per stage for this frame and `total`.
     pub timing_s: BTreeMap<String, f64>,
+    /// CPU seconds of the process per stage for this frame.
+    #[serde(default)]
+    pub cpu_s: BTreeMap<String, f64>,
     /// Completion time, milliseconds since the Unix epoch.
     pub completed_unix_ms: u64,
 }
@@ -231,7 +235,7 @@ fn append_row(path: &Path, row: &FrameRow) -> Result<()> {
 /// A frame being written: its name, when its processing began, and the writing thread, which
 /// returns the written frame (or the error) and the frame's stage times.
 type InFlight<'scope> =
-    (String, Instant, std::thread::ScopedJoinHandle<'scope, (Result<WrittenFrame>, BTreeMap<String, f64>)>);
+    (String, Instant, std::thread::ScopedJoinHandle<'scope, (Result<WrittenFrame>, Timings)>);
 
 /// Leaves `frame` out of the run after `e`: warned, kept in the summary's warnings and in the
 /// report's failures.
@@ -295,18 +299,19 @@ pub fn run_stream(
                       processed: &mut usize|
          -> Result<()> {
             let (frame, t0, handle) = job;
-            let (done, mut t) = handle.join().unwrap_or_else(|_| {
-                (Err(Error::stage(&frame, "the thread writing it panicked")), BTreeMap::new())
+            let (done, t) = handle.join().unwrap_or_else(|_| {
+                (Err(Error::stage(&frame, "the thread writing it panicked")), Timings::new())
             });
             match done {
                 Ok(written) => {
-                    let figures = runner.finish(written, progress);
-                    t.insert(
-                        "total".to_string(),
-                        t0.elapsed().as_secs_f64() + t.get("read").copied().unwrap_or(0.0),
-                    );
-                    runner.add_timings(&t);
-                    append_row(&rows_path, &FrameRow { figures, timing_s: t, completed_unix_ms: unix_ms() })?;
+                    let (figures, t) = runner.finish(written, t, progress);
+                    let total_s = t0.elapsed().as_secs_f64() + t.get("read").map_or(0.0, |r| r.wall_s);
+                    let mut timing_s: BTreeMap<String, f64> =
+                        t.iter().map(|(stage, s)| (stage.clone(), s.wall_s)).collect();
+                    timing_s.insert("total".to_string(), total_s);
+                    let cpu_s = t.iter().filter_map(|(stage, s)| Some((stage.clone(), s.cpu_s?))).collect();
+                    let row = FrameRow { figures, timing_s, cpu_s, completed_unix_ms: unix_ms() };
+                    append_row(&rows_path, &row)?;
                     *processed += 1;
                 }
                 Err(e) => fail(runner, failed, &frame, e, progress),
@@ -317,13 +322,11 @@ pub fn run_stream(
         };
         for (frame, read_s, images) in rx {
             let t0 = Instant::now();
-            let mut t = BTreeMap::new();
-            t.insert("read".to_string(), read_s);
-            let result = images.and_then(|images| runner.process(&frame, &images, progress, &mut t));
+            let result = images.and_then(|images| runner.process(&frame, &images, progress));
             if let Some(job) = in_flight.take() {
                 settle(job, &mut runner, &mut failed, &mut processed)?;
             }
-            let result = match result {
+            let (result, mut t) = match result {
                 Ok(r) => r,
                 Err(e) => {
                     fail(&mut runner, &mut failed, &frame, e, progress);
@@ -331,11 +334,12 @@ pub fn run_stream(
                     continue;
                 }
             };
+            add(&mut t, "read", read_s, None);
             // The frame's folder is staged and renamed, then its row is appended.
             let target = out_dir.join(&frame);
             let handle = scope.spawn(move || {
                 let done = StagedDir::new(&target, true).and_then(|staged| {
-                    let written = writer.write(staged.path(), result, &mut t)?;
+                    let written = writer.write(staged.path(), result)?;
                     staged.commit()?;
                     Ok(written)
                 });

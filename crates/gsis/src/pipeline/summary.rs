@@ -73,8 +73,12 @@ pub struct Summary {
     pub alignment: Vec<Alignment>,
     /// One entry per processed frame.
     pub frames: Vec<FrameSummary>,
-    /// Wall time per stage and in total, s.
+    /// Wall time per stage and in total, s (the stages of the processing follow one another;
+    /// `read` and `write` run beside them on threads of their own).
     pub timing_s: BTreeMap<String, f64>,
+    /// CPU seconds of the process, every core's, while each stage of the processing ran and in
+    /// total (extra key; no `read` or `write`: their CPU falls within the stages they overlap).
+    pub cpu_s: BTreeMap<String, f64>,
     /// Methods used (extra key).
     pub methods: BTreeMap<String, String>,
     /// Per-camera geometry (extra key).

@@ -1,0 +1,258 @@
+//! One camera's share of a frame, stage by stage (Sect. 2.3–2.5): each function takes the
+//! previous stage's value for camera `k` and returns the next one, so that
+//! [`super::Run::process_frame`] can run every camera through one stage before the next.
+
+use std::ops::Range;
+
+use ndarray::{s, Array2, Array3};
+
+use super::setup::Setup;
+use super::{band, CameraFrame};
+use crate::error::{Error, Result};
+use crate::field::motion::Motion;
+use crate::{align, field, flow, poisson};
+
+/// The frame brought to the reference's brightness (field::photometry), before the estimate
+/// can read a gain change as a displacement.
+pub(super) struct Light {
+    photo: field::photometry::Photometry,
+    /// `None`: the frame's brightness already matches and the image is used as read.
+    normalised: Option<Array2<f32>>,
+}
+
+impl Light {
+    /// The image the later stages read: the normalised one, or `raw` as read.
+    pub(super) fn image<'a>(&'a self, raw: &'a Array2<f32>) -> &'a Array2<f32> {
+        self.normalised.as_ref().unwrap_or(raw)
+    }
+}
+
+/// The windowed estimate of the measured displacement and the normalised flow image it read.
+pub(super) struct Measured {
+    w: Array3<f32>,
+    plane: flow::NormalisedFlow,
+}
+
+/// `w` after the field corrections: what no longer matches masked, the camera's own motion
+/// removed (docs/dataset.md section 8).
+pub(super) struct Corrected {
+    w: Array3<f32>,
+    plane: flow::NormalisedFlow,
+    corr: field::Correction,
+}
+
+/// The ray displacement `w_ray` (the deflection at the camera, Sect. 2.3) and the grid it is on.
+pub(super) enum Ray {
+    /// The camera is left out of the frame: no `w_ray`, its ρ* is unknown.
+    LeftOut,
+    /// On the reference's grid (the camera did not move, or the run does not refine).
+    Reference(Array3<f32>),
+    /// On the frame's own grid: the camera moved by `motion` and the refinement read the frame
+    /// as taken; `valid` is the mask carried to that grid.
+    FrameGrid { w_ray: Array3<f32>, motion: Motion, valid: Option<Array2<bool>> },
+}
+
+/// `w` and `w_ray` in the aligned frame (Sect. 2.5), with what the Poisson solve needs.
+pub(super) struct Aligned {
+    w_meas: Array3<f32>,
+    ray: Ray,
+    /// Usable pixels on `ray`'s grid; `None` when all are.
+    valid: Option<Array2<bool>>,
+    corr: field::Correction,
+}
+
+pub(super) fn brightness(st: &Setup, k: usize, img: &Array2<f32>) -> Light {
+    let (photo, normalised) = field::normalise_brightness(&st.field_refs[k], img.view(), &st.field_params);
+    Light { photo, normalised }
+}
+
+pub(super) fn displacement(
+    st: &Setup,
+    k: usize,
+    cam: &str,
+    frame: &str,
+    img: &Array2<f32>,
+) -> Result<Measured> {
+    let (w, plane) = st.flow_refs[k]
+        .displacement_and_plane(img.view())
+        .map_err(|e| Error::stage(format!("flow ({cam}, {frame})"), e.to_string()))?;
+    Ok(Measured { w, plane })
+}
+
+pub(super) fn field_corrections(
+    st: &Setup,
+    k: usize,
+    cam: &str,
+    frame: &str,
+    img: &Array2<f32>,
+    light: &Light,
+    measured: Measured,
+) -> Corrected {
+    let Measured { mut w, plane } = measured;
+    let corr =
+        field::correct(&st.field_refs, k, cam, frame, img.view(), &light.photo, &mut w, &st.field_params);
+    Corrected { w, plane, corr }
+}
+
+/// The frame the refinement reads over columns `cols` where part of it is masked: the reference
+/// there, so the masked part pulls the fit toward no displacement instead of toward an
+/// occluder's edges; `None` when nothing is masked.
+fn masked_frame(
+    st: &Setup,
+    k: usize,
+    img: &Array2<f32>,
+    valid: Option<&Array2<bool>>,
+    cols: Range<usize>,
+) -> Option<Array2<f32>> {
+    let valid = valid?;
+    let mut part = img.slice(s![.., cols.clone()]).to_owned();
+    let reference = &st.field_refs[k].image;
+    for ((v, j), x) in part.indexed_iter_mut() {
+        if !valid[[v, cols.start + j]] {
+            *x = reference[[v, cols.start + j]];
+        }
+    }
+    Some(part)
+}
+
+/// `w_ray`: the windowed flow carried to the flow image's grid, then refined at pixel scale on
+/// the image equation itself (flow::refine). Windowed estimators mis-integrate the
+/// near-caustic spike of `w_ray` at a sharp edge (a pipe's shear layer) by a texture-dependent
+/// few per cent of ρ*; the refinement resolves it (BENCHMARKS.md, line integral).
+pub(super) fn ray_displacement(
+    st: &Setup,
+    k: usize,
+    cam: &str,
+    frame: &str,
+    img: &Array2<f32>,
+    c: &Corrected,
+) -> Result<Ray> {
+    if c.corr.refusal.is_some() && !c.corr.report.used {
+        return Ok(Ray::LeftOut);
+    }
+    let failed = |e: Error| Error::stage(format!("flow ({cam}, {frame}, refinement)"), e.to_string());
+    let Some(prepared) = &st.refine_refs[k] else {
+        return Ok(Ray::Reference(flow::ray_from_measured(&c.w)));
+    };
+    if let Some(m) = c.corr.applied {
+        return moved_ray_displacement(st, k, img, c, m, prepared).map_err(failed);
+    }
+    let init = flow::ray_from_measured(&c.w);
+    let valid = c.corr.valid.as_ref();
+    let w_ray = match st.refine_bands[k] {
+        Some((a, b)) => {
+            let corrected = masked_frame(st, k, img, valid, a..b);
+            let part_img = match &corrected {
+                Some(p) => p.view(),
+                None => img.slice(s![.., a..b]),
+            };
+            let part = prepared.refine_ray(part_img, init.slice(s![.., a..b, ..])).map_err(failed)?;
+            let mut full = init;
+            band::paste(&mut full, part.view(), a);
+            full
+        }
+        // The whole image: the refinement's reference is the flow reference's, so the flow
+        // image checked and normalised for the windowed estimate is taken over.
+        None => match masked_frame(st, k, img, valid, 0..img.ncols()) {
+            Some(p) => prepared.refine_ray(p.view(), init.view()).map_err(failed)?,
+            None => prepared.refine_ray_normalised(&c.plane, init.view()).map_err(failed)?,
+        },
+    };
+    Ok(Ray::Reference(w_ray))
+}
+
+/// [`ray_displacement`] for a camera that moved (`m` fitted and removed from `w` by
+/// [`field::correct`]): the refinement reads the frame as taken and samples the reference at
+/// the motion-free positions (`refine_ray_offset`), so neither image is resampled; `w_ray` is
+/// on the frame's grid.
+fn moved_ray_displacement(
+    st: &Setup,
+    k: usize,
+    img: &Array2<f32>,
+    c: &Corrected,
+    m: Motion,
+    prepared: &flow::refine::RefineReference,
+) -> Result<Ray> {
+    let valid = c.corr.valid.as_ref().map(|v| field::motion::mask_to_frame_grid(v, &m));
+    let init = field::motion::to_frame_grid(flow::ray_from_measured(&c.w).view(), &m);
+    let mut img_f = img.clone();
+    if let Some(valid) = &valid {
+        let reference = &st.field_refs[k].image;
+        for ((v, u), x) in img_f.indexed_iter_mut() {
+            if !valid[[v, u]] {
+                *x = reference[[v, u]];
+            }
+        }
+    }
+    let w_ray = match st.refine_bands[k] {
+        Some((a, b)) => {
+            let part = prepared.refine_ray_offset(
+                img_f.slice(s![.., a..b]),
+                init.slice(s![.., a..b, ..]),
+                m.offset_coeffs(a),
+            )?;
+            let mut full = init;
+            band::paste(&mut full, part.view(), a);
+            full
+        }
+        None => prepared.refine_ray_offset(img_f.view(), init.view(), m.offset_coeffs(0))?,
+    };
+    Ok(Ray::FrameGrid { w_ray, motion: m, valid })
+}
+
+/// `w` and `w_ray` carried into the aligned frame (Sect. 2.5). A `w_ray` on a moved camera's
+/// frame grid stays there: its ρ* is solved on that grid and read back in [`line_integral`].
+pub(super) fn alignment(st: &Setup, k: usize, c: Corrected, ray: Ray) -> Result<Aligned> {
+    let Corrected { w, corr, .. } = c;
+    let al = st.alignments[k].as_ref();
+    let (w_meas, ray) = match (ray, al) {
+        (Ray::Reference(w_ray), Some(al)) => {
+            let mut both = align::apply_to_displacements(&[w.view(), w_ray.view()], al)?;
+            let w_ray = both.pop().expect("two fields");
+            (both.pop().expect("two fields"), Ray::Reference(w_ray))
+        }
+        (ray, Some(al)) => (align::apply_to_displacement(w.view(), al)?, ray),
+        (ray, None) => (w, ray),
+    };
+    // Masked pixels are unknowns of the solve, filled harmonically from their surroundings.
+    let valid = match (&ray, al) {
+        (Ray::FrameGrid { valid, .. }, _) => valid.clone(),
+        (_, Some(al)) => corr.valid.as_ref().map(|v| field::mask::aligned_mask(v, al)),
+        (_, None) => corr.valid.clone(),
+    };
+    Ok(Aligned { w_meas, ray, valid, corr })
+}
+
+/// ρ* from `w_ray` by the Poisson equation (Sect. 2.4, App. B), in the aligned frame.
+pub(super) fn line_integral(
+    st: &Setup,
+    k: usize,
+    cam: &str,
+    frame: &str,
+    binning: usize,
+    a: Aligned,
+) -> Result<CameraFrame> {
+    let Aligned { w_meas, ray, valid, corr } = a;
+    let failed = |e: Error| Error::stage(format!("poisson ({cam}, {frame})"), e.to_string());
+    let params = poisson::PoissonParams { binning, valid, ..Default::default() };
+    let line_integral = match ray {
+        Ray::LeftOut => Array2::from_elem((w_meas.dim().0, w_meas.dim().1), f32::NAN),
+        Ray::Reference(w_ray) => {
+            poisson::line_integral(w_ray.view(), st.c_kg_m2[k], &params).map_err(failed)?
+        }
+        Ray::FrameGrid { w_ray, motion: m, .. } => {
+            let rho_f = poisson::line_integral(w_ray.view(), st.c_kg_m2[k], &params).map_err(failed)?;
+            // Aligned q → raw reference x → frame p = T(x); ρ* scales by the alignment's
+            // scale² (its gradient carries w_al = scale·R·w_raw, section 5).
+            match &st.alignments[k] {
+                Some(al) => field::motion::from_frame_grid(
+                    rho_f.view(),
+                    |q| m.map(al.aligned_to_raw(q)),
+                    al.scale * al.scale,
+                ),
+                None => field::motion::from_frame_grid(rho_f.view(), |q| m.map(q), 1.0),
+            }
+        }
+    };
+    Ok(CameraFrame { displacement: w_meas, line_integral, field: corr.report, refusal: corr.refusal })
+}
