@@ -42,11 +42,12 @@ fn files(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
-/// summary.json without its timings (which differ from run to run).
+/// summary.json without its wall and CPU times (which differ from run to run).
 fn summary(out: &Path) -> serde_json::Value {
     let mut s: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
     s.as_object_mut().unwrap().remove("timing_s");
+    s.as_object_mut().unwrap().remove("cpu_s");
     s
 }
 
