@@ -183,6 +183,24 @@ fn unknown_processing_key_and_bad_threshold_are_named() {
     assert_fails(&run(&ds, &out, &[]), &out, &["processing.flow_metod"]);
 }
 
+/// A stage's parameter out of range in rig.toml is named (file, dotted key, problem) before any
+/// image is read: the truncated reference beside it is never reached.
+#[test]
+fn bad_stage_parameter_is_named_before_any_image_is_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = copy_example(tmp.path());
+    let p = ds.join("cam0/reference.png");
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() / 3]).unwrap();
+    let out = tmp.path().join("out");
+    let mut rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
+    rig.push_str("\n[processing.refinement]\nspline_degree = 4\n");
+    std::fs::write(ds.join("rig.toml"), rig).unwrap();
+    let o = run(&ds, &out, &[]);
+    assert_fails(&o, &out, &["rig.toml", "processing.refinement.spline_degree", "not 3 or 5"]);
+    assert!(!stderr(&o).contains("reference.png"), "{}", stderr(&o));
+}
+
 #[test]
 fn an_unrelated_non_empty_out_is_refused() {
     let tmp = tempfile::tempdir().unwrap();

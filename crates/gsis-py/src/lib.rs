@@ -469,17 +469,17 @@ fn run<'py>(
             ds.rig.rig.processing.as_ref(),
             &dataset.join("rig.toml"),
         )?;
-        if flow_method.is_some() {
-            opts.flow_method = flow_method;
+        if let Some(m) = flow_method {
+            opts.set_flow_method(&m)?;
         }
-        if tomo_method.is_some() {
-            opts.tomo_method = tomo_method;
+        if let Some(m) = tomo_method {
+            opts.set_tomo_method(&m)?;
         }
         if let Some(t) = threshold {
             opts.threshold = t;
         }
         if let Some(r) = refine {
-            opts.refine = r;
+            opts.refine = r.parse()?;
         }
         if let Some(b) = binning {
             opts.binning = b;

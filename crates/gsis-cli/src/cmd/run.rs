@@ -139,16 +139,16 @@ fn stream(a: &Args, reporter: &Reporter) -> anyhow::Result<()> {
 fn options(ds: &gsis::io::dataset::Dataset, a: &Args) -> anyhow::Result<RunOptions> {
     let mut opts = RunOptions::from_processing(ds.rig.rig.processing.as_ref(), &a.rig_path())?;
     if let Some(m) = &a.flow_method {
-        opts.flow_method = Some(m.clone());
+        opts.set_flow_method(m).map_err(|e| anyhow::anyhow!("--flow-method: {e}"))?;
     }
     if let Some(m) = &a.tomo_method {
-        opts.tomo_method = Some(m.clone());
+        opts.set_tomo_method(m).map_err(|e| anyhow::anyhow!("--tomo-method: {e}"))?;
     }
     if let Some(t) = a.threshold {
         opts.threshold = t;
     }
     if let Some(r) = &a.refine {
-        opts.refine = r.clone();
+        opts.refine = r.parse().map_err(|e| anyhow::anyhow!("--refine: {e}"))?;
     }
     if let Some(b) = a.binning {
         opts.binning = b;

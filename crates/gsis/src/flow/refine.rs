@@ -99,7 +99,8 @@ impl Default for RefineParams {
 }
 
 impl RefineParams {
-    fn validate(&self) -> Result<()> {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
         if self.spline_degree != 3 && self.spline_degree != 5 {
             return Err(Error::param("spline_degree", format!("{} is not 3 or 5", self.spline_degree)));
         }

@@ -30,7 +30,7 @@ use crate::io::dataset::Dataset;
 use crate::{field, plume, tomo};
 use setup::Setup;
 
-pub use options::RunOptions;
+pub use options::{Refine, RunOptions};
 pub use progress::{Progress, Silent};
 pub use schedule::run;
 pub(crate) use schedule::{read_frame, Clock, Runner, Timings, WrittenFrame};
@@ -189,7 +189,7 @@ impl Run<'_> {
         let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
         progress.begin("tomography", st.grid.nz as u64);
         let vol =
-            tomo::reconstruct_batch_checked(sinos.view(), &geom, st.tomo_method, &tomo::Params::default())?;
+            tomo::reconstruct_batch_checked(sinos.view(), &geom, st.tomo_method, &self.opts.tomo_params)?;
         progress.advance(st.grid.nz as u64);
         Ok(vol)
     }
@@ -253,7 +253,7 @@ impl Run<'_> {
                     geom.voxel_mm,
                     geom.diameter_mm,
                 )?;
-                let vol = tomo::reconstruct_batch(sub.view(), &g, st.tomo_method, &tomo::Params::default())?;
+                let vol = tomo::reconstruct_batch(sub.view(), &g, st.tomo_method, &self.opts.tomo_params)?;
                 plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
             })
             .collect()

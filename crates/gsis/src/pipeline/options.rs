@@ -1,83 +1,289 @@
-//! Choices of `gsis run`: from command-line flags over the `[processing]` table of rig.toml over
-//! the defaults.
+//! Choices of `gsis run`, typed per stage: from command-line flags over the `[processing]`
+//! table of rig.toml (docs/dataset.md section 4) over the defaults. Every value is checked when
+//! the table is read, before any image is: an error names the file, the key and the problem.
 
-use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::str::FromStr;
+
+use serde::de::DeserializeOwned;
 
 use crate::error::{Error, Result};
+use crate::{flow, tomo};
+
+/// Where `w_ray` is refined at pixel scale (flow::refine).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Refine {
+    /// Every pixel (the default).
+    #[default]
+    Full,
+    /// The columns the reconstruction reads, plus a margin (see `pipeline::band`): faster
+    /// where the Z range is short, but on lab-pipe its beam columns came out up to 2 % below
+    /// `full`'s, the seam with the windowed field reaching into the band through the Poisson
+    /// solve.
+    Band,
+    /// Nowhere: the windowed estimate carried to the ray grid.
+    None,
+}
+
+impl FromStr for Refine {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "full" => Ok(Refine::Full),
+            "band" => Ok(Refine::Band),
+            "none" => Ok(Refine::None),
+            other => Err(Error::param("refine", format!("`{other}` is not one of band, full, none"))),
+        }
+    }
+}
 
 /// Every choice of the pipeline; each field's default works on the built-in scenes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RunOptions {
-    /// Displacement method: `farneback` or `dic` (default: the flow module's default).
-    pub flow_method: Option<String>,
-    /// Reconstruction method by name; default: Abel for one or two cameras, the default
-    /// few-view method for more.
-    pub tomo_method: Option<String>,
-    /// Mask level as a fraction of each slice's peak (spec section 6; default 0.5).
-    pub threshold: f64,
-    /// Integer binning of the displacement before the Poisson solve (default 1: none).
+    /// Displacement estimator with its parameters (Sect. 2.3; `flow_method`, and
+    /// `[processing.farneback]` or `[processing.dic]`).
+    pub flow: flow::Method,
+    /// Where `w_ray` is refined at pixel scale (`refine`).
+    pub refine: Refine,
+    /// The refinement's parameters (`[processing.refinement]`).
+    pub refinement: flow::RefineParams,
+    /// Integer binning of the displacement before the Poisson solve (Sect. 2.4; `binning`,
+    /// default 1: none).
     pub binning: usize,
-    /// Write the PNG pictures, the iso-surface (`.vtp`, `.stl`) and index.html (default true).
-    pub pictures: bool,
-    /// Where `w_ray` is refined at pixel scale: `full` (every pixel, the default), `band` (the
-    /// columns the reconstruction reads, plus a margin; see `pipeline::band`: faster where the
-    /// Z range is short, but on lab-pipe its beam columns came out up to 2 % below `full`'s, the
-    /// seam with the windowed field reaching into the band through the Poisson solve) or
-    /// `none` (the windowed estimate carried to the ray grid).
-    pub refine: String,
-    /// 95 % intervals on every figure (docs/dataset.md section 8, from reconstructions without each
-    /// camera in turn; `--intervals`). Off by default: a jackknife over cameras takes a view
-    /// that the field corrections masked in part for a disagreement between the views, so it
-    /// widens the interval of a well-measured beam past 10 % (a false `low_confidence`); and
-    /// it costs one more reconstruction per camera and frame.
+    /// Reconstruction method (Sect. 2.6; `tomo_method`); `None`: Abel for one or two cameras,
+    /// TV for more.
+    pub tomo: Option<tomo::Method>,
+    /// Every reconstruction method's parameters (`[processing.tv]`, `[processing.sart]`,
+    /// `[processing.paper]`, `[processing.abel]`).
+    pub tomo_params: tomo::Params,
+    /// Mask level as a fraction of each slice's peak (Sect. 3.3, docs/dataset.md section 6;
+    /// `threshold`, default 0.5).
+    pub threshold: f64,
+    /// 95 % intervals on every figure (docs/dataset.md section 8, from reconstructions without
+    /// each camera in turn; `intervals`, `--intervals`). Off by default: a jackknife over
+    /// cameras takes a view that the field corrections masked in part for a disagreement
+    /// between the views, so it widens the interval of a well-measured beam past 10 % (a false
+    /// `low_confidence`); and it costs one more reconstruction per camera and frame.
     pub intervals: bool,
+    /// Write the PNG pictures, the iso-surface (`.vtp`, `.stl`) and index.html (`pictures`,
+    /// default true).
+    pub pictures: bool,
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
         RunOptions {
-            flow_method: None,
-            tomo_method: None,
-            threshold: 0.5,
+            flow: flow::Method::default(),
+            refine: Refine::Full,
+            refinement: flow::RefineParams::default(),
             binning: 1,
-            pictures: true,
-            refine: "full".into(),
+            tomo: None,
+            tomo_params: tomo::Params::default(),
+            threshold: 0.5,
             intervals: false,
+            pictures: true,
         }
     }
 }
 
-impl RunOptions {
-    /// Reads `[processing]` of rig.toml (keys as the fields above); unknown keys are errors
-    /// naming them, since a mistyped stage choice would silently change the result.
-    pub fn from_processing(table: Option<&toml::Table>, rig_path: &std::path::Path) -> Result<Self> {
-        let Some(t) = table else { return Ok(RunOptions::default()) };
-        let known = ["flow_method", "tomo_method", "threshold", "binning", "pictures", "refine", "intervals"];
-        if let Some(k) = t.keys().find(|k| !known.contains(&k.as_str())) {
-            return Err(Error::config(
-                rig_path,
-                format!("processing.{k}"),
-                format!("unknown key; known keys are {}", known.join(", ")),
-            ));
-        }
-        let opts: RunOptions = toml::Value::Table(t.clone())
-            .try_into()
-            .map_err(|e: toml::de::Error| Error::config(rig_path, "processing", e.to_string().trim()))?;
-        opts.validate().map_err(|(k, why)| Error::config(rig_path, format!("processing.{k}"), why))?;
-        Ok(opts)
+/// The keys of `[processing]` that hold a value, and the tables that hold a stage's parameters.
+const KEYS: &[&str] =
+    &["flow_method", "tomo_method", "threshold", "binning", "pictures", "refine", "intervals"];
+const TABLES: &[&str] = &["farneback", "dic", "refinement", "tv", "sart", "paper", "abel"];
+
+/// One table of rig.toml being read: its dotted name, for the errors.
+struct Table<'a> {
+    table: &'a toml::Table,
+    name: String,
+    path: &'a Path,
+}
+
+impl Table<'_> {
+    fn error(&self, key: &str, why: impl Into<String>) -> Error {
+        Error::config(self.path, format!("{}.{key}", self.name), why)
     }
 
-    /// Checks ranges; the error is `(key, reason)`.
+    /// Refuses every key not in `known`, since a mistyped choice would silently change the result.
+    fn only(&self, known: &[&str]) -> Result<()> {
+        match self.table.keys().find(|k| !known.contains(&k.as_str())) {
+            Some(k) => Err(self.error(k, format!("unknown key; known keys are {}", known.join(", ")))),
+            None => Ok(()),
+        }
+    }
+
+    fn get<T: DeserializeOwned>(&self, key: &str) -> Result<Option<T>> {
+        let Some(v) = self.table.get(key) else { return Ok(None) };
+        v.clone()
+            .try_into()
+            .map(Some)
+            .map_err(|e: toml::de::Error| self.error(key, format!("{}: {v}", e.message().trim())))
+    }
+
+    /// Sets `*field` from `key` where the table has it.
+    fn set<T: DeserializeOwned>(&self, key: &str, field: &mut T) -> Result<()> {
+        if let Some(v) = self.get(key)? {
+            *field = v;
+        }
+        Ok(())
+    }
+
+    fn sub(&self, key: &str) -> Result<Option<Table<'_>>> {
+        match self.table.get(key) {
+            None => Ok(None),
+            Some(toml::Value::Table(t)) => {
+                Ok(Some(Table { table: t, name: format!("{}.{key}", self.name), path: self.path }))
+            }
+            Some(v) => Err(self.error(key, format!("must be a table of parameters, found {}", v.type_str()))),
+        }
+    }
+
+    /// A parameter error of the stage reported at this table's key.
+    fn param(&self, e: Error) -> Error {
+        match e {
+            Error::Param { name, reason } => self.error(&name, reason),
+            other => other,
+        }
+    }
+}
+
+/// Sets each named field of `$target` from the table's key of the same name.
+macro_rules! fields {
+    ($t:expr, $target:expr, [$($field:ident),* $(,)?]) => {{
+        let t = &$t;
+        t.only(&[$(stringify!($field)),*])?;
+        $( t.set(stringify!($field), &mut $target.$field)?; )*
+    }};
+}
+
+impl RunOptions {
+    /// Reads `[processing]` of rig.toml (keys as documented in docs/dataset.md section 4) and
+    /// checks every value; unknown keys are errors naming them.
+    pub fn from_processing(table: Option<&toml::Table>, rig_path: &Path) -> Result<Self> {
+        let mut o = RunOptions::default();
+        let Some(table) = table else { return Ok(o) };
+        let t = Table { table, name: "processing".into(), path: rig_path };
+        let known: Vec<&str> = KEYS.iter().chain(TABLES).copied().collect();
+        t.only(&known)?;
+        if let Some(m) = t.get::<String>("flow_method")? {
+            o.set_flow_method(&m).map_err(|e| t.param(rename(e, "flow_method")))?;
+        }
+        if let Some(m) = t.get::<String>("tomo_method")? {
+            o.set_tomo_method(&m).map_err(|e| t.param(rename(e, "tomo_method")))?;
+        }
+        if let Some(r) = t.get::<String>("refine")? {
+            o.refine = r.parse().map_err(|e| t.param(e))?;
+        }
+        t.set("threshold", &mut o.threshold)?;
+        t.set("binning", &mut o.binning)?;
+        t.set("pictures", &mut o.pictures)?;
+        t.set("intervals", &mut o.intervals)?;
+        for (name, other) in [("farneback", "dic"), ("dic", "farneback")] {
+            if let Some(sub) = t.sub(name)? {
+                if o.flow.name() != name {
+                    return Err(t.error(name, format!("parameters of {name}, but flow_method is {other}")));
+                }
+                match &mut o.flow {
+                    flow::Method::Farneback(p) => *p = sub_params(&sub)?,
+                    flow::Method::Dic(p) => *p = sub_params(&sub)?,
+                }
+            }
+        }
+        if let Some(sub) = t.sub("refinement")? {
+            let p = &mut o.refinement;
+            fields!(
+                sub,
+                p,
+                [
+                    steps,
+                    cg_iterations,
+                    cg_tolerance,
+                    smoothness,
+                    edge_scale,
+                    spline_degree,
+                    presmooth_px,
+                    zero_weight,
+                    zero_scale_px
+                ]
+            );
+        }
+        if let Some(sub) = t.sub("tv")? {
+            let p = &mut o.tomo_params.tv;
+            fields!(
+                sub,
+                p,
+                [
+                    iterations,
+                    tolerance,
+                    lambda_rel,
+                    lambda_auto,
+                    discrepancy_tau,
+                    hull_rel,
+                    hull_margin_px,
+                    sign,
+                    tv_scale,
+                    coarse_iterations,
+                    fine_iterations,
+                    pyramid,
+                    warm_iterations,
+                    warm_start_batch,
+                    fill_gap_deg,
+                    filled_view_weight,
+                    fill_check_rel,
+                ]
+            );
+        }
+        if let Some(sub) = t.sub("sart")? {
+            let p = &mut o.tomo_params.sart;
+            fields!(sub, p, [iterations, relaxation]);
+        }
+        if let Some(sub) = t.sub("paper")? {
+            let p = &mut o.tomo_params.paper;
+            fields!(sub, p, [angles, iterations, relaxation, sigma_px]);
+        }
+        if let Some(sub) = t.sub("abel")? {
+            let p = &mut o.tomo_params.abel;
+            fields!(sub, p, [alpha_rel, dr_bins, radius_mm]);
+        }
+        o.validate().map_err(|(k, why)| t.error(&k, why))?;
+        Ok(o)
+    }
+
+    /// Chooses the displacement estimator by name (`farneback`, `dic`), keeping its parameters
+    /// if it is the one already chosen, else with its defaults.
+    pub fn set_flow_method(&mut self, name: &str) -> Result<()> {
+        let m: flow::Method = name.parse()?;
+        if m.name() != self.flow.name() {
+            self.flow = m;
+        }
+        Ok(())
+    }
+
+    /// Chooses the reconstruction method by name (tomo::METHOD_NAMES).
+    pub fn set_tomo_method(&mut self, name: &str) -> Result<()> {
+        self.tomo = Some(name.parse()?);
+        Ok(())
+    }
+
+    /// Checks every range; the error is `(key, reason)`, the key dotted as in `[processing]`
+    /// (`farneback.pyr_scale`).
     pub fn validate(&self) -> std::result::Result<(), (String, String)> {
+        let stage = |section: &str, r: Result<()>| {
+            r.map_err(|e| match e {
+                Error::Param { name, reason } => (format!("{section}.{name}"), reason),
+                other => (section.to_string(), other.to_string()),
+            })
+        };
+        match &self.flow {
+            flow::Method::Farneback(p) => stage("farneback", p.validate())?,
+            // The windows are checked against the image size when the reference is read.
+            flow::Method::Dic(p) => stage("dic", p.validate(usize::MAX, usize::MAX))?,
+        }
+        stage("refinement", self.refinement.validate())?;
         if !(self.threshold > 0.0 && self.threshold < 1.0) {
             return Err((
                 "threshold".into(),
                 format!("{} must lie strictly between 0 and 1", self.threshold),
             ));
-        }
-        if !["band", "full", "none"].contains(&self.refine.as_str()) {
-            return Err(("refine".into(), format!("`{}` is not one of band, full, none", self.refine)));
         }
         if self.binning == 0 || self.binning > 16 {
             return Err(("binning".into(), format!("{} must be 1..16", self.binning)));
@@ -86,22 +292,97 @@ impl RunOptions {
     }
 }
 
+/// A stage's parameter table read whole by its own `Deserialize` (absent keys keep their
+/// defaults; unknown ones are refused).
+fn sub_params<T: DeserializeOwned>(sub: &Table) -> Result<T> {
+    let mut unknown = None;
+    let value = toml::Value::Table(sub.table.clone());
+    let p = match serde_ignored::deserialize(value, |path| unknown = Some(path.to_string())) {
+        Ok(p) => p,
+        Err(e) => {
+            let e: toml::de::Error = e;
+            // The decoder does not say which key it failed on: the first that fails alone is it.
+            for (k, v) in sub.table {
+                let one = toml::Value::Table(toml::Table::from_iter([(k.clone(), v.clone())]));
+                if let Err(e) = T::deserialize(one) {
+                    return Err(sub.error(k, format!("{}: {v}", e.message().trim())));
+                }
+            }
+            return Err(Error::config(sub.path, &sub.name, e.message().trim()));
+        }
+    };
+    match unknown {
+        Some(k) => Err(sub.error(&k, "unknown key")),
+        None => Ok(p),
+    }
+}
+
+/// A parameter error renamed to the key it was read from.
+fn rename(e: Error, key: &str) -> Error {
+    match e {
+        Error::Param { reason, .. } => Error::param(key, reason),
+        other => other,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::Path;
+
+    /// `[processing]` holding `text`, read as rig.toml's.
+    fn read(text: &str) -> Result<RunOptions> {
+        let doc: toml::Table = toml::from_str(&format!("[processing]\n{text}")).unwrap();
+        RunOptions::from_processing(doc["processing"].as_table(), Path::new("rig.toml"))
+    }
 
     #[test]
     fn processing_table_overrides_defaults_and_rejects_typos() {
-        let t: toml::Table = toml::from_str("threshold = 0.3\nflow_method = \"dic\"").unwrap();
-        let o = RunOptions::from_processing(Some(&t), Path::new("rig.toml")).unwrap();
+        let o = read("threshold = 0.3\nflow_method = \"dic\"").unwrap();
         assert_eq!(o.threshold, 0.3);
-        assert_eq!(o.flow_method.as_deref(), Some("dic"));
+        assert_eq!(o.flow, flow::Method::Dic(flow::DicParams::default()));
         assert!(o.pictures);
-        let t: toml::Table = toml::from_str("treshold = 0.3").unwrap();
-        let e = RunOptions::from_processing(Some(&t), Path::new("rig.toml")).unwrap_err().to_string();
+        let e = read("treshold = 0.3").unwrap_err().to_string();
         assert!(e.contains("processing.treshold"), "{e}");
-        let t: toml::Table = toml::from_str("threshold = 1.5").unwrap();
-        assert!(RunOptions::from_processing(Some(&t), Path::new("rig.toml")).is_err());
+        assert!(read("threshold = 1.5").is_err());
+    }
+
+    #[test]
+    fn every_stage_takes_its_parameters_from_the_table() {
+        let o = read(
+            "tomo_method = \"sart\"\nrefine = \"band\"\n[processing.farneback]\nwinsize = 21\n\
+             [processing.refinement]\nsteps = 5\n[processing.sart]\niterations = 4\n\
+             [processing.tv]\nlambda_rel = 0.02\n[processing.abel]\nradius_mm = 40",
+        )
+        .unwrap();
+        let flow::Method::Farneback(f) = &o.flow else { panic!("farneback expected") };
+        assert_eq!(f.winsize, 21);
+        assert_eq!(f.levels, flow::FarnebackParams::default().levels);
+        assert_eq!(o.refinement.steps, 5);
+        assert_eq!(o.refine, Refine::Band);
+        assert_eq!(o.tomo, Some(tomo::Method::Sart));
+        assert_eq!(o.tomo_params.sart.iterations, 4);
+        assert_eq!(o.tomo_params.tv.lambda_rel, 0.02);
+        assert_eq!(o.tomo_params.abel.radius_mm, Some(40.0));
+    }
+
+    #[test]
+    fn bad_values_name_file_key_and_problem() {
+        for (text, key) in [
+            ("[processing.farneback]\npyr_scale = 1.5", "processing.farneback.pyr_scale"),
+            ("[processing.farneback]\nwinsise = 15", "processing.farneback.winsise"),
+            ("[processing.farneback]\nlevels = 2\nwinsize = -1", "processing.farneback.winsize"),
+            ("[processing.refinement]\nspline_degree = 4", "processing.refinement.spline_degree"),
+            ("[processing.tv]\niterations = -3", "processing.tv.iterations"),
+            ("[processing.sart]\norder = 2", "processing.sart.order"),
+            ("[processing.dic]\noverlap = 0.5", "processing.dic"),
+            ("flow_method = \"lucas\"", "processing.flow_method"),
+            ("tomo_method = \"art\"", "processing.tomo_method"),
+            ("refine = \"half\"", "processing.refine"),
+            ("binning = 0", "processing.binning"),
+            ("tv = 3", "processing.tv"),
+        ] {
+            let e = read(text).unwrap_err().to_string();
+            assert!(e.starts_with("rig.toml: ") && e.contains(key), "{text}: {e}");
+        }
     }
 }

@@ -7,6 +7,7 @@ use std::path::Path;
 use ndarray::{Array2, Array3, Axis};
 use rayon::prelude::*;
 
+use super::options::Refine;
 use super::{band, Progress, RunOptions};
 use crate::align::{self, Alignment};
 use crate::error::{Error, Result};
@@ -46,13 +47,10 @@ type CameraSetup = (Array2<f32>, Option<Alignment>, flow::Reference);
 
 pub(super) fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) -> Result<Setup> {
     let rig = &ds.rig.rig;
-    let flow_method: flow::Method = match &opts.flow_method {
-        Some(m) => m.parse()?,
-        None => flow::Method::default(),
-    };
+    let flow_method = opts.flow.clone();
     // Two views cannot fix a general cross-section; the roadside rig assumes a round plume.
-    let tomo_method = match opts.tomo_method.as_deref() {
-        Some(m) => m.parse()?,
+    let tomo_method = match opts.tomo {
+        Some(m) => m,
         None if rig.cameras.len() <= 2 => tomo::Method::Abel,
         None => tomo::Method::default(),
     };
@@ -94,22 +92,22 @@ pub(super) fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) ->
         .cameras
         .iter()
         .enumerate()
-        .map(|(k, cam)| match opts.refine.as_str() {
-            "band" => band::refine_columns(cam, &grid, sizes[k], alignments[k].as_ref()),
-            _ => None,
+        .map(|(k, cam)| match opts.refine {
+            Refine::Band => band::refine_columns(cam, &grid, sizes[k], alignments[k].as_ref()),
+            Refine::Full | Refine::None => None,
         })
         .collect::<Vec<_>>();
     let refine_refs = (0..rig.cameras.len())
         .into_par_iter()
         .map(|k| {
-            if opts.refine == "none" {
+            if opts.refine == Refine::None {
                 return Ok(None);
             }
             let reference = match refine_bands[k] {
                 Some((a, b)) => references[k].slice(ndarray::s![.., a..b]),
                 None => references[k].view(),
             };
-            flow::refine::RefineReference::new(reference, &flow::RefineParams::default())
+            flow::refine::RefineReference::new(reference, &opts.refinement)
                 .map(Some)
                 .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
         })
