@@ -25,7 +25,7 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Mutex;
 
-use gsis::{Error, Result};
+use crate::error::{Error, Result};
 use hmac::{Hmac, Mac};
 use sha2::{Digest, Sha256};
 
@@ -114,7 +114,7 @@ impl Key {
     /// A fresh random 256-bit key.
     pub fn generate() -> Result<Key> {
         let mut b = [0u8; 32];
-        getrandom::fill(&mut b).map_err(|e| Error::stage("key", format!("no system randomness: {e}")))?;
+        getrandom::fill(&mut b).map_err(|e| Error::failed("key", format!("no system randomness: {e}")))?;
         Key::from_bytes(&b)
     }
 

@@ -8,9 +8,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use crate::error::{Error, Result};
 use gsis::io::dataset::IMAGE_EXTENSIONS;
 use gsis::pipeline::Progress;
-use gsis::{Error, Result};
 use tokio::sync::mpsc;
 
 use crate::auth::Key;
@@ -164,7 +164,7 @@ pub fn next_names(taken: &BTreeSet<String>, reference: bool, n: usize) -> Vec<St
 }
 
 fn failed(what: &str, e: Failure) -> Error {
-    Error::stage(what, e.to_string())
+    Error::failed(what, e.to_string())
 }
 
 /// Clock exchanges with one node; the best one.
@@ -368,7 +368,7 @@ pub async fn capture(
     let mut before = Vec::new();
     for (c, h) in clients.iter().zip(handles) {
         let (status, ex) =
-            h.await.map_err(|e| Error::stage("clocks", e.to_string()))?.map_err(|e| failed("clocks", e))?;
+            h.await.map_err(|e| Error::failed("clocks", e.to_string()))?.map_err(|e| failed("clocks", e))?;
         if status.camera != c.camera {
             return Err(Error::config(
                 rig_path,
@@ -452,7 +452,7 @@ pub async fn capture(
         }
         progress.end("trigger", t_trigger.elapsed().as_secs_f64());
         if !errors.is_empty() {
-            return Err(Error::stage(
+            return Err(Error::failed(
                 "capture",
                 format!(
                     "the burst failed on {} node(s): {}; frames taken stay on the nodes",
@@ -644,7 +644,7 @@ pub async fn capture(
     append_summary(out, &record)?;
     if !want.is_empty() || !failures.is_empty() {
         let missing: Vec<&str> = want.keys().map(|s| s.as_str()).collect();
-        return Err(Error::stage(
+        return Err(Error::failed(
             "capture",
             format!(
                 "{} frame(s) not collected ({}): {}; they stay on the nodes, run gsis capture again (--frames 0 collects only)",
@@ -802,7 +802,7 @@ fn append_summary(out: &Path, record: &CaptureRecord) -> Result<()> {
         .as_array_mut()
         .ok_or_else(|| Error::dataset(&path, "has no `captures` list; move it aside"))?;
     list.push(serde_json::to_value(record).expect("serialises"));
-    gsis::io::atomic_write(&path, serde_json::to_string_pretty(&doc).expect("serialises").as_bytes())
+    Ok(gsis::io::atomic_write(&path, serde_json::to_string_pretty(&doc).expect("serialises").as_bytes())?)
 }
 
 #[cfg(test)]

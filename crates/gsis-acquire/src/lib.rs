@@ -19,6 +19,7 @@ pub mod body;
 pub mod capture;
 pub mod client;
 pub mod clock;
+pub mod error;
 pub mod health;
 pub mod node;
 pub mod store;
@@ -28,29 +29,30 @@ pub mod wire;
 
 pub use auth::Key;
 pub use capture::{capture, CaptureOptions};
+pub use error::{Error, Result};
 pub use node::{serve, spawn, NodeConfig};
 
 /// Version, reported by nodes and in summaries.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
 /// A multi-threaded tokio runtime for the blocking entry points.
-fn runtime() -> gsis::Result<tokio::runtime::Runtime> {
+fn runtime() -> crate::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
-        .map_err(|e| gsis::Error::stage("runtime", e.to_string()))
+        .map_err(|e| crate::Error::failed("runtime", e.to_string()))
 }
 
 /// Binds `listen` (`host:port`) and serves the node until the process ends (`gsis node`).
-pub fn run_node(listen: &str, cfg: NodeConfig) -> gsis::Result<()> {
+pub fn run_node(listen: &str, cfg: NodeConfig) -> crate::Result<()> {
     runtime()?.block_on(async {
         let l = tokio::net::TcpListener::bind(listen)
             .await
-            .map_err(|e| gsis::Error::param("listen", format!("cannot listen on {listen}: {e}")))?;
+            .map_err(|e| crate::Error::param("listen", format!("cannot listen on {listen}: {e}")))?;
         // spawn opens the store (and refuses it, if it is not the node's) before it says the
         // node is listening.
         let node = spawn(l, cfg)?;
-        node.await.map_err(|e| gsis::Error::stage("node", e.to_string()))
+        node.await.map_err(|e| crate::Error::failed("node", e.to_string()))
     })
 }
 
@@ -61,6 +63,6 @@ pub fn capture_blocking(
     out: &std::path::Path,
     opts: &CaptureOptions,
     progress: &dyn gsis::pipeline::Progress,
-) -> gsis::Result<summary::CaptureRecord> {
+) -> crate::Result<summary::CaptureRecord> {
     runtime()?.block_on(capture(rig_path, key, out, opts, progress))
 }

@@ -9,8 +9,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::error::{Error, Result};
 use bytes::Bytes;
-use gsis::{Error, Result};
 use http_body_util::{BodyExt, Limited};
 use hyper::body::Incoming;
 use hyper::header::{HeaderValue, CONTENT_LENGTH, CONTENT_RANGE, CONTENT_TYPE, RANGE};
@@ -194,7 +194,7 @@ fn resume(node: &Arc<Node>, s: crate::store::Schedule) {
 
 /// Serves until the process ends (the command line's `gsis node`).
 pub async fn serve(listener: TcpListener, cfg: NodeConfig) -> Result<()> {
-    spawn(listener, cfg)?.await.map_err(|e| Error::stage("node", e.to_string()))
+    spawn(listener, cfg)?.await.map_err(|e| Error::failed("node", e.to_string()))
 }
 
 /// A connection that has not yet presented a signed request.
@@ -649,7 +649,7 @@ fn fire(n: &Node, req: &CaptureRequest, exts: &[String]) -> Result<Vec<FrameMeta
             }
         }
         drop(tx);
-        let stored = worker.join().map_err(|_| Error::stage("capture", "the storing thread panicked"))?;
+        let stored = worker.join().map_err(|_| Error::failed("capture", "the storing thread panicked"))?;
         match (stored, trigger_error) {
             (Err(e), _) | (Ok(_), Some(e)) => Err(e),
             (Ok(m), None) => Ok(m),

@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Component, Path, PathBuf};
 
-use gsis::{Error, Result};
+use crate::error::{Error, Result};
 use sha2::{Digest, Sha256};
 
 use crate::auth::hex;

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use gsis::{Error, Result};
+use crate::error::{Error, Result};
 
 use crate::clock::now_unix_ns;
 
@@ -88,7 +88,7 @@ impl Trigger {
                     }
                     last = v;
                     if start.elapsed() > timeout {
-                        return Err(Error::stage(
+                        return Err(Error::failed(
                             "trigger",
                             format!("no rising edge on GPIO {pin} within {:.1} s", timeout.as_secs_f64()),
                         ));

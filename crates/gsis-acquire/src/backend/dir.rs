@@ -4,8 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::error::{Error, Result};
 use gsis::io::dataset::IMAGE_EXTENSIONS;
-use gsis::{Error, Result};
 
 use super::{frame_number, is_reference, Backend};
 use crate::wire::Settings;

@@ -7,7 +7,7 @@ pub mod sim;
 
 use std::path::Path;
 
-use gsis::Result;
+use crate::error::Result;
 
 use crate::wire::Settings;
 

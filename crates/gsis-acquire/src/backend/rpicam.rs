@@ -13,7 +13,7 @@ use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use gsis::{Error, Result};
+use crate::error::{Error, Result};
 
 use super::Backend;
 use crate::wire::{Format, Settings};
@@ -93,7 +93,7 @@ impl Backend for Rpicam {
             args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" ")
         );
         let res = Command::new(&self.program).args(&args).output().map_err(|e| {
-            Error::stage(
+            Error::failed(
                 format!("capture of `{frame}`"),
                 format!("cannot run `{shown}`: {e} (is rpicam-apps installed?)"),
             )
@@ -101,7 +101,7 @@ impl Backend for Rpicam {
         if !res.status.success() {
             let err = String::from_utf8_lossy(&res.stderr);
             let tail: Vec<&str> = err.lines().rev().take(3).collect();
-            return Err(Error::stage(
+            return Err(Error::failed(
                 format!("capture of `{frame}`"),
                 format!(
                     "`{shown}` failed ({}): {}",
@@ -112,7 +112,7 @@ impl Backend for Rpicam {
         }
         match std::fs::metadata(out) {
             Ok(m) if m.len() > 0 => Ok(()),
-            _ => Err(Error::stage(format!("capture of `{frame}`"), format!("`{shown}` wrote no image"))),
+            _ => Err(Error::failed(format!("capture of `{frame}`"), format!("`{shown}` wrote no image"))),
         }
     }
 }

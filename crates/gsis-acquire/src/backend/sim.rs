@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
+use crate::error::{Error, Result};
 use gsis::simulate::{render::render_camera, Scene};
-use gsis::{Error, Result};
 use ndarray::Array2;
 
 use super::{frame_number, is_reference, Backend};
@@ -53,6 +53,6 @@ impl Backend for Sim {
             let n = frame_number(frame).unwrap_or(1).max(1);
             &self.frames[(n - 1) % self.frames.len()]
         };
-        gsis::io::image::write_png16(out, img)
+        Ok(gsis::io::image::write_png16(out, img)?)
     }
 }
