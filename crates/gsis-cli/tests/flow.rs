@@ -3,15 +3,15 @@
 use std::path::Path;
 use std::process::Command;
 
-use gsis::flow::cases::{errors, render_pair, Field};
 use gsis::simulate::background::DotPattern;
+use gsis::simulate::flow_cases::{errors, render_pair, Field};
 use ndarray::{Array2, Array3};
 
 fn gsis() -> Command {
     Command::new(env!("CARGO_BIN_EXE_gsis"))
 }
 
-fn write_pair(dir: &Path, field: Field) -> gsis::flow::cases::Pair {
+fn write_pair(dir: &Path, field: Field) -> gsis::simulate::flow_cases::Pair {
     let pair = render_pair(field, 160, 120, &DotPattern::default(), 21);
     gsis::io::image::write_png16(&dir.join("ref.png"), &pair.reference).unwrap();
     gsis::io::image::write_png16(&dir.join("flow.png"), &pair.flow).unwrap();

@@ -213,7 +213,7 @@ fn an_unrelated_non_empty_out_is_refused() {
     assert!(out.join("thesis.tex").is_file());
 }
 
-/// A run writes its last frame while computing it (`Runner::process_and_write`) and the frames
+/// A run writes its last frame while computing it (`pipeline::schedule`'s `EarlyWriter`) and the frames
 /// before it on a thread of their own behind the next frame: two frames of the same images must
 /// come out the same, file for file and byte for byte, pictures included.
 #[test]

@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-use gsis::tomo::phantom::Phantom;
+use gsis::simulate::slice_phantom::Phantom;
 use gsis::tomo::Geometry;
 
 fn gsis() -> Command {

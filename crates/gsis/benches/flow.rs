@@ -2,9 +2,9 @@
 //! `RAYON_NUM_THREADS=2 cargo bench -p gsis --bench flow` (and =1 for single-thread).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use gsis::flow::cases::{render_pair, Field};
 use gsis::flow::{displacement, DicParams, FarnebackParams, Method};
 use gsis::simulate::background::DotPattern;
+use gsis::simulate::flow_cases::{render_pair, Field};
 
 fn bench(c: &mut Criterion) {
     let pair = render_pair(Field::Jet { peak_px: 2.0, sigma_px: 24.0 }, 640, 480, &DotPattern::default(), 7);

@@ -2,7 +2,7 @@
 //! `line_integral` on a 640 × 480 field, on one core (a one-thread rayon pool) and on all cores.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use gsis::poisson::neumann32::NeumannSpectral32;
+use gsis::poisson::fast::neumann32::NeumannSpectral32;
 use gsis::poisson::{line_integral, AxisBc, FastPoisson, PoissonParams};
 use ndarray::{Array2, Array3};
 use std::hint::black_box;

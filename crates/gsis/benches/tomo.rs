@@ -5,7 +5,7 @@
 //! `cargo bench -p gsis --bench tomo`; accuracy figures come with `bench/tomo/run.sh`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use gsis::tomo::phantom::Phantom;
+use gsis::simulate::slice_phantom::Phantom;
 use gsis::tomo::{self, Geometry, Method, Params, Projector};
 use ndarray::{Array3, Axis};
 
@@ -54,7 +54,7 @@ fn batch(c: &mut Criterion) {
     for (iz, mut s) in stack.axis_iter_mut(Axis(0)).enumerate() {
         let z = iz as f64 / nz as f64;
         let ph = Phantom {
-            blobs: vec![gsis::tomo::phantom::Blob::Gaussian {
+            blobs: vec![gsis::simulate::slice_phantom::Blob::Gaussian {
                 x_mm: -8.0 + 6.0 * z,
                 y_mm: 6.0 - 4.0 * z,
                 sigma_mm: 6.0 + 4.0 * z,

@@ -11,11 +11,15 @@
 //! | gas constants, ambient state | [`physics`] | App. A, Table 1 |
 //! | field conditions: brightness, masks, camera motion, refusals | [`field`] | (BOS practice; docs/dataset.md §8) |
 //! | line-integrated density ρ* (Poisson) | [`poisson`] | Sect. 2.4, App. B |
+//! | the spectral Poisson solver shared by [`poisson`] and the refinement of `w_ray` ([`flow::refine`]) | [`poisson::fast`] | App. B |
 //! | marker alignment | [`align`] | Sect. 2.5 |
 //! | slice reconstruction | [`tomo`] | Sect. 2.6 |
 //! | slices to volume, outputs | [`volume`] | Sect. 2.7 |
 //! | diameter, centre, beam path length | [`plume`] | Sect. 3.3 |
 //! | synthetic datasets with truth | [`simulate`] | Sect. 2.8–2.9 |
+//!
+//! [`pipeline`] runs them in this order for every frame. Each stage's fast paths sit under it
+//! (`tomo::fast`, [`poisson::fast`]), behind the algorithm they implement.
 //!
 //! The contract (rig file, dataset layout, frames, signs, outputs) is `docs/dataset.md`; its
 //! conventions are restated in [`geometry`].

@@ -5,9 +5,9 @@
 
 use std::time::Instant;
 
-use gsis::flow::cases::{errors, render_pair, Field};
 use gsis::flow::{displacement, FarnebackParams, Method};
 use gsis::simulate::background::DotPattern;
+use gsis::simulate::flow_cases::{errors, render_pair, Field};
 
 /// CPU time of this process so far, ms (all threads, from /proc: load-independent, unlike
 /// wall time on a shared machine); 0 where /proc is missing.

@@ -6,10 +6,10 @@
 use std::path::Path;
 use std::time::Instant;
 
-use gsis::flow::cases::{render_pair, Field};
 use gsis::flow::{displacement, FarnebackParams, Interp, Method, Reference};
 use gsis::io::npy::{read_npy, write_npy};
 use gsis::simulate::background::DotPattern;
+use gsis::simulate::flow_cases::{render_pair, Field};
 
 fn cases() -> Vec<(&'static str, Field, DotPattern)> {
     let clean = DotPattern::default();

@@ -6,9 +6,9 @@
 
 use std::time::Instant;
 
-use gsis::flow::cases::{render_pair, Field};
 use gsis::flow::{displacement, Method, Reference};
 use gsis::simulate::background::DotPattern;
+use gsis::simulate::flow_cases::{render_pair, Field};
 
 /// CPU time of all the process's threads so far, ms (`/proc/self/task/*/schedstat`): on a
 /// loaded machine the CPU time of a single-thread run is a far steadier figure than its wall.

@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use gsis::tomo::phantom::{add_white_noise, Blob, Phantom};
+use gsis::simulate::slice_phantom::{add_white_noise, Blob, Phantom};
 use gsis::tomo::{self, Geometry, Method, Params, Projector};
 use ndarray::{Array2, Array3, Axis};
 

@@ -4,7 +4,8 @@
 // Index loops over small fixed arrays (coefficients, taps) read as the equations do.
 #![allow(clippy::needless_range_loop)]
 
-pub mod cases;
+#[cfg(test)]
+use crate::simulate::flow_cases as cases;
 pub mod dic;
 pub mod farneback;
 pub mod filters;

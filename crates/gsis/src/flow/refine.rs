@@ -25,8 +25,8 @@ use rayon::prelude::*;
 
 use super::filters::{gaussian_half, smooth, HalfKernel, Plane};
 use crate::error::{Error, Result};
+use crate::poisson::fast::neumann32::NeumannSpectral32;
 use crate::poisson::fast::{AxisBc, FastPoisson};
-use crate::poisson::neumann32::NeumannSpectral32;
 use crate::poisson::rhs::{divergence_flat, EdgeData};
 use ops::{dot, dv_rows, grad_at, laplacian, ApplyScratch, Normal};
 use spline::Spline;

@@ -20,11 +20,8 @@
 //! last [`ZeroLevel::EdgeRows`] rows (the rows farthest from the axis, which runs along u
 //! through `v_c`); the median ignores a plume that reaches part of those rows.
 
-mod dct_pair;
 pub mod fast;
 pub mod masked;
-pub mod neumann32;
-mod pack;
 mod pin;
 mod resample;
 pub mod rhs;

@@ -10,12 +10,14 @@ pub mod background;
 pub mod builtin;
 pub mod dataset;
 pub mod field;
+pub mod flow_cases;
 pub mod phantom;
 pub mod raytrace;
 pub mod render;
 pub mod rng;
 pub mod scene;
 pub mod shapes;
+pub mod slice_phantom;
 pub mod special;
 pub mod truth;
 

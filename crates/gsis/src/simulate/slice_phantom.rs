@@ -3,7 +3,7 @@
 
 use ndarray::Array2;
 
-use super::geometry::Geometry;
+use crate::tomo::Geometry;
 
 /// One analytic component of a cross-section; densities Δρ in kg/m³, positions in mm.
 #[derive(Debug, Clone, Copy, PartialEq)]

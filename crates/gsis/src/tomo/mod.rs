@@ -16,13 +16,14 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 
 pub mod abel;
-mod batch;
+mod fast;
+use fast::{batch, lanes};
 pub mod fbp;
 pub mod geometry;
-mod lanes;
 pub mod paper;
 mod pdhg;
-pub mod phantom;
+#[cfg(test)]
+use crate::simulate::slice_phantom as phantom;
 pub mod projector;
 pub mod regularised;
 pub mod sart;

@@ -367,7 +367,7 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
     a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| dot_serial(x, y)).sum()
 }
 
-pub(crate) use crate::poisson::neumann32::dot_f32 as dot_serial;
+pub(crate) use crate::poisson::fast::neumann32::dot_f32 as dot_serial;
 
 #[cfg(test)]
 mod tests {

@@ -1,6 +1,6 @@
 //! DCT-II and its inverse for two real lines at once through one complex FFT (Makhoul's
 //! N-point algorithm with the two-for-one packing), the transform of the Neumann axes of
-//! [`super::fast`].
+//! [`crate::poisson::fast`].
 //!
 //! Forward: `X_k = Σ_n x_n cos(πk(2n+1)/(2N))` (unnormalised DCT-II). With `v` the even samples
 //! followed by the odd ones reversed, `X_k = Re(e^{−iπk/2N} V_k)`, `V = FFT(v)`. Two real lines

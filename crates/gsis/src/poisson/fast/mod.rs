@@ -14,7 +14,11 @@
 //! `L = L_u + L_v`. With both axes Neumann `L` is singular (constants); the solver removes the
 //! mean of the right-hand side (the compatibility condition) and returns the zero-mean solution.
 //! Inhomogeneous Neumann data (measured flux) is the caller's: it enters the right-hand side
-//! (see [`super::rhs`]).
+//! (see [`crate::poisson::rhs`]).
+
+mod dct_pair;
+pub mod neumann32;
+mod pack;
 
 use std::sync::Arc;
 
@@ -24,7 +28,7 @@ use rustdct::{DctPlanner, Dst1};
 use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
-use super::dct_pair::DctPair;
+use dct_pair::DctPair;
 
 use crate::error::{Error, Result};
 

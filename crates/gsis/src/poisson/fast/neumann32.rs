@@ -1,5 +1,5 @@
 //! The fast solver's transforms in f32 for the Neumann–Neumann grid (DCT-II on both axes, see
-//! [`super::fast`]): functions of the 5-point Laplacian applied spectrally at half the memory
+//! [`crate::poisson::fast`]): functions of the 5-point Laplacian applied spectrally at half the memory
 //! traffic of f64, for preconditioners (flow refinement) where f32's 1e-7 suffices.
 
 use rayon::prelude::*;

@@ -5,16 +5,16 @@
 use ndarray::{ArrayView2, ArrayView3, ArrayViewMut3, Axis};
 
 use super::lanes::{pdhg_lanes, Lane, LANES};
-use super::pdhg::Work;
-use super::projector::{Projector, Support};
-use super::regularised::{
+use crate::error::Result;
+use crate::tomo::pdhg::Work;
+use crate::tomo::projector::{Projector, Support};
+use crate::tomo::regularised::{
     hull_threshold, slice_data, view_weights, visual_hull, warm_start, SliceData, TvParams,
 };
-use super::{check_sino, tv_slice_into, wedge, Geometry};
-use crate::error::Result;
+use crate::tomo::{check_sino, tv_slice_into, wedge, Geometry};
 
 /// One run of slices: where its results go and its sinograms (ρ*, kg/m², `(len, views, bins)`).
-pub(super) type Run<'a> = (ArrayViewMut3<'a, f32>, ArrayView3<'a, f32>);
+pub(in crate::tomo) type Run<'a> = (ArrayViewMut3<'a, f32>, ArrayView3<'a, f32>);
 
 /// A run's state between two steps.
 struct RunState {
@@ -37,10 +37,10 @@ struct Ready {
 }
 
 /// Every slice of up to [`LANES`] runs: the first of each from a cold start (coarse to fine,
-/// λ by the discrepancy rule, as [`super::reconstruct_batch`] does it alone), then each
+/// λ by the discrepancy rule, as [`crate::tomo::reconstruct_batch`] does it alone), then each
 /// following step of all runs together in lanes. `ext`: the wedge-filled projector, if any;
 /// the solving projector (it, or `proj`) must have [`super::lanes::available`].
-pub(super) fn tv_runs_in_lanes(
+pub(in crate::tomo) fn tv_runs_in_lanes(
     proj: &Projector,
     ext: Option<&Projector>,
     geom: &Geometry,
@@ -109,7 +109,7 @@ pub(super) fn tv_runs_in_lanes(
     Ok(())
 }
 
-/// One warm slice made ready as [`super::regularised::reconstruct_tv_into`] makes it with `init`
+/// One warm slice made ready as [`crate::tomo::regularised::reconstruct_tv_into`] makes it with `init`
 /// = `prev`: `None` where nothing is left to solve (`out` then holds the result already).
 fn prepare(
     solver: &Projector,

@@ -3,16 +3,16 @@
 //! once per view for all of them (the geometry is the same for every Z) and moves the lanes'
 //! values with one vector load and store.
 //!
-//! Each lane computes exactly what [`super::pdhg::pdhg`] computes for its slice alone: the
+//! Each lane computes exactly what [`crate::tomo::pdhg::pdhg`] computes for its slice alone: the
 //! same operations in the same order, on a support that is the union of the lanes'. A voxel
 //! outside a lane's own support holds 0 there and keeps it (its step `τ` is 0), adds nothing
 //! to the lane's projections, and its TV dual stays 0 (the gradient of a zero slice is 0).
 //! So the results are the single-slice results to the last bit, which a test checks.
 
-use super::pdhg::Work;
-use super::projector::{row_start, split, Layout, Projector, Support, View, GROUP};
-use super::regularised::TvParams;
 use crate::simd::avx2_fn;
+use crate::tomo::pdhg::Work;
+use crate::tomo::projector::{row_start, split, Layout, Projector, Support, View, GROUP};
+use crate::tomo::regularised::TvParams;
 
 /// Slices per lockstep batch: four f64 fill one AVX2 register.
 pub(crate) const LANES: usize = 4;
@@ -28,7 +28,7 @@ fn scratch_len(lay: &Layout) -> usize {
 /// lane computes what the single slice does: groups of up to five views per pass over the
 /// voxels, the shares of the lower and upper bins in two buffers.
 #[inline(always)]
-pub(super) fn forward_interleaved<const L: usize>(
+pub(in crate::tomo) fn forward_interleaved<const L: usize>(
     lay: &Layout,
     views: &[View],
     x: &[f32],
@@ -185,7 +185,7 @@ pub(crate) fn available(proj: &Projector) -> bool {
     proj.layout().is_some()
 }
 
-/// [`super::pdhg::pdhg`] with a fixed λ (no discrepancy rule: what a warm-started slice runs)
+/// [`crate::tomo::pdhg::pdhg`] with a fixed λ (no discrepancy rule: what a warm-started slice runs)
 /// for up to [`LANES`] slices in lockstep, `iterations` at most, each lane stopping where it
 /// alone would. `view_w`: each view's data weight.
 pub(crate) fn pdhg_lanes(
@@ -306,7 +306,7 @@ struct Fields<'a> {
 }
 
 /// The dual step of the data term, view by view with its weight `view_w` (0: the view is
-/// left out), as [`super::pdhg::pdhg`] does it per slice.
+/// left out), as [`crate::tomo::pdhg::pdhg`] does it per slice.
 #[inline(always)]
 fn dual_data(y: &mut [f32], sigma_y: &[f32], ax: &[f32], b: &[f32], view_w: &[f32], bins: usize) {
     let w_rows = bins * LANES;
