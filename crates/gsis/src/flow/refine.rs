@@ -25,8 +25,8 @@ use rayon::prelude::*;
 
 use super::filters::{gaussian_half, smooth, HalfKernel, Plane};
 use crate::error::{Error, Result};
+use crate::poisson::fast::neumann32::NeumannSpectral32;
 use crate::poisson::fast::{AxisBc, FastPoisson};
-use crate::poisson::neumann32::NeumannSpectral32;
 use crate::poisson::rhs::{divergence_flat, EdgeData};
 use ops::{dot, dv_rows, grad_at, laplacian, ApplyScratch, Normal};
 use spline::Spline;
@@ -99,7 +99,8 @@ impl Default for RefineParams {
 }
 
 impl RefineParams {
-    fn validate(&self) -> Result<()> {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
         if self.spline_degree != 3 && self.spline_degree != 5 {
             return Err(Error::param("spline_degree", format!("{} is not 3 or 5", self.spline_degree)));
         }
