@@ -112,6 +112,54 @@ pub fn masked_share(valid: &Array2<bool>, u: (usize, usize), v: (usize, usize)) 
     bad as f64 / ((u1 - u0) * (v1 - v0)) as f64
 }
 
+/// `w` set to zero where `valid` is false and within `margin_px` of such pixels: the start
+/// of the pixel-scale refinement over a frame whose masked part was replaced by the
+/// reference (so the image equation there holds at `w = 0`). The windowed estimate over an
+/// occluder, and as far as its window reaches beyond it, is meaningless, often many pixels;
+/// started from it, the Gauss–Newton fit of the curl-free potential locks onto a far minimum
+/// of the dot pattern and the potential carries that error into valid pixels. Started from
+/// 0 instead, the fit converges wherever the true displacement lies within its basin (a
+/// pixel or so), which a plume's is.
+pub fn zero_where_masked(w: &mut ndarray::Array3<f32>, valid: Option<&Array2<bool>>, margin_px: usize) {
+    let Some(valid) = valid else { return };
+    let invalid = dilate_invalid(valid, margin_px);
+    for ((v, u), &bad) in invalid.indexed_iter() {
+        if bad {
+            w[[v, u, 0]] = 0.0;
+            w[[v, u, 1]] = 0.0;
+        }
+    }
+}
+
+/// The invalid pixels of `valid` widened by `r` pixels (a square of side 2r + 1), by running
+/// counts along rows and then columns.
+pub fn dilate_invalid(valid: &Array2<bool>, r: usize) -> Array2<bool> {
+    let (h, w) = valid.dim();
+    let widen = |line: &[bool]| -> Vec<bool> {
+        let n = line.len();
+        let mut prefix = vec![0usize; n + 1];
+        for (i, &b) in line.iter().enumerate() {
+            prefix[i + 1] = prefix[i] + b as usize;
+        }
+        (0..n).map(|i| prefix[(i + r + 1).min(n)] > prefix[i.saturating_sub(r)]).collect()
+    };
+    let mut rows = Array2::from_elem((h, w), false);
+    for v in 0..h {
+        let line: Vec<bool> = (0..w).map(|u| !valid[[v, u]]).collect();
+        for (u, b) in widen(&line).into_iter().enumerate() {
+            rows[[v, u]] = b;
+        }
+    }
+    let mut out = Array2::from_elem((h, w), false);
+    for u in 0..w {
+        let line: Vec<bool> = (0..h).map(|v| rows[[v, u]]).collect();
+        for (v, b) in widen(&line).into_iter().enumerate() {
+            out[[v, u]] = b;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::photometry::tests::texture;
@@ -163,59 +211,6 @@ mod tests {
         assert!((share - expect).abs() < 1e-9, "{share} {expect}");
         assert!(pixel_mask(&blocks, &vec![false; blocks.len()], &p).is_none());
     }
-}
-
-/// `w` set to zero where `valid` is false and within `margin_px` of such pixels: the start
-/// of the pixel-scale refinement over a frame whose masked part was replaced by the
-/// reference (so the image equation there holds at `w = 0`). The windowed estimate over an
-/// occluder, and as far as its window reaches beyond it, is meaningless, often many pixels;
-/// started from it, the Gauss–Newton fit of the curl-free potential locks onto a far minimum
-/// of the dot pattern and the potential carries that error into valid pixels. Started from
-/// 0 instead, the fit converges wherever the true displacement lies within its basin (a
-/// pixel or so), which a plume's is.
-pub fn zero_where_masked(w: &mut ndarray::Array3<f32>, valid: Option<&Array2<bool>>, margin_px: usize) {
-    let Some(valid) = valid else { return };
-    let invalid = dilate_invalid(valid, margin_px);
-    for ((v, u), &bad) in invalid.indexed_iter() {
-        if bad {
-            w[[v, u, 0]] = 0.0;
-            w[[v, u, 1]] = 0.0;
-        }
-    }
-}
-
-/// The invalid pixels of `valid` widened by `r` pixels (a square of side 2r + 1), by running
-/// counts along rows and then columns.
-pub fn dilate_invalid(valid: &Array2<bool>, r: usize) -> Array2<bool> {
-    let (h, w) = valid.dim();
-    let widen = |line: &[bool]| -> Vec<bool> {
-        let n = line.len();
-        let mut prefix = vec![0usize; n + 1];
-        for (i, &b) in line.iter().enumerate() {
-            prefix[i + 1] = prefix[i] + b as usize;
-        }
-        (0..n).map(|i| prefix[(i + r + 1).min(n)] > prefix[i.saturating_sub(r)]).collect()
-    };
-    let mut rows = Array2::from_elem((h, w), false);
-    for v in 0..h {
-        let line: Vec<bool> = (0..w).map(|u| !valid[[v, u]]).collect();
-        for (u, b) in widen(&line).into_iter().enumerate() {
-            rows[[v, u]] = b;
-        }
-    }
-    let mut out = Array2::from_elem((h, w), false);
-    for u in 0..w {
-        let line: Vec<bool> = (0..h).map(|v| rows[[v, u]]).collect();
-        for (v, b) in widen(&line).into_iter().enumerate() {
-            out[[v, u]] = b;
-        }
-    }
-    out
-}
-
-#[cfg(test)]
-mod dilate_tests {
-    use super::*;
 
     /// One invalid pixel widens to the square of side 2r + 1 around it, clipped at the border.
     #[test]

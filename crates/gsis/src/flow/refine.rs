@@ -239,7 +239,7 @@ impl RefineReference {
         }
         self.check_init(w_ray_init)?;
         super::image_stats(flow, "flow image")?;
-        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init, None)
+        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init, None, None)
     }
 
     /// [`Self::refine_ray`] of a frame whose camera moved: the reference is sampled at
@@ -260,7 +260,31 @@ impl RefineReference {
         }
         self.check_init(w_ray_init)?;
         super::image_stats(flow, "flow image")?;
-        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init, Some(offset))
+        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init, Some(offset), None)
+    }
+
+    /// [`Self::refine_ray`] (or, with `offset`, [`Self::refine_ray_offset`]) where only the
+    /// pixels of `valid` (`(H, W)`, `true`: usable) carry data: the image equation is dropped
+    /// on the others (an occluder, a saturated patch), where `φ` follows the prior alone, as
+    /// the masked Poisson solve fills such pixels harmonically.
+    pub fn refine_ray_masked(
+        &self,
+        flow: ArrayView2<f32>,
+        w_ray_init: ArrayView3<f32>,
+        offset: Option<[f64; 6]>,
+        valid: &Array2<bool>,
+    ) -> Result<Array3<f32>> {
+        let (h, w) = (self.h, self.w);
+        if flow.dim() != (h, w) {
+            return Err(super::flow_shape_error(&[h, w], flow.shape()));
+        }
+        if valid.dim() != (h, w) {
+            return Err(super::flow_shape_error(&[h, w], valid.shape()));
+        }
+        self.check_init(w_ray_init)?;
+        super::image_stats(flow, "flow image")?;
+        let mask: Vec<bool> = valid.iter().copied().collect();
+        self.refine_checked(&super::normalised(flow, self.mean, self.inv_sd), w_ray_init, offset, Some(&mask))
     }
 
     /// [`Self::refine_ray`] of a flow image that [`super::Reference::displacement_and_plane`]
@@ -283,7 +307,7 @@ impl RefineReference {
             ));
         }
         self.check_init(w_ray_init)?;
-        self.refine_checked(plane, w_ray_init, None)
+        self.refine_checked(plane, w_ray_init, None, None)
     }
 
     /// `w_ray_init` must be `(H, W, 2)` of the reference.
@@ -304,10 +328,11 @@ impl RefineReference {
         plane: &Plane,
         w_ray_init: ArrayView3<f32>,
         offset: Option<[f64; 6]>,
+        mask: Option<&[bool]>,
     ) -> Result<Array3<f32>> {
         let mut ws = self.workspace()?;
         let phi = initial_potential(w_ray_init, &mut ws.poisson)?;
-        let phi = self.refine_in(plane, phi, &mut ws, offset.as_ref());
+        let phi = self.refine_in(plane, phi, &mut ws, offset.as_ref(), mask);
         self.pool.lock().map(|mut p| p.push(ws)).ok();
         Ok(ray_from_potential(&phi?))
     }
@@ -327,6 +352,7 @@ impl RefineReference {
         phi: Array2<f64>,
         ws: &mut Workspace,
         offset: Option<&[f64; 6]>,
+        mask: Option<&[bool]>,
     ) -> Result<Array2<f64>> {
         let blurred;
         let flow = match self.kernel.as_deref() {
@@ -338,8 +364,8 @@ impl RefineReference {
         };
         let mut phi = phi;
         match self.spline.degree() {
-            5 => gauss_newton::<6>(&self.spline, flow, &mut phi, &self.params, ws, offset),
-            _ => gauss_newton::<4>(&self.spline, flow, &mut phi, &self.params, ws, offset),
+            5 => gauss_newton::<6>(&self.spline, flow, &mut phi, &self.params, ws, offset, mask),
+            _ => gauss_newton::<4>(&self.spline, flow, &mut phi, &self.params, ws, offset, mask),
         }
         let mean = phi.mean().unwrap_or(0.0);
         phi.mapv_inplace(|x| x - mean);
@@ -378,6 +404,7 @@ fn gauss_newton<const N: usize>(
     p: &RefineParams,
     ws: &mut Workspace,
     offset: Option<&[f64; 6]>,
+    mask: Option<&[bool]>,
 ) {
     let (h, w) = (flow.h, flow.w);
     let n = h * w;
@@ -397,7 +424,9 @@ fn gauss_newton<const N: usize>(
             .enumerate()
             .with_min_len(8)
             .map(|(v, (((g00, g01), g11), (ru, rv)))| {
-                let row = SampleRow { spline, phi: phi_ro, w, h, v, flow: &fl[v * w..(v + 1) * w], offset };
+                let mask = mask.map(|m| &m[v * w..(v + 1) * w]);
+                let row =
+                    SampleRow { spline, phi: phi_ro, w, h, v, flow: &fl[v * w..(v + 1) * w], offset, mask };
                 sample_row::<N>(&row, [g00, g01, g11], ru, rv)
             })
             .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
@@ -519,6 +548,8 @@ struct SampleRow<'a> {
     flow: &'a [f32],
     /// The affine sampling offset of [`RefineReference::refine_ray_offset`].
     offset: Option<&'a [f64; 6]>,
+    /// Pixels that carry data (`true`), [`RefineReference::refine_ray_masked`]; `None`: all.
+    mask: Option<&'a [bool]>,
 }
 
 /// Residual times texture gradient (`ru`, `rv`) and texture tensor (`gg`) along one row;
@@ -588,6 +619,14 @@ fn sample_row_body<const N: usize, const FMA: bool>(
         };
         #[cfg(not(target_arch = "x86_64"))]
         let (j, gu, gv) = row.spline.sample_lanes::<N, false>(x, y);
+        if row.mask.is_some_and(|m| !m[u]) {
+            ru[u] = 0.0;
+            rv[u] = 0.0;
+            g00[u] = 0.0;
+            g01[u] = 0.0;
+            g11[u] = 0.0;
+            continue;
+        }
         let r = row.flow[u] - j;
         ru[u] = gu * r;
         rv[u] = gv * r;
@@ -678,7 +717,7 @@ pub fn refine_potential(
     }
     let r = RefineReference::from_plane(reference.clone(), 0.0, 1.0, p)?;
     let mut ws = r.workspace()?;
-    r.refine_in(flow, phi, &mut ws, None)
+    r.refine_in(flow, phi, &mut ws, None, None)
 }
 
 /// `w_ray = −∇φ` as the `(H, W, 2)` f32 array of the contract.

@@ -202,7 +202,16 @@ pub(super) fn ray_displacement(
                 Some(p) => p.view(),
                 None => img.slice(s![.., a..b]),
             };
-            let part = prepared.refine_ray(part_img, init.slice(s![.., a..b, ..])).map_err(failed)?;
+            let part = match valid {
+                Some(v) => prepared.refine_ray_masked(
+                    part_img,
+                    init.slice(s![.., a..b, ..]),
+                    None,
+                    &v.slice(s![.., a..b]).to_owned(),
+                ),
+                None => prepared.refine_ray(part_img, init.slice(s![.., a..b, ..])),
+            }
+            .map_err(failed)?;
             let mut full = init;
             band::paste(&mut full, part.view(), a);
             full
@@ -210,7 +219,9 @@ pub(super) fn ray_displacement(
         // The whole image: the refinement's reference is the flow reference's, so the flow
         // image checked and normalised for the windowed estimate is taken over.
         None => match masked_frame(reference, img, valid, 0..img.ncols()) {
-            Some(p) => prepared.refine_ray(p.view(), init.view()).map_err(failed)?,
+            Some(p) => prepared
+                .refine_ray_masked(p.view(), init.view(), None, valid.expect("a masked frame has a mask"))
+                .map_err(failed)?,
             None => prepared.refine_ray_normalised(&c.plane, init.view()).map_err(failed)?,
         },
     };
@@ -246,16 +257,27 @@ fn moved_ray_displacement(
     }
     let w_ray = match st.refine_bands[k] {
         Some((a, b)) => {
-            let part = prepared.refine_ray_offset(
-                img_f.slice(s![.., a..b]),
-                init.slice(s![.., a..b, ..]),
-                m.offset_coeffs(a),
-            )?;
+            let part = match &valid {
+                Some(v) => prepared.refine_ray_masked(
+                    img_f.slice(s![.., a..b]),
+                    init.slice(s![.., a..b, ..]),
+                    Some(m.offset_coeffs(a)),
+                    &v.slice(s![.., a..b]).to_owned(),
+                ),
+                None => prepared.refine_ray_offset(
+                    img_f.slice(s![.., a..b]),
+                    init.slice(s![.., a..b, ..]),
+                    m.offset_coeffs(a),
+                ),
+            }?;
             let mut full = init;
             band::paste(&mut full, part.view(), a);
             full
         }
-        None => prepared.refine_ray_offset(img_f.view(), init.view(), m.offset_coeffs(0))?,
+        None => match &valid {
+            Some(v) => prepared.refine_ray_masked(img_f.view(), init.view(), Some(m.offset_coeffs(0)), v)?,
+            None => prepared.refine_ray_offset(img_f.view(), init.view(), m.offset_coeffs(0))?,
+        },
     };
     Ok(Ray::FrameGrid { w_ray, motion: m, valid })
 }
