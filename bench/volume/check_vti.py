@@ -43,9 +43,14 @@ row("origin mm", (-29.75, -29.75, -10.0), img.GetOrigin(), np.allclose(img.GetOr
 row("spacing mm", (0.5, 0.5, 1.0), img.GetSpacing(), np.allclose(img.GetSpacing(), (0.5, 0.5, 1.0)))
 pd = img.GetPointData()
 names = sorted(pd.GetArrayName(i) for i in range(pd.GetNumberOfArrays()))
-row("point arrays", ["delta_density", "density"], names, names == ["delta_density", "density"])
-d = vtk_to_numpy(pd.GetArray("delta_density")).reshape(21, 120, 120)
-rho = vtk_to_numpy(pd.GetArray("density")).reshape(21, 120, 120)
+want = ["delta_density", "delta_density_kg_m3", "density", "density_kg_m3"]
+row("point arrays", want, names, names == want)
+d = vtk_to_numpy(pd.GetArray("delta_density_kg_m3")).reshape(21, 120, 120)
+rho = vtk_to_numpy(pd.GetArray("density_kg_m3")).reshape(21, 120, 120)
+# The contract's names are the same arrays (one copy of the bytes in the file).
+row("contract names = unit names", True, True,
+    np.array_equal(vtk_to_numpy(pd.GetArray("delta_density")).reshape(21, 120, 120), d)
+    and np.array_equal(vtk_to_numpy(pd.GetArray("density")).reshape(21, 120, 120), rho))
 row("max |delta - npy|", 0, float(np.abs(d - truth).max()), np.array_equal(d, truth))
 row("max |rho - rho0 - npy|", "<1e-6", float(np.abs(rho - rho0 - truth).max()), np.abs(rho - rho0 - truth).max() < 1e-6)
 # World position of a voxel via VTK's own geometry: the pipe's centre voxel column.

@@ -48,6 +48,15 @@ pub struct Args {
     /// turn (about 1.25× the frame time; default: rig.toml [processing] `intervals`, else off).
     #[arg(long)]
     intervals: bool,
+    /// Run from displacement fields instead of the frame images (DATASET still gives rig.toml,
+    /// the references and calibration/). DIR/<camera>/<frame>.<ext>: one field per camera and
+    /// frame in the stored images' pixels, .npy float32 (H, W, 2) as `gsis flow --out` writes
+    /// it or a PIVlab .mat / OpenPIV or DaVis text file as `gsis import-displacement` reads
+    /// it; turned and aligned like the images. Or DIR/<frame>/<camera>/displacement.npy (an
+    /// earlier run's OUT): already aligned, used as is. NaN vectors are left out of the
+    /// solve. No field corrections and no pixel-scale refinement (they need the images).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["stream", "flow_method", "refine"])]
+    displacement: Option<PathBuf>,
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
@@ -168,6 +177,9 @@ pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter
     let ds = open_dataset_with_rig(dataset, &a.rig_path())?;
     let opts = options(&ds, a)?;
     let out = out.map(Path::to_path_buf).unwrap_or_else(|| dataset.join("gsis-out"));
+    if let Some(dir) = &a.displacement {
+        return from_displacement(&ds, dataset, dir, &out, &opts, reporter);
+    }
     preflight(&ds, dataset, &out)?;
     let staged = StagedDir::new(&out, true)?;
     reporter.info(&format!(
@@ -177,6 +189,40 @@ pub fn execute(dataset: &Path, out: Option<&Path>, a: &Args, reporter: &Reporter
         out.display()
     ));
     let summary = pipeline::run(&ds, staged.path(), &opts, reporter)?;
+    staged.commit().with_context(|| format!("moving the finished output to {}", out.display()))?;
+    Ok(summary)
+}
+
+/// `--displacement DIR`: the chain from DIR's fields (pipeline::displacement). OUT may not be
+/// DIR or hold it: replacing OUT would remove the fields being read.
+fn from_displacement(
+    ds: &gsis::io::dataset::Dataset,
+    dataset: &Path,
+    dir: &Path,
+    out: &Path,
+    opts: &RunOptions,
+    reporter: &Reporter,
+) -> anyhow::Result<Summary> {
+    gsis::io::owned::refuse_dataset_as_output(out, dataset)?;
+    if let (Ok(o), Ok(d)) = (std::fs::canonicalize(out), std::fs::canonicalize(dir)) {
+        anyhow::ensure!(
+            !d.starts_with(&o),
+            "--out {}: holds the --displacement folder {}; choose another --out",
+            out.display(),
+            dir.display()
+        );
+    }
+    let fields = pipeline::displacement::open_displacement_dir(dir, ds)?;
+    ds.check_memory()?;
+    let staged = StagedDir::new(out, true)?;
+    reporter.info(&format!(
+        "gsis run --displacement: {} cameras, {} frame(s) from {} -> {}",
+        ds.cameras.len(),
+        fields.frames.len(),
+        dir.display(),
+        out.display()
+    ));
+    let summary = pipeline::displacement::run_from_displacement(ds, &fields, staged.path(), opts, reporter)?;
     staged.commit().with_context(|| format!("moving the finished output to {}", out.display()))?;
     Ok(summary)
 }

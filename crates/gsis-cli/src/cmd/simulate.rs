@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use gsis::io::{image, npy, StagedDir};
+use gsis::io::StagedDir;
 use gsis::simulate::{builtin_scene, simulate, Field, RandomBounds, Scene, Simulation};
 
 /// Arguments of `gsis simulate`.
@@ -196,59 +196,15 @@ pub fn stage_out(out: &Path, replace: bool) -> anyhow::Result<StagedDir> {
 }
 
 /// Writes `sim` of `scene` into the staged folder and commits it to its target name; on any
-/// failure the staged folder is removed and nothing is left behind.
+/// failure the staged folder is removed and nothing is left behind (the library's writer, which
+/// the Python package's `gsis.simulate` shares).
 pub fn write_dataset(
     scene: &Scene,
     sim: &Simulation,
     staged: StagedDir,
     out: &Path,
 ) -> anyhow::Result<PathBuf> {
-    let root = staged.path().to_path_buf();
-    let mkdir =
-        |p: &Path| std::fs::create_dir_all(p).with_context(|| format!("{}: cannot create", p.display()));
-    std::fs::write(root.join("rig.toml"), &sim.rig_toml)
-        .with_context(|| format!("{}: cannot write", out.display()))?;
-    let truth = root.join("truth");
-    mkdir(&truth)?;
-    if scene.rig.alignment.is_some() {
-        mkdir(&root.join("calibration"))?;
-    }
-    for cam in &sim.cameras {
-        let dir = root.join(&cam.name);
-        mkdir(&dir)?;
-        image::write_png16(&dir.join("reference.png"), &cam.reference)?;
-        for (name, img) in sim.frame_names.iter().zip(&cam.frames) {
-            image::write_png16(&dir.join(format!("{name}.png")), img)?;
-        }
-        if let Some(rgb) = &cam.calibration_rgb {
-            image::write_png_rgb8(
-                &root.join("calibration").join(format!("{}.png", cam.name)),
-                scene.width_px,
-                scene.height_px,
-                rgb.clone(),
-            )?;
-        }
-    }
-    for name in &sim.frame_names {
-        let fdir = truth.join(name);
-        npy::write_npy(&fdir.join("delta_density.npy"), &sim.delta_density)?;
-        for cam in &sim.cameras {
-            let cdir = fdir.join(&cam.name);
-            npy::write_npy(&cdir.join("line_integral.npy"), &cam.line_integral_kg_m2)?;
-            npy::write_npy(&cdir.join("displacement.npy"), &cam.w_px)?;
-            npy::write_npy(&cdir.join("displacement_ray.npy"), &cam.w_ray_px)?;
-        }
-    }
-    std::fs::write(truth.join("truth.json"), serde_json::to_string_pretty(&sim.truth)?)?;
-    std::fs::write(truth.join("grid.json"), serde_json::to_string_pretty(&sim.grid_json)?)?;
-    std::fs::write(truth.join("scene.toml"), scene.to_toml()?)?;
-    if let Some(f) = &sim.field_json {
-        std::fs::write(truth.join("field.json"), serde_json::to_string_pretty(f)?)?;
-    }
-    // The rig must read back exactly as the tool will read it.
-    let loaded = gsis::io::rig::load_rig(&root.join("rig.toml"))?;
-    anyhow::ensure!(loaded.warnings.is_empty(), "rig.toml written with warnings: {:?}", loaded.warnings);
-    Ok(staged.commit()?)
+    gsis::simulate::write_dataset(scene, sim, staged).with_context(|| format!("writing {}", out.display()))
 }
 
 /// Simulates the scene and writes the dataset; prints what it made.

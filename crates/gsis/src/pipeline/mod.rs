@@ -6,6 +6,7 @@
 //! once for the run.
 
 pub mod band;
+pub mod displacement;
 pub mod options;
 mod outputs;
 pub mod progress;

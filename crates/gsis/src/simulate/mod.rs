@@ -18,9 +18,11 @@ pub mod scene;
 pub mod shapes;
 pub mod special;
 pub mod truth;
+pub mod write;
 
 pub use builtin::{builtin_scene, BUILTIN_SCENES};
 pub use dataset::{simulate, Simulation};
 pub use field::{CameraConditions, Field, RandomBounds};
 pub use phantom::{Blob, Jet, Phantom, Profile};
 pub use scene::{Misalignment, Scene};
+pub use write::write_dataset;

@@ -51,9 +51,17 @@ fn write_file(path: &Path, xml: &str, arrays: &[&Appended]) -> Result<()> {
 
 const HEADER: &str = "<?xml version=\"1.0\"?>\n";
 
-/// Writes the volume as VTK ImageData: point arrays `density` (ρ = ρ0 + Δρ, kg/m³) and
-/// `delta_density` (Δρ, kg/m³); Origin the centre of voxel `[0, 0, 0]` in world mm, Spacing
-/// `(h, h, Δz)`, VTK x/y/z = world X/Y/Z, x fastest (the `(nz, ny, nx)` C order). Atomic.
+/// Names of the point arrays in a `.vti` with their units, each followed by the contract's
+/// name for the same array (docs/dataset.md section 6), which the checkers read.
+pub const VTI_ARRAYS: [(&str, &str); 2] =
+    [("density_kg_m3", "density"), ("delta_density_kg_m3", "delta_density")];
+
+/// Writes the volume as VTK ImageData: point arrays `density_kg_m3` (ρ = ρ0 + Δρ) and
+/// `delta_density_kg_m3` (Δρ), and the same two arrays under the contract's names `density` and
+/// `delta_density`: the second tag of each pair points at the same bytes of the appended block
+/// (VTK reads each `DataArray` at its own offset), so the names with units cost no space.
+/// Origin the centre of voxel `[0, 0, 0]` in world mm, Spacing `(h, h, Δz)`, VTK x/y/z = world
+/// X/Y/Z, x fastest (the `(nz, ny, nx)` C order). Atomic.
 pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_kg_m3: f64) -> Result<()> {
     let (nz, ny, nx) = delta_density.dim();
     if nz == 0 || ny == 0 || nx == 0 {
@@ -69,14 +77,10 @@ pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_
     // The C order of `(nz, ny, nx)`, whatever the view's strides.
     let values = delta_density.as_standard_layout();
     let values = values.as_slice().expect("standard layout");
-    let density = Appended::new(
-        "type=\"Float32\" Name=\"density\" NumberOfComponents=\"1\"",
-        Piece::F32 { values, add: Some(rho0_kg_m3 as f32) },
-    );
-    let delta = Appended::new(
-        "type=\"Float32\" Name=\"delta_density\" NumberOfComponents=\"1\"",
-        Piece::F32 { values, add: None },
-    );
+    let attrs = |name: &str| format!("type=\"Float32\" Name=\"{name}\" NumberOfComponents=\"1\"");
+    let [(density_name, density_alias), (delta_name, delta_alias)] = VTI_ARRAYS;
+    let density = Appended::new(&attrs(density_name), Piece::F32 { values, add: Some(rho0_kg_m3 as f32) });
+    let delta = Appended::new(&attrs(delta_name), Piece::F32 { values, add: None });
     let extent = format!("0 {} 0 {} 0 {}", nx - 1, ny - 1, nz - 1);
     // A single slice still needs a positive spacing for VTK.
     let dz = if grid.dz_mm > 0.0 { grid.dz_mm } else { grid.voxel_mm };
@@ -94,8 +98,13 @@ pub fn write_vti(path: &Path, grid: &Grid, delta_density: ArrayView3<f32>, rho0_
         dz
     ));
     xml.push_str(&format!("    <Piece Extent=\"{extent}\">\n"));
-    xml.push_str("      <PointData Scalars=\"density\">\n");
-    appended_tags(&[&density, &delta], &mut xml, "        ", &mut 0);
+    xml.push_str(&format!("      <PointData Scalars=\"{density_name}\">\n"));
+    let mut offset = 0;
+    for (a, alias) in [(&density, density_alias), (&delta, delta_alias)] {
+        let at = offset;
+        appended_tags(&[a], &mut xml, "        ", &mut offset);
+        xml.push_str(&format!("        <DataArray {} format=\"appended\" offset=\"{at}\"/>\n", attrs(alias)));
+    }
     xml.push_str("      </PointData>\n      <CellData>\n      </CellData>\n    </Piece>\n  </ImageData>\n");
     write_file(path, &xml, &[&density, &delta])
 }

@@ -75,10 +75,14 @@ fn vti_extent_origin_spacing_and_values() {
     // Voxel [0,0,0] centre: X = (0 − 1.5)·0.5.
     assert_eq!(nums(&attr(&p.xml, "ImageData", None, "Origin")), vec![-0.75, -0.75, -1.0]);
     assert_eq!(nums(&attr(&p.xml, "ImageData", None, "Spacing")), vec![0.5, 0.5, 0.7]);
-    let d = p.array_f32("delta_density");
-    let rho = p.array_f32("density");
+    let d = p.array_f32("delta_density_kg_m3");
+    let rho = p.array_f32("density_kg_m3");
     assert_eq!(d.len(), 48);
     assert_eq!(rho.len(), 48);
+    // The contract's names read the very same values.
+    assert_eq!(p.array_f32("delta_density"), d);
+    assert_eq!(p.array_f32("density"), rho);
+    assert_eq!(attr(&p.xml, "PointData", None, "Scalars"), "density_kg_m3");
     // VTK point (i, j, k) with i fastest is voxel [k, j, i].
     for (i, j, k) in [(0, 0, 0), (2, 1, 2), (3, 3, 1), (1, 2, 0)] {
         let want = (k * 100 + j * 10 + i) as f32 * 0.001;
