@@ -445,9 +445,10 @@ impl Drop for KeepFreedMemory {
     }
 }
 
-/// `gsis run DATASET [--out OUT]`: the pipeline, returning summary.json as a dict.
+/// `gsis run DATASET [--out OUT] [--displacement DIR]`: the pipeline, returning summary.json
+/// as a dict.
 #[pyfunction]
-#[pyo3(signature = (dataset, out=None, *, pictures=true, flow_method=None, tomo_method=None, threshold=None, binning=None, refine=None))]
+#[pyo3(signature = (dataset, out=None, *, pictures=true, flow_method=None, tomo_method=None, threshold=None, binning=None, refine=None, intervals=false, displacement=None))]
 #[allow(clippy::too_many_arguments)]
 fn run<'py>(
     py: Python<'py>,
@@ -459,7 +460,14 @@ fn run<'py>(
     threshold: Option<f64>,
     binning: Option<usize>,
     refine: Option<String>,
+    intervals: bool,
+    displacement: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    if displacement.is_some() && (flow_method.is_some() || refine.is_some()) {
+        return Err(bad(
+            "displacement: flow_method and refine do not apply when the run reads displacement fields",
+        ));
+    }
     let progress = Collect(Mutex::new(Vec::new()));
     let _heap = KeepFreedMemory::new();
     let result = py.detach(|| -> anyhow::Result<String> {
@@ -487,11 +495,33 @@ fn run<'py>(
         if !pictures {
             opts.pictures = false;
         }
+        if intervals {
+            opts.intervals = true;
+        }
         opts.validate().map_err(|(k, why)| anyhow::anyhow!("{k}: {why}"))?;
         let out = out.unwrap_or_else(|| dataset.join("gsis-out"));
+        let fields = match &displacement {
+            Some(dir) => {
+                if let (Ok(o), Ok(d)) = (std::fs::canonicalize(&out), std::fs::canonicalize(dir)) {
+                    anyhow::ensure!(
+                        !d.starts_with(&o),
+                        "out {}: holds the displacement folder {}; choose another out",
+                        out.display(),
+                        dir.display()
+                    );
+                }
+                Some(gsis::pipeline::displacement::open_displacement_dir(dir, &ds)?)
+            }
+            None => None,
+        };
         // Only an earlier gsis output (it has summary.json) is replaced.
         let staged = gsis::io::StagedDir::new(&out, out.join("summary.json").is_file())?;
-        let summary = gsis::pipeline::run(&ds, staged.path(), &opts, &progress)?;
+        let summary = match &fields {
+            Some(f) => {
+                gsis::pipeline::displacement::run_from_displacement(&ds, f, staged.path(), &opts, &progress)?
+            }
+            None => gsis::pipeline::run(&ds, staged.path(), &opts, &progress)?,
+        };
         staged
             .commit()
             .map_err(|e| anyhow::anyhow!("moving the finished output to {}: {e}", out.display()))?;

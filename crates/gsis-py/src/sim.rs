@@ -1,11 +1,11 @@
-//! `gsis.simulate`: the dataset that `gsis simulate` writes (docs/dataset.md section 3), file for
-//! file. The command line keeps its writer in the binary crate, so the same steps are taken
-//! here; the Python tests compare both outputs byte by byte.
+//! `gsis.simulate`: the dataset that `gsis simulate` writes (docs/dataset.md section 3), through
+//! the library's writer ([`gsis::simulate::write_dataset`]) that the command line uses too; the
+//! Python tests compare both outputs byte by byte.
 
 use std::path::Path;
 
 use anyhow::Context;
-use gsis::io::{image, npy, StagedDir};
+use gsis::io::StagedDir;
 use gsis::simulate::{builtin_scene, simulate, Scene};
 
 /// The options of `gsis simulate`.
@@ -69,49 +69,7 @@ pub fn run(a: &Args, out: &Path, warnings: &mut Vec<String>) -> anyhow::Result<S
     }
     let staged = StagedDir::new(out, a.force)?;
     let sim = simulate(&scene)?;
-    let root = staged.path().to_path_buf();
-    let mkdir =
-        |p: &Path| std::fs::create_dir_all(p).with_context(|| format!("{}: cannot create", p.display()));
-    std::fs::write(root.join("rig.toml"), &sim.rig_toml)
-        .with_context(|| format!("{}: cannot write", out.display()))?;
-    let truth = root.join("truth");
-    mkdir(&truth)?;
-    if scene.rig.alignment.is_some() {
-        mkdir(&root.join("calibration"))?;
-    }
-    for cam in &sim.cameras {
-        let dir = root.join(&cam.name);
-        mkdir(&dir)?;
-        image::write_png16(&dir.join("reference.png"), &cam.reference)?;
-        for (name, img) in sim.frame_names.iter().zip(&cam.frames) {
-            image::write_png16(&dir.join(format!("{name}.png")), img)?;
-        }
-        if let Some(rgb) = &cam.calibration_rgb {
-            image::write_png_rgb8(
-                &root.join("calibration").join(format!("{}.png", cam.name)),
-                scene.width_px,
-                scene.height_px,
-                rgb.clone(),
-            )?;
-        }
-    }
-    for name in &sim.frame_names {
-        let fdir = truth.join(name);
-        npy::write_npy(&fdir.join("delta_density.npy"), &sim.delta_density)?;
-        for cam in &sim.cameras {
-            let cdir = fdir.join(&cam.name);
-            npy::write_npy(&cdir.join("line_integral.npy"), &cam.line_integral_kg_m2)?;
-            npy::write_npy(&cdir.join("displacement.npy"), &cam.w_px)?;
-            npy::write_npy(&cdir.join("displacement_ray.npy"), &cam.w_ray_px)?;
-        }
-    }
-    let truth_json = serde_json::to_string_pretty(&sim.truth)?;
-    std::fs::write(truth.join("truth.json"), &truth_json)?;
-    std::fs::write(truth.join("grid.json"), serde_json::to_string_pretty(&sim.grid_json)?)?;
-    std::fs::write(truth.join("scene.toml"), scene.to_toml()?)?;
-    // The rig must read back exactly as the tool will read it.
-    let loaded = gsis::io::rig::load_rig(&root.join("rig.toml"))?;
-    anyhow::ensure!(loaded.warnings.is_empty(), "rig.toml written with warnings: {:?}", loaded.warnings);
-    staged.commit()?;
-    Ok(truth_json)
+    gsis::simulate::write_dataset(&scene, &sim, staged)
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(serde_json::to_string_pretty(&sim.truth)?)
 }

@@ -229,6 +229,8 @@ def run(
     threshold: Optional[float] = None,
     binning: Optional[int] = None,
     refine: Optional[str] = None,
+    intervals: bool = False,
+    displacement: Optional[PathLike] = None,
 ) -> dict:
     """The whole pipeline, as ``gsis run DATASET [--out OUT]``; returns summary.json as a dict.
 
@@ -236,7 +238,15 @@ def run(
         other non-empty folder refused). pictures=False: ``--no-pictures``. flow_method
         (farneback | dic), tomo_method (tv | sart | paper | fbp | abel), threshold (plume mask
         level, fraction of each slice's peak, default 0.5), binning (default 1), refine
-        (full | band | none): as the CLI's options, default rig.toml's [processing].
+        (full | band | none), intervals (95 % intervals, ``--intervals``): as the CLI's
+        options, default rig.toml's [processing].
+    displacement: ``--displacement DIR``: run from displacement fields (w in pixels) instead
+        of the frame images; DATASET still gives rig.toml, the references and calibration.
+        DIR/<camera>/<frame>.npy (float32 (H, W, 2), as ``flow`` returns it) or .mat/.txt (as
+        :func:`read_displacement` reads them), in the stored images' pixels, turned and aligned
+        like the images; or DIR/<frame>/<camera>/displacement.npy (an earlier run's out,
+        already aligned). NaN vectors are left out of the solve. No field corrections and no
+        pixel-scale refinement (they need the images); flow_method and refine do not apply.
     Warnings of the run are issued as :class:`GsisWarning`. Read the arrays with
     :class:`Result` (``Result(out)``).
     """
@@ -249,6 +259,8 @@ def run(
         threshold=threshold,
         binning=binning,
         refine=refine,
+        intervals=intervals,
+        displacement=None if displacement is None else os.fspath(displacement),
     )
 
 

@@ -100,6 +100,8 @@ def run(
     threshold: Optional[float] = None,
     binning: Optional[int] = None,
     refine: Optional[str] = None,
+    intervals: bool = False,
+    displacement: Optional[PathLike] = None,
 ) -> dict[str, Any]: ...
 
 class Result:
