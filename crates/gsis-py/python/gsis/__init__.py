@@ -16,12 +16,16 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Optional, Sequence, Union
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Optional, Sequence, Union
 
 from . import _gsis
 from ._gsis import GsisError, GsisWarning
+
+if TYPE_CHECKING:
+    # NumPy is imported where arrays are made (by the extension on its first array, by
+    # Result's readers): `import gsis; gsis.run(...)` in a script then does not pay NumPy's
+    # import, a tenth of a one-frame run (BENCHMARKS.md, Python package).
+    import numpy as np
 
 __version__ = _gsis.__version__
 
@@ -297,18 +301,26 @@ class Result:
 
     def volume(self, frame: Optional[str] = None) -> np.ndarray:
         """delta rho (kg/m^3), float32 (nz, ny, nx) of ``frame`` (default the first)."""
+        import numpy as np
+
         return np.load(self.path / self._frame(frame) / "delta_density.npy", mmap_mode="r")
 
     def density(self, frame: Optional[str] = None) -> np.ndarray:
         """rho = rho0 + delta rho (kg/m^3) of ``frame``."""
+        import numpy as np
+
         return self.volume(frame) + np.float32(self.summary["ambient"]["density_kg_m3"])
 
     def line_integral(self, frame: Optional[str], camera: str) -> np.ndarray:
         """rho* (kg/m^2), float32 (H, W) of ``camera`` in ``frame`` (aligned frame)."""
+        import numpy as np
+
         return np.load(self.path / self._frame(frame) / camera / "line_integral.npy", mmap_mode="r")
 
     def displacement(self, frame: Optional[str], camera: str) -> np.ndarray:
         """Measured w (px), float32 (H, W, 2) of ``camera`` in ``frame`` (aligned frame)."""
+        import numpy as np
+
         return np.load(self.path / self._frame(frame) / camera / "displacement.npy", mmap_mode="r")
 
     def grid(self) -> dict:
