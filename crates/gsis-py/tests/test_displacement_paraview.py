@@ -100,3 +100,34 @@ def test_no_copy_where_a_view_serves(pair, image_run):
     res = gsis.Result(image_run)
     for a in [res.volume(), res.line_integral("frame_0001", "cam0"), res.displacement("frame_0001", "cam0")]:
         assert isinstance(a, np.memmap)
+
+
+def test_run_from_pivlab_fields_of_the_bos_images(example, image_run, tmp_path):
+    """Every camera's pair of the example measured on a PIV grid (every 4 px) and stored in
+    PIVlab's .mat layout (test_interop.pivlab_mat), one file per camera as DIR/<camera>/
+    <frame>.mat, run through `gsis.run(displacement=DIR)`: the beams of the dense-field run
+    (`--refine none`) within 1 %, what resampling the 4-px grid back to every pixel may cost
+    (measured: path length 0.03 %, column density 0.12 %)."""
+    pytest.importorskip("scipy.io")
+    from test_interop import pivlab_mat
+
+    d = tmp_path / "piv"
+    cams = sorted(p.name for p in example.iterdir() if p.is_dir() and p.name.startswith("cam"))
+    for cam in cams:
+        ref = gsis.read_image(example / cam / "reference.png")
+        img = gsis.read_image(example / cam / "frame_0001.png")
+        (d / cam).mkdir(parents=True)
+        pivlab_mat(d / cam / "frame_0001.mat", gsis.flow(ref, img), step=4, first=4)
+    # The dataset needs no frame image: rig.toml and the references only.
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    shutil.copy(example / "rig.toml", ds / "rig.toml")
+    for cam in cams:
+        (ds / cam).mkdir()
+        shutil.copy(example / cam / "reference.png", ds / cam / "reference.png")
+    with pytest.warns(gsis.GsisWarning, match="stored images' pixels"):
+        summary = gsis.run(ds, tmp_path / "out", pictures=False, displacement=d)
+    dense = load_json(image_run / "summary.json")
+    for a, b in zip(summary["frames"][0]["beams"], dense["frames"][0]["beams"]):
+        assert abs(a["path_length_mm"] / b["path_length_mm"] - 1) < 0.01
+        assert abs(a["column_density_kg_m2"] / b["column_density_kg_m2"] - 1) < 0.01

@@ -22,13 +22,16 @@ pub fn pvd_xml(frames: &[(f64, String)]) -> String {
 }
 
 /// Rewrites `out_dir/density.pvd` (atomically) over every frame folder of `out_dir` that holds
-/// a `density.vti`, in name order (frames are named in capture order), time step = position.
+/// a `density.vti`, in name order (frames are named in capture order), time step = position;
+/// hidden folders (frames still being staged) are left out.
 pub fn write_stream_collection(out_dir: &Path) -> Result<()> {
     let entries = std::fs::read_dir(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let mut names: Vec<String> = entries
         .filter_map(|e| e.ok())
         .filter(|e| e.path().join("density.vti").is_file())
         .filter_map(|e| e.file_name().to_str().map(str::to_string))
+        // A hidden folder is a frame being staged (`.<frame>.partial-<pid>`), not yet whole.
+        .filter(|n| !n.starts_with('.'))
         .collect();
     names.sort();
     let frames: Vec<(f64, String)> =
@@ -48,6 +51,8 @@ mod tests {
         }
         std::fs::write(dir.path().join("frame_0002/density.vti"), "x").unwrap();
         std::fs::write(dir.path().join("frame_0001/density.vti"), "x").unwrap();
+        std::fs::create_dir(dir.path().join(".frame_0003.partial-1")).unwrap();
+        std::fs::write(dir.path().join(".frame_0003.partial-1/density.vti"), "x").unwrap();
         write_stream_collection(dir.path()).unwrap();
         let xml = std::fs::read_to_string(dir.path().join(PVD_FILE)).unwrap();
         let a = xml.find("timestep=\"0\" group=\"\" part=\"0\" file=\"frame_0001/density.vti\"").unwrap();
