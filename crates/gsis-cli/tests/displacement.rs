@@ -166,6 +166,57 @@ fn fields_of_gsis_flow_and_of_a_run_give_the_image_runs_figures() {
     assert!(img_out.join("summary.json").is_file());
 }
 
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let q = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_tree(&p, &q);
+        } else {
+            std::fs::copy(&p, &q).unwrap();
+        }
+    }
+}
+
+fn used(summary: &serde_json::Value) -> Vec<bool> {
+    summary["frames"][0]["cameras"].as_array().unwrap().iter().map(|c| c["used"].as_bool().unwrap()).collect()
+}
+
+#[test]
+fn a_camera_the_run_left_out_is_left_out_again() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = simulated(tmp.path());
+    let cams = cameras(&ds);
+    // cam2's frame replaced by cam3's (cabled to the wrong port): the image run names it
+    // `frames_swapped` and reconstructs the frame from the other five.
+    let swapped = tmp.path().join("swapped");
+    copy_tree(&ds, &swapped);
+    std::fs::copy(ds.join(&cams[3]).join("frame_0001.png"), swapped.join(&cams[2]).join("frame_0001.png"))
+        .unwrap();
+    let img_out = tmp.path().join("img");
+    ok(gsis(&[&"run", &swapped, &"--out", &img_out, &"--refine", &"none", &"--no-pictures", &"-q"]));
+    let img = json(&img_out.join("summary.json"));
+    assert_eq!(used(&img), vec![true, true, false, true, true, true]);
+    let out = tmp.path().join("from-run");
+    ok(gsis(&[&"run", &swapped, &"--displacement", &img_out, &"--out", &out, &"--no-pictures", &"-q"]));
+    let again = json(&out.join("summary.json"));
+    assert_eq!(used(&again), used(&img));
+    let excluded: Vec<&str> = again["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|w| w["code"] == "camera_excluded")
+        .map(|w| w["camera"].as_str().unwrap())
+        .collect();
+    assert_eq!(excluded, vec![cams[2].as_str()]);
+    let mut worst = std::collections::BTreeMap::new();
+    for (a, b) in figures(&again).iter().zip(&figures(&img)) {
+        close(a, b, "", "frame", &mut worst);
+    }
+    eprintln!("five cameras: largest difference per figure: {worst:?}");
+}
+
 /// Asserts a failed run whose message names `needles`, with no OUT left behind.
 fn fails(ds: &Path, dir: &Path, out: &Path, needles: &[&str]) {
     let o = gsis(&[&"run", &ds, &"--displacement", &dir, &"--out", &out, &"-q"]);

@@ -14,7 +14,9 @@
 //!   turned like the images (`z_axis_in_image`) and carried through the camera's alignment.
 //! - **per frame** `DIR/<frame>/<camera>/displacement.npy`, the layout of a run's output
 //!   (section 6): those fields are already in the aligned frame, so they are used as they are;
-//!   the OUT of an earlier run can be run again (with other options) from its fields.
+//!   the OUT of an earlier run can be run again (with other options) from its fields. A camera
+//!   that run left out of a frame (`"used": false` in its summary.json, section 8) is left out
+//!   again, with a `camera_excluded` warning.
 //!
 //! Every frame must have a field for every camera. NaN (or infinite) vectors are invalid: left
 //! out of the Poisson solve and filled there from their neighbours; a field with half or more
@@ -69,6 +71,9 @@ pub struct DisplacementDir {
     pub layout: Layout,
     /// Frame names with each camera's file, in rig order.
     pub frames: Vec<(String, Vec<PathBuf>)>,
+    /// Per-frame layout: the cameras that the run which wrote DIR left out of each frame
+    /// (`used: false` in its summary.json, section 8), whose fields are not to be trusted.
+    pub excluded: BTreeMap<String, Vec<String>>,
 }
 
 fn visible_entries(dir: &Path) -> Result<Vec<PathBuf>> {
@@ -156,7 +161,12 @@ fn per_camera(dir: &Path, names: &[&str]) -> Result<DisplacementDir> {
         }
         frames.push((frame.clone(), per));
     }
-    Ok(DisplacementDir { root: dir.to_path_buf(), layout: Layout::PerCamera, frames })
+    Ok(DisplacementDir {
+        root: dir.to_path_buf(),
+        layout: Layout::PerCamera,
+        frames,
+        excluded: BTreeMap::new(),
+    })
 }
 
 fn per_frame(dir: &Path, names: &[&str]) -> Result<DisplacementDir> {
@@ -188,7 +198,35 @@ fn per_frame(dir: &Path, names: &[&str]) -> Result<DisplacementDir> {
             ),
         ));
     }
-    Ok(DisplacementDir { root: dir.to_path_buf(), layout: Layout::PerFrame, frames })
+    let excluded = excluded_cameras(dir)?;
+    Ok(DisplacementDir { root: dir.to_path_buf(), layout: Layout::PerFrame, frames, excluded })
+}
+
+/// The cameras with `"used": false` per frame in `dir/summary.json` (none without the file).
+fn excluded_cameras(dir: &Path) -> Result<BTreeMap<String, Vec<String>>> {
+    let path = dir.join("summary.json");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(BTreeMap::new()),
+        Err(e) => return Err(Error::io(&path, e)),
+    };
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::dataset(&path, format!("not JSON: {e}")))?;
+    let mut out = BTreeMap::new();
+    for f in v["frames"].as_array().into_iter().flatten() {
+        let Some(frame) = f["frame"].as_str() else { continue };
+        let left_out: Vec<String> = f["cameras"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|c| c["used"] == serde_json::Value::Bool(false))
+            .filter_map(|c| c["camera"].as_str().map(str::to_string))
+            .collect();
+        if !left_out.is_empty() {
+            out.insert(frame.to_string(), left_out);
+        }
+    }
+    Ok(out)
 }
 
 /// A field `(H, W, 2)` in stored-image pixels turned so that +Z runs to the right, as
@@ -298,12 +336,14 @@ impl Runner<'_> {
     }
 
     /// One frame from its fields (one file per camera, rig order): the cameras in parallel,
-    /// then the tomography and the figures as for images.
+    /// those named in `excluded` left out of the reconstruction, then the tomography and the
+    /// figures as for images.
     pub fn process_fields(
         &mut self,
         frame: &str,
         files: &[PathBuf],
         layout: Layout,
+        excluded: &[String],
         progress: &dyn Progress,
         timings: &mut BTreeMap<String, f64>,
     ) -> Result<FrameResult> {
@@ -313,11 +353,36 @@ impl Runner<'_> {
         let cameras = (0..files.len())
             .into_par_iter()
             .map(|k| {
-                let cf = this.camera_from_field(k, frame, &files[k], layout);
+                let name = &this.ds.rig.rig.cameras[k].name;
+                let cf = this.camera_from_field(k, frame, &files[k], layout).map(|mut cf| {
+                    if excluded.contains(name) {
+                        // As the image run left it: w kept for inspection, ρ* unknown.
+                        cf.line_integral.fill(f32::NAN);
+                        cf.field.used = false;
+                        cf.refusal = Some(field::Warning {
+                            frame: Some(frame.to_string()),
+                            camera: Some(name.clone()),
+                            code: "camera_excluded".into(),
+                            message: format!(
+                                "{name}: left out of this frame by the run that wrote {} (its summary.json); the frame is reconstructed from the other cameras",
+                                files[k].display()
+                            ),
+                        });
+                    }
+                    cf
+                });
                 progress.advance(1);
                 cf
             })
             .collect::<Result<Vec<_>>>()?;
+        if cameras.iter().all(|c| !c.field.used) {
+            return Err(Error::stage(frame, "every camera was left out by the run that wrote the fields"));
+        }
+        for c in &cameras {
+            if let Some(w) = &c.refusal {
+                progress.warn(&format!("frame `{frame}`: [{}] {}", w.code, w.message));
+            }
+        }
         *timings.entry("poisson".to_string()).or_insert(0.0) += t0.elapsed().as_secs_f64();
         let (volume, fill) = self.reconstruct(&cameras, progress, timings)?;
         let figures = self.figures(frame, &volume, &cameras, fill, timings)?;
@@ -348,7 +413,8 @@ pub fn run_from_displacement(
     let writer = runner.writer();
     for (frame, files) in &fields.frames {
         let mut t = BTreeMap::new();
-        let result = runner.process_fields(frame, files, fields.layout, progress, &mut t)?;
+        let excluded = fields.excluded.get(frame).map(Vec::as_slice).unwrap_or(&[]);
+        let result = runner.process_fields(frame, files, fields.layout, excluded, progress, &mut t)?;
         let written = writer.write(&out_dir.join(frame), result, &mut t)?;
         runner.finish(written, progress);
         runner.add_timings(&t);
