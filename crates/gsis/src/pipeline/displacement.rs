@@ -21,9 +21,10 @@
 //! Every frame must have a field for every camera. NaN (or infinite) vectors are invalid: left
 //! out of the Poisson solve and filled there from their neighbours; a field with half or more
 //! of its vectors invalid is refused. What needs the images is not done: no brightness
-//! normalisation, no occlusion mask, no removal of the camera's motion (section 8: `gain` is
-//! null, `motion_px` zero), and `w_ray` is `w` inverted (`w_ray(p) = w(p − w_ray(p))`) without
-//! the pixel-scale refinement on the image equation; the summary says so in its warnings.
+//! normalisation, no occlusion mask, no removal of the camera's motion, no blur matching
+//! (section 8: `gain` and `blur_px` are null, `motion_px` zero), and `w_ray` is `w` inverted
+//! (`w_ray(p) = w(p − w_ray(p))`) without the pixel-scale refinement on the image equation;
+//! the summary says so in its warnings.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -330,6 +331,8 @@ impl Runner<'_> {
             gain: f64::NAN,
             masked_fraction: invalid as f64 / (w_px * h_px) as f64,
             background_residual_px: f64::NAN,
+            // Relative blur is found by comparing the images: not measured here.
+            blur_px: f64::NAN,
             used: true,
         };
         Ok(CameraFrame { displacement: w_meas, line_integral: rho_star, field: report, refusal: None })
