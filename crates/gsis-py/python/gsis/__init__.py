@@ -16,12 +16,16 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Optional, Sequence, Union
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Optional, Sequence, Union
 
 from . import _gsis
 from ._gsis import GsisError, GsisWarning
+
+if TYPE_CHECKING:
+    # NumPy is imported where arrays are made (by the extension on its first array, by
+    # Result's readers): `import gsis; gsis.run(...)` in a script then does not pay NumPy's
+    # import, a tenth of a one-frame run (BENCHMARKS.md, Python package).
+    import numpy as np
 
 __version__ = _gsis.__version__
 
@@ -229,6 +233,8 @@ def run(
     threshold: Optional[float] = None,
     binning: Optional[int] = None,
     refine: Optional[str] = None,
+    intervals: bool = False,
+    displacement: Optional[PathLike] = None,
 ) -> dict:
     """The whole pipeline, as ``gsis run DATASET [--out OUT]``; returns summary.json as a dict.
 
@@ -236,7 +242,15 @@ def run(
         other non-empty folder refused). pictures=False: ``--no-pictures``. flow_method
         (farneback | dic), tomo_method (tv | sart | paper | fbp | abel), threshold (plume mask
         level, fraction of each slice's peak, default 0.5), binning (default 1), refine
-        (full | band | none): as the CLI's options, default rig.toml's [processing].
+        (full | band | none), intervals (95 % intervals, ``--intervals``): as the CLI's
+        options, default rig.toml's [processing].
+    displacement: ``--displacement DIR``: run from displacement fields (w in pixels) instead
+        of the frame images; DATASET still gives rig.toml, the references and calibration.
+        DIR/<camera>/<frame>.npy (float32 (H, W, 2), as ``flow`` returns it) or .mat/.txt (as
+        :func:`read_displacement` reads them), in the stored images' pixels, turned and aligned
+        like the images; or DIR/<frame>/<camera>/displacement.npy (an earlier run's out,
+        already aligned). NaN vectors are left out of the solve. No field corrections and no
+        pixel-scale refinement (they need the images); flow_method and refine do not apply.
     Warnings of the run are issued as :class:`GsisWarning`. Read the arrays with
     :class:`Result` (``Result(out)``).
     """
@@ -249,6 +263,8 @@ def run(
         threshold=threshold,
         binning=binning,
         refine=refine,
+        intervals=intervals,
+        displacement=None if displacement is None else os.fspath(displacement),
     )
 
 
@@ -285,18 +301,26 @@ class Result:
 
     def volume(self, frame: Optional[str] = None) -> np.ndarray:
         """delta rho (kg/m^3), float32 (nz, ny, nx) of ``frame`` (default the first)."""
+        import numpy as np
+
         return np.load(self.path / self._frame(frame) / "delta_density.npy", mmap_mode="r")
 
     def density(self, frame: Optional[str] = None) -> np.ndarray:
         """rho = rho0 + delta rho (kg/m^3) of ``frame``."""
+        import numpy as np
+
         return self.volume(frame) + np.float32(self.summary["ambient"]["density_kg_m3"])
 
     def line_integral(self, frame: Optional[str], camera: str) -> np.ndarray:
         """rho* (kg/m^2), float32 (H, W) of ``camera`` in ``frame`` (aligned frame)."""
+        import numpy as np
+
         return np.load(self.path / self._frame(frame) / camera / "line_integral.npy", mmap_mode="r")
 
     def displacement(self, frame: Optional[str], camera: str) -> np.ndarray:
         """Measured w (px), float32 (H, W, 2) of ``camera`` in ``frame`` (aligned frame)."""
+        import numpy as np
+
         return np.load(self.path / self._frame(frame) / camera / "displacement.npy", mmap_mode="r")
 
     def grid(self) -> dict:

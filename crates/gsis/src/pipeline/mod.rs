@@ -11,6 +11,7 @@
 
 pub mod band;
 mod camera;
+pub mod displacement;
 pub mod options;
 mod outputs;
 pub mod progress;

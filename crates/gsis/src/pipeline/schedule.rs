@@ -218,6 +218,11 @@ impl<'a> Runner<'a> {
     }
 
     /// Image size `(W, H)` of each camera, in rig order.
+    /// The prepared run (for the entries that do not start from images, [`super::displacement`]).
+    pub(crate) fn run(&self) -> &Run<'a> {
+        &self.run
+    }
+
     pub(crate) fn sizes(&self) -> &[(usize, usize)] {
         &self.run.st.sizes
     }
