@@ -48,6 +48,10 @@ pub struct Args {
     /// turn (about 1.25× the frame time; default: rig.toml [processing] `intervals`, else off).
     #[arg(long)]
     intervals: bool,
+    /// Files of the report's plots (diameter and centre along Z, path length over the frames):
+    /// svg | png | both (default: rig.toml [processing] `figure_format`, else svg).
+    #[arg(long, value_name = "svg|png|both")]
+    figure_format: Option<String>,
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
@@ -158,6 +162,9 @@ fn options(ds: &gsis::io::dataset::Dataset, a: &Args) -> anyhow::Result<RunOptio
     }
     if a.intervals {
         opts.intervals = true;
+    }
+    if let Some(f) = &a.figure_format {
+        opts.figure_format = f.parse().map_err(|e| anyhow::anyhow!("--figure-format: {e}"))?;
     }
     opts.validate().map_err(|(k, why)| anyhow::anyhow!("--{}: {why}", k.replace('_', "-")))?;
     Ok(opts)

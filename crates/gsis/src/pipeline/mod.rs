@@ -873,7 +873,11 @@ impl<'a> Runner<'a> {
         methods.insert("flow".to_string(), st.flow_method.name().to_string());
         methods.insert("tomo".to_string(), st.tomo_method.to_string());
         Summary {
+            schema_version: summary::SCHEMA_VERSION,
             gsis_version: crate::VERSION.to_string(),
+            dataset: summary::dataset_path(&ds.root),
+            started_at: summary::rfc3339_utc(std::time::SystemTime::now() - self.t0.elapsed()),
+            options: summary::options_used(&self.opts, &st.flow_method, st.tomo_method, &st.field_params),
             ambient: summary::AmbientSummary {
                 density_kg_m3: st.rho0_kg_m3,
                 refractive_index: st.n0,
@@ -923,13 +927,7 @@ impl<'a> Runner<'a> {
         let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::stage("summary", e.to_string()))?;
         crate::io::atomic_write(&out_dir.join("summary.json"), &json)?;
         if self.opts.pictures {
-            let mut index = vec![crate::volume::IndexEntry {
-                title: "Summary".into(),
-                file: "summary.json".into(),
-                caption: "plume figures, beams, alignment and timings".into(),
-            }];
-            index.extend(self.index.iter().cloned());
-            crate::volume::write_index_html(out_dir, &format!("gsis: {}", self.ds.root.display()), &index)?;
+            outputs::write_report(out_dir, &self.ds.root, &summary, &self.index, &self.opts)?;
         }
         Ok(summary)
     }

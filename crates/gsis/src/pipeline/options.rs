@@ -32,6 +32,8 @@ pub struct RunOptions {
     /// widens the interval of a well-measured beam past 10 % (a false `low_confidence`); and
     /// it costs one more reconstruction per camera and frame.
     pub intervals: bool,
+    /// Files of the report's line plots: `svg` (the default), `png` or `both`.
+    pub figure_format: crate::volume::FigureFormat,
 }
 
 impl Default for RunOptions {
@@ -44,6 +46,7 @@ impl Default for RunOptions {
             pictures: true,
             refine: "full".into(),
             intervals: false,
+            figure_format: crate::volume::FigureFormat::Svg,
         }
     }
 }
@@ -53,7 +56,16 @@ impl RunOptions {
     /// naming them, since a mistyped stage choice would silently change the result.
     pub fn from_processing(table: Option<&toml::Table>, rig_path: &std::path::Path) -> Result<Self> {
         let Some(t) = table else { return Ok(RunOptions::default()) };
-        let known = ["flow_method", "tomo_method", "threshold", "binning", "pictures", "refine", "intervals"];
+        let known = [
+            "flow_method",
+            "tomo_method",
+            "threshold",
+            "binning",
+            "pictures",
+            "refine",
+            "intervals",
+            "figure_format",
+        ];
         if let Some(k) = t.keys().find(|k| !known.contains(&k.as_str())) {
             return Err(Error::config(
                 rig_path,

@@ -73,7 +73,38 @@ pub(super) fn write_volume_pictures(
     if !opts.pictures {
         return Ok(Vec::new());
     }
-    volume::write_frame_pictures(dir, &figures.frame, volume, grid, figures, &rig.beams, opts.threshold)
+    let mut entries =
+        volume::write_frame_pictures(dir, &figures.frame, volume, grid, figures, &rig.beams, opts.threshold)?;
+    entries.extend(volume::write_profile(dir, &figures.frame, figures, opts.figure_format)?);
+    Ok(entries)
+}
+
+/// Writes `index.html` (and the plots over the frames) into `out_dir` from the summary as
+/// written, titled by the dataset folder's name; returns the files written, relative to
+/// `out_dir`.
+pub(super) fn write_report(
+    out_dir: &Path,
+    dataset: &Path,
+    summary: &super::Summary,
+    entries: &[IndexEntry],
+    opts: &RunOptions,
+) -> Result<Vec<String>> {
+    let value =
+        serde_json::to_value(summary).map_err(|e| crate::error::Error::stage("report", e.to_string()))?;
+    let name = std::fs::canonicalize(dataset)
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .or_else(|| dataset.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| "dataset".into());
+    volume::write_report(
+        out_dir,
+        &volume::Report {
+            title: format!("gsis: {name}"),
+            summary: &value,
+            entries,
+            figure_format: opts.figure_format,
+        },
+    )
 }
 
 /// Each camera's `displacement.npy` and `line_integral.npy` (and pictures), the cameras in

@@ -137,7 +137,12 @@ fn prepare_out(out_dir: &Path) -> Result<()> {
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     if owned::read_marker(out_dir).is_none() {
         // The frames' folders carry markers of their own.
-        owned::write_marker(out_dir, vec![FRAMES_FILE.to_string(), "summary.json".to_string()])?;
+        owned::write_marker(
+            out_dir,
+            [FRAMES_FILE, "summary.json", "index.html", "path_length.svg", "path_length.png"]
+                .map(String::from)
+                .to_vec(),
+        )?;
     }
     Ok(())
 }

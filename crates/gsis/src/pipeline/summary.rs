@@ -58,11 +58,23 @@ pub struct CameraSummary {
     pub height_px: usize,
 }
 
+/// Version of summary.json's layout (docs/summary.md, docs/summary.schema.json): raised when a
+/// key is renamed, removed or changes meaning; new keys do not raise it.
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// Everything `gsis run` reports.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
     /// Version of gsis that wrote this.
     pub gsis_version: String,
+    /// The dataset folder, as an absolute path where it can be resolved.
+    pub dataset: String,
+    /// When the run started, RFC 3339 in UTC (`2026-12-22T10:40:00Z`).
+    pub started_at: String,
+    /// The options the run used, each method's parameters included ([`options_used`]).
+    pub options: serde_json::Value,
     /// Ambient state.
     pub ambient: AmbientSummary,
     /// Effective Gladstone–Dale constant of the plume, m³/kg.
@@ -98,5 +110,97 @@ impl std::ops::Deref for FrameSummary {
     type Target = FrameFigures;
     fn deref(&self) -> &FrameFigures {
         &self.figures
+    }
+}
+
+/// `t` as RFC 3339 in UTC to the second (`1970-01-01T00:00:00Z` for times before the epoch).
+pub fn rfc3339_utc(t: std::time::SystemTime) -> String {
+    let secs = t.duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Days since 1970-01-01 to the proleptic Gregorian date (H. Hinnant's civil_from_days).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!("{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z", rem / 3600, (rem / 60) % 60, rem % 60)
+}
+
+/// The dataset folder for summary.json: absolute where the path resolves, else as given.
+pub fn dataset_path(root: &std::path::Path) -> String {
+    std::fs::canonicalize(root).unwrap_or_else(|_| root.to_path_buf()).display().to_string()
+}
+
+/// summary.json's `options`: the run's choices (`RunOptions`, with the method names resolved)
+/// and the parameters each stage ran with, so a run can be repeated from its summary alone.
+pub fn options_used(
+    opts: &super::RunOptions,
+    flow_method: &crate::flow::Method,
+    tomo_method: crate::tomo::Method,
+    field: &crate::field::FieldParams,
+) -> serde_json::Value {
+    use serde_json::json;
+    let flow_params = match flow_method {
+        crate::flow::Method::Farneback(p) => serde_json::to_value(p),
+        crate::flow::Method::Dic(p) => serde_json::to_value(p),
+    }
+    .unwrap_or(serde_json::Value::Null);
+    let r = crate::flow::RefineParams::default();
+    let refine_params = json!({
+        "steps": r.steps,
+        "cg_iterations": r.cg_iterations,
+        "cg_tolerance": r.cg_tolerance,
+        "smoothness": r.smoothness,
+        "edge_scale": r.edge_scale,
+        "spline_degree": r.spline_degree,
+        "presmooth_px": r.presmooth_px,
+        "prior": match r.prior {
+            crate::flow::refine::PriorShape::Charbonnier => "charbonnier",
+            crate::flow::refine::PriorShape::Cauchy => "cauchy",
+        },
+        "zero_weight": r.zero_weight,
+        "zero_scale_px": r.zero_scale_px,
+    });
+    json!({
+        "threshold": opts.threshold,
+        "binning": opts.binning,
+        "pictures": opts.pictures,
+        "figure_format": opts.figure_format.name(),
+        "refine": opts.refine,
+        "intervals": opts.intervals,
+        "flow": { "method": flow_method.name(), "params": flow_params },
+        "tomo": { "method": tomo_method.to_string() },
+        "refine_params": if opts.refine == "none" { serde_json::Value::Null } else { refine_params },
+        "field_params": {
+            "block_px": field.block_px,
+            "border_px": field.border_px,
+            "min_ncc": field.min_ncc,
+            "min_contrast": field.min_contrast,
+            "dilate_px": field.dilate_px,
+            "min_motion_px": field.min_motion_px,
+            "min_gain_change": field.min_gain_change,
+            "max_motion_px": field.max_motion_px,
+            "max_roll_deg": field.max_roll_deg,
+            "max_masked_fraction": field.max_masked_fraction,
+            "max_masked_in_plume": field.max_masked_in_plume,
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, UNIX_EPOCH};
+
+    #[test]
+    fn rfc3339_dates() {
+        // Known instants: the epoch, a leap day, and 2026-12-22 10:40:05 UTC (1 797 936 005 s).
+        assert_eq!(rfc3339_utc(UNIX_EPOCH), "1970-01-01T00:00:00Z");
+        assert_eq!(rfc3339_utc(UNIX_EPOCH + Duration::from_secs(951_782_400)), "2000-02-29T00:00:00Z");
+        assert_eq!(rfc3339_utc(UNIX_EPOCH + Duration::from_secs(1_797_936_005)), "2026-12-22T10:40:05Z");
     }
 }

@@ -48,7 +48,7 @@ pub fn write_frame_pictures(
         });
     }
     let mut out = Vec::new();
-    let [iz, iy, _] = figures.centre_voxel(grid).unwrap_or([grid.nz / 2, grid.n / 2, grid.n / 2]);
+    let [iz, iy] = peak_section(volume, grid, figures);
     let xy = (grid.coord_mm(0), grid.coord_mm(grid.n - 1));
     let range = {
         let m = volume.iter().filter(|v| v.is_finite()).fold(0.0f64, |m, &v| m.max((v as f64).abs()));
@@ -70,7 +70,7 @@ pub fn write_frame_pictures(
         dir_rel,
         "cross_section.png",
         cross.title.clone(),
-        "cross-section through the plume peak",
+        "cross-section through the voxel of largest |Δρ|",
     ));
     let axial = FieldPlot {
         title: format!("Δρ at Y = {:.2} mm", grid.coord_mm(iy)),
@@ -85,7 +85,7 @@ pub fn write_frame_pictures(
         dir_rel,
         "axial_section.png",
         axial.title.clone(),
-        "axial section through the plume centre",
+        "axial section through the plume centre at that Z",
     ));
 
     if let Some(peak) = figures.peak_delta_density_kg_m3 {
@@ -180,4 +180,84 @@ pub fn write_camera_pictures(
         "as the paper's Fig. 11",
     ));
     Ok(out)
+}
+
+/// The slice `iz` holding the volume's voxel of largest |Δρ| (the first of equal ones), and
+/// the row `iy` of the plume's mask centre in that slice (else of that voxel); the grid's
+/// middle for an all-zero volume.
+pub fn peak_section(volume: ArrayView3<f32>, grid: &Grid, figures: &FrameFigures) -> [usize; 2] {
+    let mut best: Option<([usize; 3], f32)> = None;
+    for ((iz, iy, ix), &v) in volume.indexed_iter() {
+        if v.is_finite() && v != 0.0 && best.is_none_or(|(_, b)| v.abs() > b) {
+            best = Some(([iz, iy, ix], v.abs()));
+        }
+    }
+    let Some(([iz, iy, _], _)) = best else { return [grid.nz / 2, grid.n / 2] };
+    let row = figures.slice_figures.get(iz).filter(|s| s.plume).and_then(|s| s.centre_mm).map(|c| {
+        (c[1] / grid.voxel_mm + (grid.n as f64 - 1.0) / 2.0).round().clamp(0.0, grid.n as f64 - 1.0) as usize
+    });
+    [iz, row.unwrap_or(iy)]
+}
+
+/// Writes `profile.svg` and/or `profile.png` (as `format` says) into `dir`: the plume's
+/// diameter along Z with its 95 % band where the run has intervals, and the mask centre's X
+/// and Y along Z. Nothing without plume slices.
+pub fn write_profile(
+    dir: &Path,
+    dir_rel: &str,
+    figures: &FrameFigures,
+    format: super::html::FigureFormat,
+) -> Result<Vec<IndexEntry>> {
+    use super::picture::{LineFigure, Panel, Series, SERIES_COLOURS};
+    if figures.slices.is_empty() {
+        return Ok(Vec::new());
+    }
+    let z: Vec<f64> = figures.slices.iter().map(|s| s.z_mm).collect();
+    let diameter = Series {
+        label: "diameter".into(),
+        colour: SERIES_COLOURS[0],
+        points: figures.slices.iter().map(|s| (s.z_mm, s.diameter_mm)).collect(),
+        band: figures
+            .slices
+            .iter()
+            .filter_map(|s| s.diameter_ci95_mm.map(|[lo, hi]| (s.z_mm, lo, hi)))
+            .collect(),
+    };
+    let centre = |k: usize, label: &str| Series {
+        label: label.into(),
+        colour: SERIES_COLOURS[k + 1],
+        points: figures.slices.iter().zip(&z).map(|(s, &z)| (z, s.centre_mm[k])).collect(),
+        band: Vec::new(),
+    };
+    let fig = LineFigure {
+        panels: vec![
+            Panel {
+                title: "Plume diameter along Z".into(),
+                x_label: "Z (mm)".into(),
+                y_label: "diameter (mm)".into(),
+                series: vec![diameter],
+                x_names: Vec::new(),
+            },
+            Panel {
+                title: "Plume centre along Z".into(),
+                x_label: "Z (mm)".into(),
+                y_label: "centre (mm)".into(),
+                series: vec![centre(0, "X"), centre(1, "Y")],
+                x_names: Vec::new(),
+            },
+        ],
+        panel_px: (520, 340),
+    };
+    let files = format.write(dir, "profile", &fig)?;
+    Ok(files
+        .iter()
+        .map(|f| {
+            entry(
+                dir_rel,
+                f,
+                "diameter and centre along Z".into(),
+                "plume diameter (95 % band with intervals) and mask centre per slice",
+            )
+        })
+        .collect())
 }

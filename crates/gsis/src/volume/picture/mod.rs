@@ -5,11 +5,15 @@
 mod colour;
 mod field;
 mod histogram;
+mod lines;
 mod render;
 
 pub use colour::ColourMap;
 pub use field::{write_field_png, FieldPlot};
 pub use histogram::{write_histograms_png, HistogramPanel};
+pub use lines::{
+    line_figure_svg, minus_sign, write_line_figure_png, LineFigure, Panel, Series, SERIES_COLOURS,
+};
 pub use render::{render_mesh, write_mesh_png, MeshView, Segment};
 
 use std::path::Path;
@@ -36,9 +40,13 @@ pub(crate) fn ensure_font() -> Result<()> {
     }
 }
 
-/// A tick label for an axis spanning `span`: enough decimals to tell ticks apart, and no
-/// "-0".
+/// A tick label for an axis spanning `span`: enough decimals to tell ticks apart, no "-0",
+/// and the typographic minus sign (U+2212) of printed figures instead of a hyphen.
 pub(crate) fn tick_label(v: f64, span: f64) -> String {
+    lines::minus_sign(tick_label_ascii(v, span))
+}
+
+fn tick_label_ascii(v: f64, span: f64) -> String {
     let decimals = if span > 0.0 && span.is_finite() {
         (1.0 - span.log10().floor()).clamp(0.0, 6.0) as usize
     } else {

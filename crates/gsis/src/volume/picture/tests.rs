@@ -61,7 +61,7 @@ fn field_rows_land_where_their_coordinates_say() {
 fn tick_labels() {
     assert_eq!(tick_label(-0.0001, 1.2), "0.0");
     assert_eq!(tick_label(0.25, 0.6), "0.25");
-    assert_eq!(tick_label(-20.0, 60.0), "-20");
+    assert_eq!(tick_label(-20.0, 60.0), "\u{2212}20");
     assert_eq!(tick_label(0.0012, 0.004), "0.0012");
 }
 
