@@ -20,6 +20,9 @@ enum Command {
     /// The whole pipeline on a dataset: displacement, alignment, line integrals, tomography,
     /// volume, plume figures.
     Run(cmd::run::Args),
+    /// Start a dataset for one's own rig: a commented rig.toml (every key, unit and default)
+    /// and one folder per camera; nothing existing is replaced.
+    Init(cmd::init::Args),
     /// Write a synthetic dataset (images, rig.toml, truth/) of a built-in or user scene.
     Simulate(cmd::simulate::Args),
     /// Simulate the built-in lab scene, run it and print the result against the truth.
@@ -60,6 +63,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(a) => cmd::run::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Init(a) => cmd::init::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Flow(a) => cmd::flow::run(a),
         Command::Tomo(a) => cmd::tomo::run(a),

@@ -6,6 +6,7 @@ pub mod demo;
 pub mod flow;
 pub mod gas;
 pub mod import_displacement;
+pub mod init;
 pub mod integrate;
 pub mod node;
 pub mod progress;

@@ -277,8 +277,15 @@ pub fn print_report(scene: &Scene, sim: &Simulation, out: &Path, seconds: f64) {
         seconds
     );
     for c in t["cameras"].as_array().into_iter().flatten() {
+        let shift = match c["alignment"]["shift_px"]
+            .as_array()
+            .map(|v| v.iter().filter_map(|x| x.as_f64()).collect::<Vec<_>>())
+        {
+            Some(v) if v.len() == 2 => format!("({:+.1}, {:+.1}) px", v[0], v[1]),
+            _ => "none".into(),
+        };
         println!(
-            "  {}: {:>5.1} deg  s {:.4} mm  K {:.3} mm  max |w| {:.3} px  max rho* {:.3e} kg/m2  misalignment {:+.2} deg x{:.4} {:?} px",
+            "  {}: {:>5.1}°, s {:.4} mm, K {:.3} mm, max |w| {:.3} px, max ρ* {:.3e} kg/m², misalignment {:+.2}° ×{:.4} shift {shift}",
             c["name"].as_str().unwrap_or(""),
             c["angle_deg"].as_f64().unwrap_or(0.0),
             c["s_mm"].as_f64().unwrap_or(0.0),
@@ -287,19 +294,21 @@ pub fn print_report(scene: &Scene, sim: &Simulation, out: &Path, seconds: f64) {
             c["max_line_integral_kg_m2"].as_f64().unwrap_or(0.0),
             c["alignment"]["rotation_deg"].as_f64().unwrap_or(0.0),
             c["alignment"]["scale"].as_f64().unwrap_or(1.0),
-            c["alignment"]["shift_px"].as_array().map(|v| v.iter().filter_map(|x| x.as_f64()).collect::<Vec<_>>()),
         );
     }
+    let z = match t["reference_z_mm"].as_f64() {
+        Some(z) => format!("{z:.1}"),
+        None => "-".into(),
+    };
     println!(
-        "  truth: peak delta rho {:.4} kg/m3 (rho {:.4}), diameter {:.2} mm at Z = {} mm",
+        "  truth: peak Δρ {:.4} kg/m³ (ρ {:.4} kg/m³), diameter {:.2} mm at Z = {z} mm",
         t["peak_delta_density_kg_m3"].as_f64().unwrap_or(f64::NAN),
         t["peak_density_kg_m3"].as_f64().unwrap_or(f64::NAN),
         t["diameter_mm"].as_f64().unwrap_or(f64::NAN),
-        t["reference_z_mm"]
     );
     for b in t["beams"].as_array().into_iter().flatten() {
         println!(
-            "  beam {}: path {:.2} mm, column {:.4e} kg/m2, equivalent path {:.2} mm",
+            "  beam {}: path {:.2} mm, column {:.4e} kg/m², equivalent path {:.2} mm",
             b["name"].as_str().unwrap_or(""),
             b["path_length_mm"].as_f64().unwrap_or(0.0),
             b["column_density_kg_m2"].as_f64().unwrap_or(0.0),

@@ -315,14 +315,34 @@ pub fn write_report(out_dir: &Path, report: &Report) -> Result<Vec<String>> {
 
     h.push_str(&run_section(s));
     h.push_str("<h2>Files of the run</h2>\n<ul class=\"files\">\n");
-    h.push_str(
-        "<li><a href=\"summary.json\">summary.json</a> — every figure of the run (docs/summary.md)</li>\n",
-    );
-    if out_dir.join("frames.jsonl").is_file() {
-        h.push_str("<li><a href=\"frames.jsonl\">frames.jsonl</a> — one summary row per frame, as each completed</li>\n");
-    }
+    // Every file beside index.html: those of this run and any the caller writes (a stream's
+    // frames.jsonl and density.pvd).
+    let mut top: Vec<String> = std::fs::read_dir(out_dir)
+        .map(|rd| {
+            rd.flatten()
+                .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| !n.starts_with('.') && n != "index.html")
+                .collect()
+        })
+        .unwrap_or_default();
     for f in written.iter().skip(1) {
-        h.push_str(&format!("<li><a href=\"{}\">{}</a></li>\n", href(f), escape(f)));
+        if !top.contains(f) {
+            top.push(f.clone());
+        }
+    }
+    if !top.iter().any(|f| f == "summary.json") {
+        top.push("summary.json".into());
+    }
+    top.sort();
+    for f in &top {
+        let caption = match f.as_str() {
+            "summary.json" => " — every figure of the run (docs/summary.md)",
+            "frames.jsonl" => " — one summary row per frame, as each completed",
+            "density.pvd" => " — the frames' volumes as a ParaView time series",
+            _ => "",
+        };
+        h.push_str(&format!("<li><a href=\"{}\">{}</a>{caption}</li>\n", href(f), escape(f)));
     }
     h.push_str("</ul>\n");
     h.push_str(&format!("<p><small>written by gsis {}</small></p>\n</body>\n</html>\n", crate::VERSION));
@@ -557,7 +577,7 @@ fn frame_section(
                 None => (f.clone(), String::new()),
             };
             h.push_str(&format!(
-                "<figure><a href=\"{u}\"><img src=\"{u}\" alt=\"{t}\" loading=\"lazy\"></a><figcaption><b>{t}</b>{c}</figcaption></figure>\n",
+                "<figure><a href=\"{u}\"><img src=\"{u}\" alt=\"{t}\"></a><figcaption><b>{t}</b>{c}</figcaption></figure>\n",
                 u = href(f),
                 t = escape(&title),
                 c = if caption.is_empty() { String::new() } else { format!(" — {}", escape(&caption)) }
