@@ -69,12 +69,12 @@ fn each_kind_of_break_is_refused_where_it_is() {
         ),
         ("/options/threshold: 1.5 > maximum", Box::new(|v| v["options"]["threshold"] = 1.5.into())),
         (
-            "/ambient/pressure_pa: 0.0 ≤ exclusive minimum",
+            "/ambient/pressure_pa: 0 ≤ exclusive minimum",
             Box::new(|v| v["ambient"]["pressure_pa"] = 0.0.into()),
         ),
         ("/schema_version: 2 is not one of", Box::new(|v| v["schema_version"] = 2.into())),
         ("/warnings/0/code: `` is shorter", Box::new(|v| v["warnings"][0]["code"] = "".into())),
-        ("/timing_s/flow: -1.0 < minimum", Box::new(|v| v["timing_s"]["flow"] = (-1.0).into())),
+        ("/timing_s/flow: -1 < minimum", Box::new(|v| v["timing_s"]["flow"] = (-1.0).into())),
     ];
     for (want, break_it) in cases {
         let mut v = minimal();
