@@ -13,6 +13,12 @@ mod cmd;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Print nothing but errors and the results a command exists to print (any command).
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    /// Print more: the options a run used, each file `init` writes (any command).
+    #[arg(short, long, global = true, conflicts_with = "quiet")]
+    verbose: bool,
 }
 
 #[derive(Subcommand)]
@@ -60,19 +66,36 @@ fn main() -> ExitCode {
             eprintln!("gsis: warning: no cleanup on SIGTERM/SIGINT: {e}");
         }
     }
+    cmd::progress::set_verbosity(cli.quiet, cli.verbose);
+    let (quiet, verbose) = (cli.quiet, cli.verbose);
     let result = match cli.command {
-        Command::Run(a) => cmd::run::run(a),
+        Command::Run(mut a) => {
+            a.quiet = quiet;
+            cmd::run::run(a)
+        }
         Command::Simulate(a) => cmd::simulate::run(a),
-        Command::Init(a) => cmd::init::run(a),
-        Command::Demo(a) => cmd::demo::run(a),
+        Command::Init(mut a) => {
+            (a.quiet, a.verbose) = (quiet, verbose);
+            cmd::init::run(a)
+        }
+        Command::Demo(mut a) => {
+            a.quiet = quiet;
+            cmd::demo::run(a)
+        }
         Command::Flow(a) => cmd::flow::run(a),
         Command::Tomo(a) => cmd::tomo::run(a),
         Command::Gas(a) => cmd::gas::run(a),
         Command::Integrate(a) => cmd::integrate::run(a),
         Command::ImportDisplacement(a) => cmd::import_displacement::run(a),
-        Command::Capture(a) => cmd::capture::run(a),
+        Command::Capture(mut a) => {
+            a.quiet = quiet;
+            cmd::capture::run(a)
+        }
         Command::Node(a) => cmd::node::run(a),
-        Command::Batch(a) => cmd::batch::run(a),
+        Command::Batch(mut a) => {
+            a.quiet = quiet;
+            cmd::batch::run(a)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -51,9 +51,9 @@ pub struct Args {
     /// Time allowed to connect and per read, s.
     #[arg(long, default_value_t = 10.0)]
     timeout_s: f64,
-    /// No progress output.
-    #[arg(long)]
-    quiet: bool,
+    /// From the global `-q/--quiet`.
+    #[arg(skip)]
+    pub quiet: bool,
 }
 
 /// Captures and prints the summary's main figures.

@@ -20,14 +20,14 @@ pub struct Args {
     /// Folder for the demo dataset (default `gsis-demo`); the results go to DIR/gsis-out. An
     /// earlier demo there (its .gsis-output.json lists everything in it) is replaced, any
     /// folder holding anything else refused.
-    #[arg(long, default_value = "gsis-demo")]
+    #[arg(long, default_value = "gsis-demo", hide_default_value = true)]
     out: PathBuf,
     /// Built-in scene to simulate (default lab-pipe; `gsis simulate --help` lists them).
-    #[arg(long, default_value = "lab-pipe")]
+    #[arg(long, default_value = "lab-pipe", hide_default_value = true)]
     scene: String,
-    /// Print nothing but the table.
-    #[arg(long, short)]
-    quiet: bool,
+    /// From the global `-q/--quiet`.
+    #[arg(skip)]
+    pub quiet: bool,
 }
 
 /// Simulates, runs and compares.

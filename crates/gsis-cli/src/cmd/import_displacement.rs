@@ -39,13 +39,13 @@ pub struct Args {
     #[arg(long)]
     pub index_base: Option<f64>,
     /// Pixels per file unit of position (default 1: positions in pixels).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, hide_default_value = true)]
     pub position_scale: f64,
     /// Pixels per file unit of displacement (default 1: vectors in pixels).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, hide_default_value = true)]
     pub vector_scale: f64,
     /// PIVlab: original (default), filtered or smoothed vectors.
-    #[arg(long, default_value = "original")]
+    #[arg(long, default_value = "original", hide_default_value = true)]
     pub pivlab_vectors: String,
     /// Pixels beyond the vector grid: nearest (the edge vector, default) or nan (invalid).
     #[arg(long, default_value = "nearest")]

@@ -16,14 +16,14 @@ pub struct Args {
     /// The dataset folder to start (created if absent; an existing rig.toml is never replaced).
     dataset: PathBuf,
     /// Number of cameras: one `[[camera]]` table and one folder each (default 6).
-    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=64))]
+    #[arg(long, default_value_t = 6, hide_default_value = true, value_parser = clap::value_parser!(u32).range(1..=64))]
     cameras: u32,
-    /// Print nothing but errors.
-    #[arg(long, short)]
-    quiet: bool,
-    /// Print the files written.
-    #[arg(long, short, conflicts_with = "quiet")]
-    verbose: bool,
+    /// From the global `-q/--quiet`.
+    #[arg(skip)]
+    pub quiet: bool,
+    /// From the global `-v/--verbose`.
+    #[arg(skip)]
+    pub verbose: bool,
 }
 
 /// rig.toml for `cameras` cameras spread evenly over half a turn: every key of the contract,

@@ -28,10 +28,10 @@ pub struct Args {
     #[arg(long)]
     pub ray: bool,
     /// Boundary data: auto (default), measured-flux, dirichlet-rows, paper.
-    #[arg(long, default_value = "auto")]
+    #[arg(long, default_value = "auto", hide_default_value = true)]
     pub boundary: String,
     /// Bin the displacement by this factor before the Poisson solve (default 1).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, hide_default_value = true)]
     pub binning: usize,
 }
 

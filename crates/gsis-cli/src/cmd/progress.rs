@@ -2,11 +2,39 @@
 //! otherwise (CI logs, pipes), nothing with `--quiet`.
 
 use std::io::IsTerminal;
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
 use gsis::pipeline::Progress;
 use indicatif::{ProgressBar, ProgressStyle};
+
+/// The global `-q` (0), default (1) or `-v` (2).
+static VERBOSITY: AtomicU8 = AtomicU8::new(1);
+
+/// Sets the global verbosity from `-q` and `-v` (main, once).
+pub fn set_verbosity(quiet: bool, verbose: bool) {
+    VERBOSITY.store(
+        if quiet {
+            0
+        } else if verbose {
+            2
+        } else {
+            1
+        },
+        Ordering::Relaxed,
+    );
+}
+
+/// Whether `-q` was given.
+pub fn quiet() -> bool {
+    VERBOSITY.load(Ordering::Relaxed) == 0
+}
+
+/// Whether `-v` was given.
+pub fn verbose() -> bool {
+    VERBOSITY.load(Ordering::Relaxed) == 2
+}
 
 /// The command line's [`Progress`].
 pub struct Reporter {
@@ -50,11 +78,12 @@ impl Progress for Reporter {
         if self.terminal {
             let bar = ProgressBar::new(total);
             bar.set_style(
-                ProgressStyle::with_template("{msg:40} [{bar:30}] {pos}/{len} {elapsed}")
+                // At most 80 columns: 36 + 26 + a count of up to 9 and the elapsed time.
+                ProgressStyle::with_template("{msg:36} [{bar:24}] {pos}/{len} {elapsed}")
                     .expect("valid template")
                     .progress_chars("=> "),
             );
-            bar.set_message(stage.to_string());
+            bar.set_message(fit(stage, 36));
             if let Ok(mut b) = self.bar.lock() {
                 if let Some(old) = b.replace(bar) {
                     old.finish_and_clear();
@@ -87,4 +116,14 @@ impl Progress for Reporter {
     fn warn(&self, message: &str) {
         self.println(&format!("gsis: warning: {message}"));
     }
+}
+
+/// `s` cut to `width` characters, the cut marked with an ellipsis.
+pub fn fit(s: &str, width: usize) -> String {
+    if s.chars().count() <= width {
+        return s.to_string();
+    }
+    let mut out: String = s.chars().take(width.saturating_sub(1)).collect();
+    out.push('…');
+    out
 }

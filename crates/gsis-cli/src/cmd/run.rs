@@ -52,9 +52,9 @@ pub struct Args {
     /// svg | png | both (default: rig.toml [processing] `figure_format`, else svg).
     #[arg(long, value_name = "svg|png|both")]
     figure_format: Option<String>,
-    /// Print nothing but errors.
-    #[arg(long, short)]
-    quiet: bool,
+    /// From the global `-q/--quiet`.
+    #[arg(skip)]
+    pub quiet: bool,
     /// Streaming mode for sequences: OUT is written in place, each frame's folder appears when
     /// whole, a row per frame is appended to OUT/frames.jsonl as it completes and summary.json
     /// is rewritten after every frame; a stream cut short resumes where it stopped; a frame
@@ -95,6 +95,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let summary = execute(&a.dataset, a.out.as_deref(), &a, &reporter)?;
     if !a.quiet {
         print_summary(&summary);
+    }
+    if super::progress::verbose() {
+        println!("options used: {}", serde_json::to_string_pretty(&summary.options)?);
     }
     Ok(())
 }

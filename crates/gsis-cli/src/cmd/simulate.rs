@@ -257,9 +257,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let scene = load_scene(&a)?;
     // Check the target before the work: an unusable --out fails at once.
     let staged = stage_out(&a.out, a.force)?;
+    let reporter = super::progress::Reporter::new(super::progress::quiet());
+    // The forward model runs as one call of many seconds (lab-pipe: about 20 s on two cores):
+    // say what is being done before it starts, and how long it took after.
+    reporter.info(&format!(
+        "simulating `{}`: {} camera(s), {} frame(s) of {}×{} px ...",
+        scene.name,
+        scene.rig.cameras.len(),
+        scene.frames,
+        scene.width_px,
+        scene.height_px
+    ));
     let sim = simulate(&scene)?;
+    reporter.info(&format!("simulated in {:.1} s; writing the images", t0.elapsed().as_secs_f64()));
     let out = write_dataset(&scene, &sim, staged, &a.out)?;
-    print_report(&scene, &sim, &out, t0.elapsed().as_secs_f64());
+    if !super::progress::quiet() {
+        print_report(&scene, &sim, &out, t0.elapsed().as_secs_f64());
+    }
     Ok(())
 }
 

@@ -27,7 +27,7 @@ pub struct Args {
     #[arg(long)]
     n: Option<usize>,
     /// Method: tv (default), sart, paper, fbp, abel.
-    #[arg(long, default_value = "tv")]
+    #[arg(long, default_value = "tv", hide_default_value = true)]
     method: String,
     /// Benchmarks: also reconstruct this many more times in-process with the projector set up
     /// once (as for the slices of a volume) and print the median milliseconds per slice.

@@ -69,7 +69,13 @@ fn toml_error(text: &str, path: &Path, e: &toml::de::Error, what: &str, unknown:
                 .unwrap_or(lines.len());
             if let Some(n) = lines[line + 1..end].iter().find_map(|l| {
                 let (k, v) = l.split_once('=')?;
-                (k.trim() == "name").then(|| v.trim().trim_matches('"').to_string())
+                // The quoted value, without a trailing `# comment`.
+                let v = v.trim();
+                let name = match v.strip_prefix('"') {
+                    Some(rest) => rest.split('"').next().unwrap_or(rest),
+                    None => v.split('#').next().unwrap_or(v).trim(),
+                };
+                (k.trim() == "name").then(|| name.to_string())
             }) {
                 key = format!("{key} ({n})");
             }

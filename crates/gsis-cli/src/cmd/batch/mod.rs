@@ -104,8 +104,8 @@ pub struct Args {
     /// Plume mask level, passed to every `gsis run`.
     #[arg(long)]
     pub threshold: Option<f64>,
-    /// Print nothing but errors.
-    #[arg(long, short)]
+    /// From the global `-q/--quiet`.
+    #[arg(skip)]
     pub quiet: bool,
 }
 
