@@ -249,3 +249,23 @@ fn report_pictures_of_the_truth_frame() {
     assert!(html.contains("frame_0001/cam0/histogram.png"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The cross-section is drawn through the volume's largest |Δρ|, not the first of many near-equal
+/// plume slices: a pipe of 0.5 kg/m³ along Z with a bump to 0.8 at slice 11 (row 20) gives slice
+/// 11, and the axial section's row is that slice's mask centre.
+#[test]
+fn peak_section_is_the_volume_peak() {
+    let g = Grid { voxel_mm: 1.0, n: 32, diameter_mm: 32.0, z0_mm: 0.0, dz_mm: 1.0, nz: 16 };
+    let mut v = Array3::<f32>::zeros((16, 32, 32));
+    for ((iz, iy, ix), x) in v.indexed_iter_mut() {
+        let (dx, dy) = (ix as f64 - 15.5, iy as f64 - 20.0);
+        if dx * dx + dy * dy <= 16.0 {
+            *x = if iz == 11 && dx.abs() < 1.0 && dy == 0.0 { 0.8 } else { 0.5 };
+        }
+    }
+    let f = crate::plume::frame_figures(v.view(), &g, &[], 0.5, 1.2).unwrap();
+    let [iz, iy] = peak_section(v.view(), &g, &f);
+    assert_eq!(iz, 11);
+    assert_eq!(iy, 20);
+    assert_eq!(peak_section(Array3::<f32>::zeros((16, 32, 32)).view(), &g, &f), [8, 16]);
+}

@@ -1,44 +1,30 @@
-//! Colour maps for the pictures: a sequential map for magnitudes and a diverging map for
-//! signed fields (Δρ, ρ*, displacement components), both piecewise linear in RGB between
-//! stops chosen for this project.
+//! Colour maps for the pictures: perceptual maps from `colorous` (the d3/ColorBrewer and
+//! matplotlib ones). Magnitudes take viridis, whose lightness rises evenly; signed fields (Δρ,
+//! ρ*) take ColorBrewer's RdBu, whose two ends are equally dark (CIE L* 22 and 20) so neither
+//! sign looks stronger, white at zero.
 
 /// How values map to colours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ColourMap {
-    /// Dark blue through teal and green to pale yellow, for values ≥ 0.
+    /// Viridis, dark purple through teal to yellow, for values ≥ 0.
     #[default]
     Sequential,
-    /// Blue below zero, white at zero, red above; the range is made symmetric about 0.
+    /// Blue below zero, white at zero, red above (RdBu); the range is made symmetric about 0.
     Diverging,
 }
 
-const SEQUENTIAL: [[f64; 3]; 6] = [
-    [0.10, 0.05, 0.30],
-    [0.15, 0.25, 0.55],
-    [0.10, 0.50, 0.60],
-    [0.25, 0.70, 0.45],
-    [0.70, 0.85, 0.25],
-    [0.99, 0.95, 0.55],
-];
-
-const DIVERGING: [[f64; 3]; 5] =
-    [[0.10, 0.20, 0.60], [0.45, 0.65, 0.90], [0.97, 0.97, 0.97], [0.95, 0.60, 0.45], [0.65, 0.05, 0.10]];
-
-fn ramp(stops: &[[f64; 3]], t: f64) -> [u8; 3] {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
-    let x = t * (stops.len() - 1) as f64;
-    let i = (x.floor() as usize).min(stops.len() - 2);
-    let w = x - i as f64;
-    let c = |k: usize| ((stops[i][k] * (1.0 - w) + stops[i + 1][k] * w) * 255.0).round() as u8;
-    [c(0), c(1), c(2)]
+fn rgb(c: colorous::Color) -> [u8; 3] {
+    [c.r, c.g, c.b]
 }
 
 impl ColourMap {
     /// Colour of `t` in 0..1 (clamped; non-finite values take the low end).
     pub fn at(self, t: f64) -> [u8; 3] {
+        let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
         match self {
-            ColourMap::Sequential => ramp(&SEQUENTIAL, t),
-            ColourMap::Diverging => ramp(&DIVERGING, t),
+            ColourMap::Sequential => rgb(colorous::VIRIDIS.eval_continuous(t)),
+            // RdBu runs red to blue: blue is the low end here.
+            ColourMap::Diverging => rgb(colorous::RED_BLUE.eval_continuous(1.0 - t)),
         }
     }
 
@@ -68,9 +54,45 @@ impl ColourMap {
 mod tests {
     use super::*;
 
+    /// CIE L* of an sRGB colour (D65), from the standard formulas.
+    fn lightness(c: [u8; 3]) -> f64 {
+        let lin = |u: u8| {
+            let v = u as f64 / 255.0;
+            if v <= 0.04045 {
+                v / 12.92
+            } else {
+                ((v + 0.055) / 1.055).powf(2.4)
+            }
+        };
+        let y = 0.2126 * lin(c[0]) + 0.7152 * lin(c[1]) + 0.0722 * lin(c[2]);
+        if y > 216.0 / 24389.0 {
+            116.0 * y.cbrt() - 16.0
+        } else {
+            y * 24389.0 / 27.0
+        }
+    }
+
     #[test]
     fn ends_and_middle() {
-        assert_eq!(ColourMap::Diverging.at(0.5), [247, 247, 247]);
+        // The diverging map: its ends as dark as each other (the old map's were L* 26 and 35),
+        // blue low and red high, near white at zero.
+        let (lo, mid, hi) =
+            (ColourMap::Diverging.at(0.0), ColourMap::Diverging.at(0.5), ColourMap::Diverging.at(1.0));
+        assert!((lightness(lo) - lightness(hi)).abs() < 3.0, "L* {} vs {}", lightness(lo), lightness(hi));
+        assert!(lo[2] > lo[0] && hi[0] > hi[2], "{lo:?} {hi:?}");
+        assert!(lightness(mid) > 93.0, "{mid:?}");
+        // Lightness rises from each end to zero: a larger |value| is always darker.
+        let side = |from: f64, to: f64| -> Vec<f64> {
+            (0..=10)
+                .map(|k| lightness(ColourMap::Diverging.at(from + (to - from) * k as f64 / 10.0)))
+                .collect()
+        };
+        for l in [side(0.0, 0.5), side(1.0, 0.5)] {
+            assert!(l.windows(2).all(|w| w[1] > w[0]), "{l:?}");
+        }
+        // The sequential map's lightness rises with the value.
+        let l: Vec<f64> = (0..=10).map(|k| lightness(ColourMap::Sequential.at(k as f64 / 10.0))).collect();
+        assert!(l.windows(2).all(|w| w[1] > w[0]), "{l:?}");
         assert_eq!(ColourMap::Sequential.at(-3.0), ColourMap::Sequential.at(0.0));
         assert_eq!(ColourMap::Sequential.at(f64::NAN), ColourMap::Sequential.at(0.0));
         assert_eq!(ColourMap::Diverging.range(-0.1, 0.6), (-0.6, 0.6));
@@ -79,9 +101,6 @@ mod tests {
         assert!(lo < 2.0 && hi > 2.0);
         let t = ColourMap::Diverging.table(5);
         assert_eq!(t.len(), 5);
-        assert_eq!(
-            (t[0], t[2], t[4]),
-            (ColourMap::Diverging.at(0.0), [247, 247, 247], ColourMap::Diverging.at(1.0))
-        );
+        assert_eq!((t[0], t[2], t[4]), (ColourMap::Diverging.at(0.0), mid, ColourMap::Diverging.at(1.0)));
     }
 }

@@ -76,9 +76,10 @@ impl Camera {
     }
 }
 
-/// Renders the mesh (and segments) to an RGB buffer `(height, width, 3)`, returning it with
-/// its width and height.
-pub fn render_mesh(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> (u32, u32, Vec<u8>) {
+/// The orthographic camera that fits every vertex and segment end of the view into 85 % of
+/// the picture: its `scale` is picture pixels per mm (the same everywhere, which is what lets
+/// [`write_mesh_png`] draw a scale bar).
+fn fit_camera(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> Camera {
     let (w, h) = (view.width_px.clamp(64, 8000), view.height_px.clamp(64, 8000));
     let (az, el) = (view.azimuth_deg.to_radians(), view.elevation_deg.to_radians());
     let toward = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
@@ -88,7 +89,6 @@ pub fn render_mesh(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> (u32, 
         toward[2] * right[0] - toward[0] * right[2],
         toward[0] * right[1] - toward[1] * right[0],
     ];
-    // Fit every vertex and segment end into 85 % of the picture.
     let pts = mesh
         .vertices
         .iter()
@@ -107,7 +107,7 @@ pub fn render_mesh(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> (u32, 
     }
     let span = [(hi[0] - lo[0]).max(1e-9), (hi[1] - lo[1]).max(1e-9)];
     let scale = (0.85 * w as f64 / span[0]).min(0.80 * h as f64 / span[1]);
-    let cam = Camera {
+    Camera {
         right,
         up,
         toward,
@@ -115,7 +115,15 @@ pub fn render_mesh(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> (u32, 
         scale,
         w: w as f64,
         h: h as f64,
-    };
+    }
+}
+
+/// Renders the mesh (and segments) to an RGB buffer `(height, width, 3)`, returning it with
+/// its width and height.
+pub fn render_mesh(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> (u32, u32, Vec<u8>) {
+    let (w, h) = (view.width_px.clamp(64, 8000), view.height_px.clamp(64, 8000));
+    let cam = fit_camera(mesh, view, segments);
+    let Camera { right, up, toward, .. } = cam;
     // Light from above-right of the viewer.
     let l = {
         let v = [
@@ -203,7 +211,17 @@ pub fn render_mesh(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> (u32, 
     (w, h, rgb)
 }
 
-/// Renders the mesh as a PNG with a title and an X/Y/Z axis triad. Atomic.
+/// A scale bar's length: 1, 2 or 5 × 10^k mm, the largest not over `max_mm`.
+pub fn scale_bar_mm(max_mm: f64) -> f64 {
+    if !(max_mm > 0.0 && max_mm.is_finite()) {
+        return 1.0;
+    }
+    let p = 10f64.powf(max_mm.log10().floor());
+    [5.0, 2.0, 1.0].into_iter().map(|m| m * p).find(|&l| l <= max_mm * (1.0 + 1e-12)).unwrap_or(p)
+}
+
+/// Renders the mesh as a PNG with a title, the X/Y/Z axis triad and a scale bar in mm (the
+/// view is orthographic: one scale everywhere). Atomic.
 pub fn write_mesh_png(path: &Path, mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> Result<()> {
     ensure_font()?;
     let (w, h, mut rgb) = render_mesh(mesh, view, segments);
@@ -229,6 +247,24 @@ pub fn write_mesh_png(path: &Path, mesh: &Mesh, view: &MeshView, segments: &[Seg
             root.draw(&Text::new(name, (e.0 + 2, e.1 - 8), (FONT_FAMILY, 14).into_font().color(&colour)))
                 .map_err(|e| canvas_error(path, e))?;
         }
+        // The scale bar, about a quarter of the picture wide, bottom right.
+        let px_per_mm = fit_camera(mesh, view, segments).scale;
+        let bar_mm = scale_bar_mm(0.25 * w as f64 / px_per_mm);
+        let bar_px = (bar_mm * px_per_mm).round() as i32;
+        let (x1, y) = (w as i32 - 30, h as i32 - 30);
+        let black = RGBColor(20, 20, 20);
+        for seg in [
+            vec![(x1 - bar_px, y), (x1, y)],
+            vec![(x1 - bar_px, y - 6), (x1 - bar_px, y + 6)],
+            vec![(x1, y - 6), (x1, y + 6)],
+        ] {
+            root.draw(&PathElement::new(seg, black.stroke_width(2))).map_err(|e| canvas_error(path, e))?;
+        }
+        let label = format!("{} mm", super::tick_label(bar_mm, bar_mm));
+        root.draw(&Text::new(label, (x1 - bar_px, y - 24), (FONT_FAMILY, 15).into_font().color(&black)))
+            .map_err(|e| canvas_error(path, e))?;
+        root.draw(&Text::new("world axes, mm", (o.0 - 30, o.1 + 20), (FONT_FAMILY, 12).into_font()))
+            .map_err(|e| canvas_error(path, e))?;
         root.present().map_err(|e| canvas_error(path, e))?;
     }
     crate::io::image::write_png_rgb8(path, w as usize, h as usize, rgb)

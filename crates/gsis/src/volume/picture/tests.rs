@@ -126,3 +126,13 @@ fn rendered_sphere_covers_its_disc() {
     write_mesh_png(&dir.join("m.png"), &m, &MeshView { title: "sphere".into(), ..view }, &[seg]).unwrap();
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn scale_bar_lengths_are_round() {
+    use super::render::scale_bar_mm;
+    assert_eq!(scale_bar_mm(37.0), 20.0);
+    assert_eq!(scale_bar_mm(9.9), 5.0);
+    assert_eq!(scale_bar_mm(1.0), 1.0);
+    assert!((scale_bar_mm(0.3) - 0.2).abs() < 1e-12);
+    assert_eq!(scale_bar_mm(120.0), 100.0);
+}
