@@ -59,7 +59,7 @@ pub fn write_frame_pictures(
         }
     };
     let cross = FieldPlot {
-        title: format!("Δρ at Z = {:.2} mm", grid.z_mm(iz)),
+        title: format!("Δρ at Z = {} mm", super::picture::minus_sign(format!("{:.2}", grid.z_mm(iz)))),
         x_range: xy,
         y_range: xy,
         value_range: range,
@@ -73,7 +73,7 @@ pub fn write_frame_pictures(
         "cross-section through the voxel of largest |Δρ|",
     ));
     let axial = FieldPlot {
-        title: format!("Δρ at Y = {:.2} mm", grid.coord_mm(iy)),
+        title: format!("Δρ at Y = {} mm", super::picture::minus_sign(format!("{:.2}", grid.coord_mm(iy)))),
         y_label: "Z (mm)".into(),
         x_range: xy,
         y_range: (grid.z0_mm, grid.z_mm(grid.nz - 1)),
