@@ -57,9 +57,13 @@ pub struct Args {
     /// solve. No field corrections and no pixel-scale refinement (they need the images).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["stream", "flow_method", "refine"])]
     displacement: Option<PathBuf>,
-    /// Print nothing but errors.
-    #[arg(long, short)]
-    quiet: bool,
+    /// Files of the report's plots (diameter and centre along Z, path length over the frames):
+    /// svg | png | both (default: rig.toml [processing] `figure_format`, else svg).
+    #[arg(long, value_name = "svg|png|both")]
+    figure_format: Option<String>,
+    /// From the global `-q/--quiet`.
+    #[arg(skip)]
+    pub quiet: bool,
     /// Streaming mode for sequences: OUT is written in place, each frame's folder appears when
     /// whole, a row per frame is appended to OUT/frames.jsonl as it completes and summary.json
     /// is rewritten after every frame; a stream cut short resumes where it stopped; a frame
@@ -100,6 +104,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let summary = execute(&a.dataset, a.out.as_deref(), &a, &reporter)?;
     if !a.quiet {
         print_summary(&summary);
+    }
+    if super::progress::verbose() {
+        println!("options used: {}", serde_json::to_string_pretty(&summary.options)?);
     }
     Ok(())
 }
@@ -167,6 +174,9 @@ fn options(ds: &gsis::io::dataset::Dataset, a: &Args) -> anyhow::Result<RunOptio
     }
     if a.intervals {
         opts.intervals = true;
+    }
+    if let Some(f) = &a.figure_format {
+        opts.figure_format = f.parse().map_err(|e| anyhow::anyhow!("--figure-format: {e}"))?;
     }
     opts.validate().map_err(|(k, why)| anyhow::anyhow!("--{}: {why}", k.replace('_', "-")))?;
     Ok(opts)

@@ -25,6 +25,16 @@ pub enum Refine {
     None,
 }
 
+impl std::fmt::Display for Refine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Refine::Full => "full",
+            Refine::Band => "band",
+            Refine::None => "none",
+        })
+    }
+}
+
 impl FromStr for Refine {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
@@ -68,6 +78,9 @@ pub struct RunOptions {
     /// Write the PNG pictures, the iso-surface (`.vtp`, `.stl`) and index.html (`pictures`,
     /// default true).
     pub pictures: bool,
+    /// Files of the report's line plots: `svg` (the default), `png` or `both`
+    /// (`figure_format`, `--figure-format`).
+    pub figure_format: crate::volume::FigureFormat,
 }
 
 impl Default for RunOptions {
@@ -82,13 +95,22 @@ impl Default for RunOptions {
             threshold: 0.5,
             intervals: false,
             pictures: true,
+            figure_format: crate::volume::FigureFormat::Svg,
         }
     }
 }
 
 /// The keys of `[processing]` that hold a value, and the tables that hold a stage's parameters.
-const KEYS: &[&str] =
-    &["flow_method", "tomo_method", "threshold", "binning", "pictures", "refine", "intervals"];
+const KEYS: &[&str] = &[
+    "flow_method",
+    "tomo_method",
+    "threshold",
+    "binning",
+    "pictures",
+    "refine",
+    "intervals",
+    "figure_format",
+];
 const TABLES: &[&str] = &["farneback", "dic", "refinement", "tv", "sart", "paper", "abel"];
 
 /// One table of rig.toml being read: its dotted name, for the errors.
@@ -177,6 +199,16 @@ impl RunOptions {
         t.set("binning", &mut o.binning)?;
         t.set("pictures", &mut o.pictures)?;
         t.set("intervals", &mut o.intervals)?;
+        if let Some(f) = t.get::<String>("figure_format")? {
+            o.figure_format = match f.as_str() {
+                "svg" => crate::volume::FigureFormat::Svg,
+                "png" => crate::volume::FigureFormat::Png,
+                "both" => crate::volume::FigureFormat::Both,
+                other => {
+                    return Err(t.error("figure_format", format!("`{other}` is not one of svg, png, both")))
+                }
+            };
+        }
         for (name, other) in [("farneback", "dic"), ("dic", "farneback")] {
             if let Some(sub) = t.sub(name)? {
                 if o.flow.name() != name {

@@ -61,7 +61,7 @@ fn field_rows_land_where_their_coordinates_say() {
 fn tick_labels() {
     assert_eq!(tick_label(-0.0001, 1.2), "0.0");
     assert_eq!(tick_label(0.25, 0.6), "0.25");
-    assert_eq!(tick_label(-20.0, 60.0), "-20");
+    assert_eq!(tick_label(-20.0, 60.0), "\u{2212}20");
     assert_eq!(tick_label(0.0012, 0.004), "0.0012");
 }
 
@@ -125,4 +125,14 @@ fn rendered_sphere_covers_its_disc() {
     let seg = Segment { from_mm: [-30.0, 0.0, 0.0], to_mm: [30.0, 0.0, 0.0], colour: [220, 30, 30] };
     write_mesh_png(&dir.join("m.png"), &m, &MeshView { title: "sphere".into(), ..view }, &[seg]).unwrap();
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn scale_bar_lengths_are_round() {
+    use super::render::scale_bar_mm;
+    assert_eq!(scale_bar_mm(37.0), 20.0);
+    assert_eq!(scale_bar_mm(9.9), 5.0);
+    assert_eq!(scale_bar_mm(1.0), 1.0);
+    assert!((scale_bar_mm(0.3) - 0.2).abs() < 1e-12);
+    assert_eq!(scale_bar_mm(120.0), 100.0);
 }
