@@ -48,6 +48,7 @@ fn summary(out: &Path) -> serde_json::Value {
         serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
     s.as_object_mut().unwrap().remove("timing_s");
     s.as_object_mut().unwrap().remove("cpu_s");
+    s.as_object_mut().unwrap().remove("started_at");
     s
 }
 

@@ -13,6 +13,7 @@ from conftest import load_json
 def without_timing(s):
     s = dict(s)
     s.pop("timing_s", None)
+    s.pop("started_at", None)
     s.pop("cpu_s", None)
     return s
 
