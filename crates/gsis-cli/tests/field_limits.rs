@@ -103,10 +103,8 @@ fn assert_corrected(
 }
 
 /// A dark body over up to a quarter of every view and optics blur up to σ 0.7 px: corrected.
-/// (Shifts and rolls at their limits under such a body are not yet: on this scene, field seed
-/// 10, the diameter is off by −2.5 % and a path by 6.7 %; bench/field/mustshow.sh measures it.)
-/// Before the masked part of the refinement started from zero, the body alone gave a peak 13×
-/// too large; before blur matching, the blur gave +33 % on the peak of lab-pipe.
+/// Shifts and rolls at their limits under such a body are left out: the masked part of a moved
+/// view still carries a few per cent into the paths (bench/field/mustshow.sh, family `all`).
 #[test]
 fn ideal_and_a_body_and_blur_at_the_limits_are_corrected() {
     let dir = tempfile::tempdir().unwrap();

@@ -67,14 +67,19 @@ fn contrast_ratio(a: &[(f64, f64)], b: &[(f64, f64)], blocks: &[usize]) -> f64 {
 }
 
 /// The σ (px) that lowers `sharp`'s contrast over `blocks` by `target` (< 1): bisection on
-/// [`gaussian_blur`], 0 when `target` is not below 1.
-fn sigma_for_ratio(sharp: ArrayView2<f32>, fref: &FieldReference, blocks: &[usize], target: f64) -> f64 {
+/// [`gaussian_blur`], 0 when `target` is not below 1. `base` are `sharp`'s block statistics.
+fn sigma_for_ratio(
+    sharp: ArrayView2<f32>,
+    base: &[(f64, f64)],
+    fref: &FieldReference,
+    blocks: &[usize],
+    target: f64,
+) -> f64 {
     if !(target < 1.0) {
         return 0.0;
     }
-    let base = block_stats(sharp, &fref.blocks);
     let ratio_at =
-        |s: f64| contrast_ratio(&block_stats(gaussian_blur(sharp, s).view(), &fref.blocks), &base, blocks);
+        |s: f64| contrast_ratio(&block_stats(gaussian_blur(sharp, s).view(), &fref.blocks), base, blocks);
     if ratio_at(MAX_SIGMA_PX) > target {
         return MAX_SIGMA_PX;
     }
@@ -106,9 +111,9 @@ pub fn relative_blur_px(fref: &FieldReference, frame: ArrayView2<f32>, inlier: &
         return 0.0;
     }
     if r < 1.0 {
-        sigma_for_ratio(fref.image.view(), fref, &blocks, r)
+        sigma_for_ratio(fref.image.view(), &fref.stats, fref, &blocks, r)
     } else {
-        -sigma_for_ratio(frame, fref, &blocks, 1.0 / r)
+        -sigma_for_ratio(frame, &fstats, fref, &blocks, 1.0 / r)
     }
 }
 
