@@ -193,12 +193,22 @@ fn bad_stage_parameter_is_named_before_any_image_is_read() {
     let bytes = std::fs::read(&p).unwrap();
     std::fs::write(&p, &bytes[..bytes.len() / 3]).unwrap();
     let out = tmp.path().join("out");
-    let mut rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
-    rig.push_str("\n[processing.refinement]\nspline_degree = 4\n");
-    std::fs::write(ds.join("rig.toml"), rig).unwrap();
-    let o = run(&ds, &out, &[]);
-    assert_fails(&o, &out, &["rig.toml", "processing.refinement.spline_degree", "not 3 or 5"]);
-    assert!(!stderr(&o).contains("reference.png"), "{}", stderr(&o));
+    let rig = std::fs::read_to_string(ds.join("rig.toml")).unwrap();
+    for (table, expected) in [
+        ("[processing.refinement]\nspline_degree = 4", ["processing.refinement.spline_degree", "not 3 or 5"]),
+        ("[processing.field]\nmax_roll_deg = -1.0", ["processing.field.max_roll_deg", "not positive"]),
+        ("[processing.field]\nmax_masked_in_plume = 2.0", ["processing.field.max_masked_in_plume", "[0, 1]"]),
+        ("[processing.tv]\nfill_mode = \"wide\"", ["processing.tv.fill_mode", "linear, stretch"]),
+        ("[processing.tv]\nsign = 0.5", ["processing.tv.sign", "not 1 (dense) or -1"]),
+        ("[processing.sart]\norder = \"random\"", ["processing.sart.order", "spread, sequential"]),
+        ("[processing.sart]\nrelaxation = 2.5", ["processing.sart.relaxation", "outside (0, 2)"]),
+        ("[processing.fbp]\nfilter = \"hann\"", ["processing.fbp.filter", "shepp-logan, ram-lak"]),
+    ] {
+        std::fs::write(ds.join("rig.toml"), format!("{rig}\n{table}\n")).unwrap();
+        let o = run(&ds, &out, &[]);
+        assert_fails(&o, &out, &["rig.toml", expected[0], expected[1]]);
+        assert!(!stderr(&o).contains("reference.png"), "{table}: {}", stderr(&o));
+    }
 }
 
 #[test]

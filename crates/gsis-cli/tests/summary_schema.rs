@@ -17,7 +17,7 @@ fn minimal() -> serde_json::Value {
     serde_json::json!({
         "schema_version": 1, "gsis_version": "0.1.0", "dataset": "/data/lab", "started_at": "2026-12-22T10:40:00Z",
         "options": {"threshold": 0.5, "binning": 1, "pictures": true, "figure_format": "svg", "refine": "full",
-            "intervals": false, "flow": {"method": "farneback", "params": {}}, "tomo": {"method": "tv"},
+            "intervals": false, "flow": {"method": "farneback", "params": {}}, "tomo": {"method": "tv", "params": {}},
             "refine_params": null,
             "field_params": {"block_px": 16, "border_px": 16, "min_ncc": 0.4, "min_contrast": 0.3, "dilate_px": 8,
                 "min_motion_px": 0.005, "min_gain_change": 0.003, "max_motion_px": 10.0, "max_roll_deg": 1.0,

@@ -76,6 +76,16 @@ pub enum Error {
         /// What failed.
         reason: String,
     },
+    /// A stage's error where the pipeline met it, kept whole (its variant with the file, key
+    /// or parameter) under the camera and frame it concerns; [`Error::innermost`] reaches it.
+    // Printed as `context: error`, and so not a `source`, as for `Io`.
+    #[error("{context}: {error}")]
+    In {
+        /// Where: the stage with the camera and frame (`flow (cam2, frame_0003)`) or the file.
+        context: String,
+        /// The stage's own error.
+        error: Box<Error>,
+    },
 }
 
 /// Result with the library's [`Error`].
@@ -98,8 +108,44 @@ impl Error {
     pub fn dataset(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
         Error::Dataset { path: path.into(), reason: reason.into() }
     }
+    /// `Ok` where `ok` holds, else a parameter error on `name` with the reason `why` gives.
+    pub(crate) fn check(ok: bool, name: &str, why: impl FnOnce() -> String) -> Result<()> {
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::param(name, why()))
+        }
+    }
+    /// `error` met at `context` (a stage with its camera and frame, or a file), kept whole.
+    pub fn within(context: impl std::fmt::Display, error: Error) -> Self {
+        Error::In { context: context.to_string(), error: Box::new(error) }
+    }
+    /// The error a stage raised, under every context the pipeline added to it.
+    pub fn innermost(&self) -> &Error {
+        match self {
+            Error::In { error, .. } => error.innermost(),
+            other => other,
+        }
+    }
     /// A stage failure.
     pub fn stage(stage: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Stage { stage: stage.into(), reason: reason.into() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stage_error_keeps_its_kind_under_the_pipeline_context() {
+        let stage = Error::param("spline_degree", "4 is not 3 or 5");
+        let e =
+            Error::within("flow (cam2, frame_0003, refinement)", Error::within("cam2/frame_0003.png", stage));
+        assert_eq!(
+            e.to_string(),
+            "flow (cam2, frame_0003, refinement): cam2/frame_0003.png: invalid parameter spline_degree: 4 is not 3 or 5"
+        );
+        assert!(matches!(e.innermost(), Error::Param { name, .. } if name == "spline_degree"));
     }
 }

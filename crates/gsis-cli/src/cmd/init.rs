@@ -77,6 +77,12 @@ gas = "co2"                     # "air" | "co2": sets the Gladstone–Dale const
 # intervals = {intervals}             # 95 % intervals by leaving each camera out (default {intervals})
 # pictures = {pictures}               # PNG pictures, iso-surface and index.html (default {pictures})
 # figure_format = "{fmt}"         # report plots: "svg" | "png" | "both" (default {fmt})
+# Each stage's parameters go in a sub-table: [processing.farneback], .dic, .refinement, .field,
+# .tv, .sart, .paper, .fbp, .abel (every key, unit and default: docs/dataset.md section 4.1).
+# [processing.field]            # field corrections (docs/dataset.md section 8)
+# max_motion_px = {max_motion:<14}# px; a camera moved this far is refused: camera_moved
+# max_roll_deg = {max_roll:<15}# degrees; the same for a roll
+# max_masked_in_plume = {max_masked:<8}# share of the plume's part of a view masked before it is excluded
 "#,
         t = amb.temperature_c,
         p = amb.pressure_pa,
@@ -89,6 +95,9 @@ gas = "co2"                     # "air" | "co2": sets the Gladstone–Dale const
         intervals = opts.intervals,
         pictures = opts.pictures,
         fmt = opts.figure_format.name(),
+        max_motion = opts.field.max_motion_px,
+        max_roll = opts.field.max_roll_deg,
+        max_masked = opts.field.max_masked_in_plume,
     );
     for k in 0..cameras {
         let angle = 180.0 * f64::from(k) / f64::from(cameras);

@@ -92,6 +92,40 @@ impl Default for FieldParams {
     }
 }
 
+impl FieldParams {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        use crate::error::Error;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        let share = |v: f64| v.is_finite() && (0.0..=1.0).contains(&v);
+        Error::check(self.block_px >= 4, "block_px", || {
+            format!("{} px; at least 4 are needed", self.block_px)
+        })?;
+        Error::check((-1.0..1.0).contains(&self.min_ncc), "min_ncc", || {
+            format!("{} is not in [-1, 1)", self.min_ncc)
+        })?;
+        for (name, v) in [
+            ("min_contrast", self.min_contrast),
+            ("min_motion_px", self.min_motion_px),
+            ("min_gain_change", self.min_gain_change),
+            ("blur_tolerance", self.blur_tolerance),
+            ("min_blur_px", self.min_blur_px),
+        ] {
+            Error::check(nonneg(v), name, || format!("{v} is not ≥ 0"))?;
+        }
+        for (name, v) in [("max_motion_px", self.max_motion_px), ("max_roll_deg", self.max_roll_deg)] {
+            Error::check(v.is_finite() && v > 0.0, name, || format!("{v} is not positive"))?;
+        }
+        for (name, v) in [
+            ("max_masked_fraction", self.max_masked_fraction),
+            ("max_masked_in_plume", self.max_masked_in_plume),
+        ] {
+            Error::check(share(v), name, || format!("{v} is not a share in [0, 1]"))?;
+        }
+        Ok(())
+    }
+}
+
 /// The image cut into square blocks of `b` pixels (a last partial row or column of pixels
 /// belongs to the last block).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

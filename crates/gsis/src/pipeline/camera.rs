@@ -129,7 +129,7 @@ pub(super) fn displacement(
     let (w, plane) = light
         .flow_ref(st, k)
         .displacement_and_plane(img.view())
-        .map_err(|e| Error::stage(format!("flow ({cam}, {frame})"), e.to_string()))?;
+        .map_err(|e| Error::within(format!("flow ({cam}, {frame})"), e))?;
     Ok(Measured { w, plane })
 }
 
@@ -184,7 +184,7 @@ pub(super) fn ray_displacement(
     if c.corr.refusal.is_some() && !c.corr.report.used {
         return Ok(Ray::LeftOut);
     }
-    let failed = |e: Error| Error::stage(format!("flow ({cam}, {frame}, refinement)"), e.to_string());
+    let failed = |e: Error| Error::within(format!("flow ({cam}, {frame}, refinement)"), e);
     let Some(prepared) = light.refine_ref(st, k) else {
         return Ok(Ray::Reference(flow::ray_from_measured(&c.w)));
     };
@@ -315,7 +315,7 @@ pub(super) fn line_integral(
     a: Aligned,
 ) -> Result<CameraFrame> {
     let Aligned { w_meas, ray, valid, corr } = a;
-    let failed = |e: Error| Error::stage(format!("poisson ({cam}, {frame})"), e.to_string());
+    let failed = |e: Error| Error::within(format!("poisson ({cam}, {frame})"), e);
     let params = poisson::PoissonParams { binning, valid, ..Default::default() };
     let line_integral = match ray {
         Ray::LeftOut => Array2::from_elem((w_meas.dim().0, w_meas.dim().1), f32::NAN),

@@ -323,9 +323,8 @@ impl Run<'_> {
         };
         let invalid = w_meas.iter().filter(|x| !x.is_finite()).count().div_ceil(2);
         let params = poisson::PoissonParams { binning: self.opts.binning, ..Default::default() };
-        let rho_star = poisson::line_integral(w_ray.view(), self.st.c_kg_m2[k], &params).map_err(|e| {
-            Error::stage(format!("poisson ({}, {frame}, {})", cam.name, path.display()), e.to_string())
-        })?;
+        let rho_star = poisson::line_integral(w_ray.view(), self.st.c_kg_m2[k], &params)
+            .map_err(|e| Error::within(format!("poisson ({}, {frame}, {})", cam.name, path.display()), e))?;
         let report = field::CameraField {
             camera: cam.name.clone(),
             motion_px: [0.0, 0.0],

@@ -8,7 +8,7 @@ use std::str::FromStr;
 use serde::de::DeserializeOwned;
 
 use crate::error::{Error, Result};
-use crate::{flow, tomo};
+use crate::{field, flow, tomo};
 
 /// Where `w_ray` is refined at pixel scale (flow::refine).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -57,6 +57,8 @@ pub struct RunOptions {
     pub refine: Refine,
     /// The refinement's parameters (`[processing.refinement]`).
     pub refinement: flow::RefineParams,
+    /// The field corrections' parameters (docs/dataset.md section 8; `[processing.field]`).
+    pub field: field::FieldParams,
     /// Integer binning of the displacement before the Poisson solve (Sect. 2.4; `binning`,
     /// default 1: none).
     pub binning: usize,
@@ -89,6 +91,7 @@ impl Default for RunOptions {
             flow: flow::Method::default(),
             refine: Refine::Full,
             refinement: flow::RefineParams::default(),
+            field: field::FieldParams::default(),
             binning: 1,
             tomo: None,
             tomo_params: tomo::Params::default(),
@@ -111,7 +114,25 @@ const KEYS: &[&str] = &[
     "intervals",
     "figure_format",
 ];
-const TABLES: &[&str] = &["farneback", "dic", "refinement", "tv", "sart", "paper", "abel"];
+const TABLES: &[&str] = &["farneback", "dic", "refinement", "field", "tv", "sart", "paper", "fbp", "abel"];
+
+/// The names of the enumerated parameters, as rig.toml and summary.json write them.
+pub const FILL_MODES: &[(&str, tomo::wedge::FillMode)] =
+    &[("linear", tomo::wedge::FillMode::Linear), ("stretch", tomo::wedge::FillMode::Stretch)];
+/// See [`FILL_MODES`].
+pub const SART_ORDERS: &[(&str, tomo::sart::Order)] =
+    &[("spread", tomo::sart::Order::Spread), ("sequential", tomo::sart::Order::Sequential)];
+/// See [`FILL_MODES`].
+pub const FBP_FILTERS: &[(&str, tomo::fbp::Filter)] =
+    &[("shepp-logan", tomo::fbp::Filter::SheppLogan), ("ram-lak", tomo::fbp::Filter::RamLak)];
+/// See [`FILL_MODES`].
+pub const PRIORS: &[(&str, flow::refine::PriorShape)] =
+    &[("cauchy", flow::refine::PriorShape::Cauchy), ("charbonnier", flow::refine::PriorShape::Charbonnier)];
+
+/// The name of `value` in one of the tables above.
+pub fn name_of<T: PartialEq>(names: &[(&'static str, T)], value: &T) -> &'static str {
+    names.iter().find(|(_, v)| v == value).map_or("?", |(n, _)| n)
+}
 
 /// One table of rig.toml being read: its dotted name, for the errors.
 struct Table<'a> {
@@ -149,6 +170,21 @@ impl Table<'_> {
         Ok(())
     }
 
+    /// Sets `*field` from `key`, a name of `names`.
+    fn choice<T: Copy>(&self, key: &str, names: &[(&str, T)], field: &mut T) -> Result<()> {
+        let Some(name) = self.get::<String>(key)? else { return Ok(()) };
+        match names.iter().find(|(n, _)| *n == name) {
+            Some((_, v)) => {
+                *field = *v;
+                Ok(())
+            }
+            None => {
+                let known: Vec<&str> = names.iter().map(|(n, _)| *n).collect();
+                Err(self.error(key, format!("`{name}` is not one of {}", known.join(", "))))
+            }
+        }
+    }
+
     fn sub(&self, key: &str) -> Result<Option<Table<'_>>> {
         match self.table.get(key) {
             None => Ok(None),
@@ -169,11 +205,16 @@ impl Table<'_> {
 }
 
 /// Sets each named field of `$target` from the table's key of the same name.
+/// `choose [field: NAMES, ...]` reads those fields as names of their tables; `also [key, ...]`
+/// are keys the caller reads itself.
 macro_rules! fields {
-    ($t:expr, $target:expr, [$($field:ident),* $(,)?]) => {{
+    ($t:expr, $target:expr, [$($field:ident),* $(,)?]
+     $(, choose [$($cfield:ident : $names:expr),* $(,)?])?
+     $(, also [$($other:literal),* $(,)?])?) => {{
         let t = &$t;
-        t.only(&[$(stringify!($field)),*])?;
+        t.only(&[$(stringify!($field),)* $($(stringify!($cfield),)*)? $($($other,)*)?])?;
         $( t.set(stringify!($field), &mut $target.$field)?; )*
+        $($( t.choice(stringify!($cfield), $names, &mut $target.$cfield)?; )*)?
     }};
 }
 
@@ -235,6 +276,30 @@ impl RunOptions {
                     presmooth_px,
                     zero_weight,
                     zero_scale_px
+                ],
+                choose [prior: PRIORS]
+            );
+        }
+        if let Some(sub) = t.sub("field")? {
+            let p = &mut o.field;
+            fields!(
+                sub,
+                p,
+                [
+                    block_px,
+                    border_px,
+                    min_ncc,
+                    min_contrast,
+                    dilate_px,
+                    min_motion_px,
+                    min_gain_change,
+                    max_motion_px,
+                    max_roll_deg,
+                    max_masked_fraction,
+                    max_masked_in_plume,
+                    blur_tolerance,
+                    min_blur_px,
+                    init_margin_px,
                 ]
             );
         }
@@ -261,12 +326,20 @@ impl RunOptions {
                     fill_gap_deg,
                     filled_view_weight,
                     fill_check_rel,
-                ]
+                ],
+                choose [fill_mode: FILL_MODES]
             );
         }
         if let Some(sub) = t.sub("sart")? {
             let p = &mut o.tomo_params.sart;
-            fields!(sub, p, [iterations, relaxation]);
+            fields!(sub, p, [iterations, relaxation], choose [order: SART_ORDERS], also ["bounds"]);
+            if let Some(v) = sub.table.get("bounds") {
+                p.bounds = sart_bounds(v).map_err(|why| sub.error("bounds", why))?;
+            }
+        }
+        if let Some(sub) = t.sub("fbp")? {
+            let p = &mut o.tomo_params.fbp;
+            fields!(sub, p, [], choose [filter: FBP_FILTERS]);
         }
         if let Some(sub) = t.sub("paper")? {
             let p = &mut o.tomo_params.paper;
@@ -311,6 +384,12 @@ impl RunOptions {
             flow::Method::Dic(p) => stage("dic", p.validate(usize::MAX, usize::MAX))?,
         }
         stage("refinement", self.refinement.validate())?;
+        stage("field", self.field.validate())?;
+        let t = &self.tomo_params;
+        stage("tv", t.tv.validate())?;
+        stage("sart", t.sart.validate())?;
+        stage("paper", t.paper.validate())?;
+        stage("abel", t.abel.validate())?;
         if !(self.threshold > 0.0 && self.threshold < 1.0) {
             return Err((
                 "threshold".into(),
@@ -349,6 +428,21 @@ fn sub_params<T: DeserializeOwned>(sub: &Table) -> Result<T> {
     }
 }
 
+/// SART's bounds: `"sign"`, `"none"` or `[lo, hi]` in kg/m³.
+fn sart_bounds(v: &toml::Value) -> std::result::Result<tomo::sart::Bounds, String> {
+    use tomo::sart::Bounds;
+    let range = |a: &toml::Value| a.as_float().or_else(|| a.as_integer().map(|i| i as f64));
+    match v {
+        toml::Value::String(s) if s == "sign" => Ok(Bounds::Sign),
+        toml::Value::String(s) if s == "none" => Ok(Bounds::None),
+        toml::Value::Array(a) if a.len() == 2 => match (range(&a[0]), range(&a[1])) {
+            (Some(lo), Some(hi)) if lo.is_finite() && hi.is_finite() && lo < hi => Ok(Bounds::Range(lo, hi)),
+            _ => Err(format!("{v} must be [lo, hi] in kg/m³ with lo < hi")),
+        },
+        other => Err(format!("{other} is not one of \"sign\", \"none\", [lo, hi] (kg/m³)")),
+    }
+}
+
 /// A parameter error renamed to the key it was read from.
 fn rename(e: Error, key: &str) -> Error {
     match e {
@@ -383,9 +477,23 @@ mod tests {
         let o = read(
             "tomo_method = \"sart\"\nrefine = \"band\"\n[processing.farneback]\nwinsize = 21\n\
              [processing.refinement]\nsteps = 5\n[processing.sart]\niterations = 4\n\
-             [processing.tv]\nlambda_rel = 0.02\n[processing.abel]\nradius_mm = 40",
+             [processing.tv]\nlambda_rel = 0.02\nfill_mode = \"stretch\"\n[processing.abel]\nradius_mm = 40\n\
+             [processing.field]\nmax_roll_deg = 0.8\nblock_px = 24\n[processing.fbp]\nfilter = \"ram-lak\"",
         )
         .unwrap();
+        assert_eq!(o.field.max_roll_deg, 0.8);
+        assert_eq!(o.field.block_px, 24);
+        assert_eq!(o.field.min_ncc, field::FieldParams::default().min_ncc);
+        assert_eq!(o.tomo_params.tv.fill_mode, tomo::wedge::FillMode::Stretch);
+        assert_eq!(o.tomo_params.fbp.filter, tomo::fbp::Filter::RamLak);
+        let o2 = read("[processing.sart]\norder = \"sequential\"\nbounds = [0, 2.5]\n[processing.refinement]\nprior = \"charbonnier\"").unwrap();
+        assert_eq!(o2.tomo_params.sart.order, tomo::sart::Order::Sequential);
+        assert_eq!(o2.tomo_params.sart.bounds, tomo::sart::Bounds::Range(0.0, 2.5));
+        assert_eq!(o2.refinement.prior, flow::refine::PriorShape::Charbonnier);
+        assert_eq!(
+            read("[processing.sart]\nbounds = \"none\"").unwrap().tomo_params.sart.bounds,
+            tomo::sart::Bounds::None
+        );
         let flow::Method::Farneback(f) = &o.flow else { panic!("farneback expected") };
         assert_eq!(f.winsize, 21);
         assert_eq!(f.levels, flow::FarnebackParams::default().levels);
@@ -395,6 +503,24 @@ mod tests {
         assert_eq!(o.tomo_params.sart.iterations, 4);
         assert_eq!(o.tomo_params.tv.lambda_rel, 0.02);
         assert_eq!(o.tomo_params.abel.radius_mm, Some(40.0));
+    }
+
+    #[test]
+    fn every_default_is_valid_and_every_enum_name_reads_back() {
+        assert_eq!(RunOptions::default().validate(), Ok(()));
+        for (name, v) in FILL_MODES {
+            assert_eq!(
+                read(&format!("[processing.tv]\nfill_mode = \"{name}\"")).unwrap().tomo_params.tv.fill_mode,
+                *v
+            );
+            assert_eq!(name_of(FILL_MODES, v), *name);
+        }
+        for (name, v) in FBP_FILTERS {
+            assert_eq!(
+                read(&format!("[processing.fbp]\nfilter = \"{name}\"")).unwrap().tomo_params.fbp.filter,
+                *v
+            );
+        }
     }
 
     #[test]
@@ -412,6 +538,24 @@ mod tests {
             ("refine = \"half\"", "processing.refine"),
             ("binning = 0", "processing.binning"),
             ("tv = 3", "processing.tv"),
+            ("[processing.field]\nblock_px = 2", "processing.field.block_px"),
+            ("[processing.field]\nmin_ncc = 1.5", "processing.field.min_ncc"),
+            ("[processing.field]\nmax_motion_px = 0", "processing.field.max_motion_px"),
+            ("[processing.field]\nmax_masked_fraction = -0.1", "processing.field.max_masked_fraction"),
+            ("[processing.field]\nblock = 16", "processing.field.block"),
+            ("[processing.tv]\nfill_mode = \"wide\"", "processing.tv.fill_mode"),
+            ("[processing.tv]\nhull_rel = 1.0", "processing.tv.hull_rel"),
+            ("[processing.tv]\nlambda_rel = 0", "processing.tv.lambda_rel"),
+            ("[processing.tv]\nsign = 2.0", "processing.tv.sign"),
+            ("[processing.tv]\nfill_gap_deg = 200", "processing.tv.fill_gap_deg"),
+            ("[processing.sart]\nrelaxation = 0", "processing.sart.relaxation"),
+            ("[processing.sart]\norder = \"random\"", "processing.sart.order"),
+            ("[processing.sart]\nbounds = [3, 1]", "processing.sart.bounds"),
+            ("[processing.sart]\nbounds = \"positive\"", "processing.sart.bounds"),
+            ("[processing.paper]\nangles = 1", "processing.paper.angles"),
+            ("[processing.abel]\nradius_mm = -4", "processing.abel.radius_mm"),
+            ("[processing.fbp]\nfilter = \"hann\"", "processing.fbp.filter"),
+            ("[processing.refinement]\nprior = \"huber\"", "processing.refinement.prior"),
         ] {
             let e = read(text).unwrap_err().to_string();
             assert!(e.starts_with("rig.toml: ") && e.contains(key), "{text}: {e}");

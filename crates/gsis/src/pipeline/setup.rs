@@ -71,7 +71,7 @@ pub(super) fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) ->
             check_texture(&r, &ds.cameras[k].references[0])?;
             let al = camera_alignment(ds, k, &r, progress)?;
             let prepared = flow::Reference::new(r.view(), &flow_method)
-                .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))?;
+                .map_err(|e| Error::within(ds.cameras[k].references[0].display(), e))?;
             progress.advance(1);
             Ok((r, al, prepared))
         })
@@ -112,10 +112,10 @@ pub(super) fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) ->
             };
             flow::refine::RefineReference::new(reference, &opts.refinement)
                 .map(Some)
-                .map_err(|e| Error::dataset(&ds.cameras[k].references[0], e.to_string()))
+                .map_err(|e| Error::within(ds.cameras[k].references[0].display(), e))
         })
         .collect::<Result<Vec<_>>>()?;
-    let field_params = field::FieldParams::default();
+    let field_params = opts.field.clone();
     let field_refs = rig
         .cameras
         .iter()
@@ -189,7 +189,7 @@ fn camera_alignment(
         ));
     }
     let al = align::align_camera(rgb.view(), Some(reference.view()), cam, spec)
-        .map_err(|e| Error::dataset(path, e.to_string()))?;
+        .map_err(|e| Error::within(path.display(), e))?;
     Ok(Some(al))
 }
 

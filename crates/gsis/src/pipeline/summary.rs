@@ -162,10 +162,7 @@ pub fn options_used(
         "edge_scale": r.edge_scale,
         "spline_degree": r.spline_degree,
         "presmooth_px": r.presmooth_px,
-        "prior": match r.prior {
-            crate::flow::refine::PriorShape::Charbonnier => "charbonnier",
-            crate::flow::refine::PriorShape::Cauchy => "cauchy",
-        },
+        "prior": super::options::name_of(super::options::PRIORS, &r.prior),
         "zero_weight": r.zero_weight,
         "zero_scale_px": r.zero_scale_px,
     });
@@ -177,7 +174,7 @@ pub fn options_used(
         "refine": opts.refine.to_string(),
         "intervals": opts.intervals,
         "flow": { "method": flow_method.name(), "params": flow_params },
-        "tomo": { "method": tomo_method.to_string() },
+        "tomo": { "method": tomo_method.to_string(), "params": tomo_params(&opts.tomo_params, tomo_method) },
         "refine_params": if opts.refine == super::Refine::None { serde_json::Value::Null } else { refine_params },
         "field_params": {
             "block_px": field.block_px,
@@ -196,6 +193,66 @@ pub fn options_used(
             "init_margin_px": field.init_margin_px,
         },
     })
+}
+
+/// The parameters `method` ran with, keyed as in `[processing.<method>]`.
+fn tomo_params(p: &crate::tomo::Params, method: crate::tomo::Method) -> serde_json::Value {
+    use super::options::{name_of, FBP_FILTERS, FILL_MODES, SART_ORDERS};
+    use crate::tomo::{sart::Bounds, Method};
+    use serde_json::json;
+    match method {
+        Method::Tv => {
+            let t = &p.tv;
+            json!({
+                "iterations": t.iterations,
+                "tolerance": t.tolerance,
+                "lambda_rel": t.lambda_rel,
+                "lambda_auto": t.lambda_auto,
+                "discrepancy_tau": t.discrepancy_tau,
+                "hull_rel": t.hull_rel,
+                "hull_margin_px": t.hull_margin_px,
+                "sign": t.sign,
+                "tv_scale": t.tv_scale,
+                "coarse_iterations": t.coarse_iterations,
+                "fine_iterations": t.fine_iterations,
+                "pyramid": t.pyramid,
+                "warm_iterations": t.warm_iterations,
+                "warm_start_batch": t.warm_start_batch,
+                "fill_gap_deg": t.fill_gap_deg,
+                "filled_view_weight": t.filled_view_weight,
+                "fill_mode": name_of(FILL_MODES, &t.fill_mode),
+                "fill_check_rel": t.fill_check_rel,
+            })
+        }
+        Method::Sart => {
+            let s = &p.sart;
+            let bounds = match s.bounds {
+                Bounds::Sign => json!("sign"),
+                Bounds::None => json!("none"),
+                Bounds::Range(lo, hi) => json!([lo, hi]),
+            };
+            json!({
+                "iterations": s.iterations,
+                "relaxation": s.relaxation,
+                "order": name_of(SART_ORDERS, &s.order),
+                "bounds": bounds,
+            })
+        }
+        Method::Paper => {
+            let q = &p.paper;
+            json!({
+                "angles": q.angles,
+                "iterations": q.iterations,
+                "relaxation": q.relaxation,
+                "sigma_px": q.sigma_px,
+            })
+        }
+        Method::Fbp => json!({ "filter": name_of(FBP_FILTERS, &p.fbp.filter) }),
+        Method::Abel => {
+            let a = &p.abel;
+            json!({ "alpha_rel": a.alpha_rel, "dr_bins": a.dr_bins, "radius_mm": a.radius_mm })
+        }
+    }
 }
 
 #[cfg(test)]

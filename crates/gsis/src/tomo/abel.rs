@@ -25,6 +25,19 @@ pub struct AbelParams {
     pub radius_mm: Option<f64>,
 }
 
+impl AbelParams {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        Error::check(self.alpha_rel.is_none_or(|a| a.is_finite() && a > 0.0), "alpha_rel", || {
+            format!("{:?} is not positive", self.alpha_rel.unwrap_or_default())
+        })?;
+        Error::check(self.dr_bins.is_none_or(|d| d >= 1), "dr_bins", || "must be at least 1".into())?;
+        Error::check(self.radius_mm.is_none_or(|r| r.is_finite() && r > 0.0), "radius_mm", || {
+            format!("{:?} is not positive", self.radius_mm.unwrap_or_default())
+        })
+    }
+}
+
 /// An axisymmetric reconstruction.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AbelResult {

@@ -28,6 +28,22 @@ impl Default for PaperParams {
     }
 }
 
+impl PaperParams {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        Error::check(self.angles >= 2, "angles", || {
+            format!("{} angles; at least 2 are needed", self.angles)
+        })?;
+        Error::check(self.iterations >= 1, "iterations", || "must be at least 1".into())?;
+        Error::check(self.relaxation > 0.0 && self.relaxation < 2.0, "relaxation", || {
+            format!("{} is outside (0, 2)", self.relaxation)
+        })?;
+        Error::check(self.sigma_px.is_finite() && self.sigma_px >= 0.0, "sigma_px", || {
+            format!("{} is not ≥ 0", self.sigma_px)
+        })
+    }
+}
+
 /// The sinogram at `angles` evenly spaced angles over 180°, linear in angle between the
 /// measured views and their mirrors at θ + 180° (which see `t` reversed).
 pub fn extend_sinogram(sino: ArrayView2<f32>, geom: &Geometry, angles: usize) -> (Array2<f32>, Vec<f64>) {

@@ -116,6 +116,36 @@ impl TvParams {
     pub fn auto_fill() -> Self {
         TvParams { fill_mode: super::wedge::FillMode::Stretch, fill_check_rel: 0.05, ..TvParams::default() }
     }
+
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        Error::check(self.iterations >= 1, "iterations", || "must be at least 1".into())?;
+        Error::check(nonneg(self.tolerance), "tolerance", || format!("{} is not ≥ 0", self.tolerance))?;
+        Error::check(pos(self.lambda_rel), "lambda_rel", || format!("{} is not positive", self.lambda_rel))?;
+        Error::check(pos(self.discrepancy_tau), "discrepancy_tau", || {
+            format!("{} is not positive", self.discrepancy_tau)
+        })?;
+        Error::check(nonneg(self.hull_rel) && self.hull_rel < 1.0, "hull_rel", || {
+            format!("{} is not in [0, 1)", self.hull_rel)
+        })?;
+        Error::check(self.sign.is_none_or(|s| s == 1.0 || s == -1.0), "sign", || {
+            format!("{:?} is not 1 (dense) or -1 (light)", self.sign.unwrap_or_default())
+        })?;
+        Error::check(pos(self.tv_scale), "tv_scale", || format!("{} is not positive", self.tv_scale))?;
+        Error::check(self.fine_iterations >= 1, "fine_iterations", || "must be at least 1".into())?;
+        Error::check(self.warm_iterations >= 1, "warm_iterations", || "must be at least 1".into())?;
+        Error::check(nonneg(self.fill_gap_deg) && self.fill_gap_deg < 180.0, "fill_gap_deg", || {
+            format!("{} is not in [0, 180) degrees", self.fill_gap_deg)
+        })?;
+        Error::check(nonneg(self.filled_view_weight), "filled_view_weight", || {
+            format!("{} is not ≥ 0", self.filled_view_weight)
+        })?;
+        Error::check(nonneg(self.fill_check_rel), "fill_check_rel", || {
+            format!("{} is not ≥ 0", self.fill_check_rel)
+        })
+    }
 }
 
 /// What a TV reconstruction found besides the slice.

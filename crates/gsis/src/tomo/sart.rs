@@ -53,6 +53,22 @@ impl Default for SartParams {
     }
 }
 
+impl SartParams {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        Error::check(self.iterations >= 1, "iterations", || "must be at least 1".into())?;
+        Error::check(self.relaxation > 0.0 && self.relaxation < 2.0, "relaxation", || {
+            format!("{} is outside (0, 2)", self.relaxation)
+        })?;
+        match self.bounds {
+            Bounds::Range(lo, hi) if !(lo.is_finite() && hi.is_finite() && lo < hi) => {
+                Err(Error::param("bounds", format!("[{lo}, {hi}] is not a range lo < hi")))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 /// View order of one sweep.
 pub fn view_order(views: usize, order: Order) -> Vec<usize> {
     match order {
