@@ -1,10 +1,10 @@
 //! The one place that chooses between the portable copy of a hot loop and the copies compiled
 //! for wider vector units (AVX, AVX2, AVX2 + FMA, AVX-512 F/VL).
 //!
-//! Every site asks this module: the two macros [`dispatch!`] (a body compiled three times:
-//! AVX-512, AVX2 + FMA, portable) and [`avx2_fn!`] (an existing function compiled twice: AVX2,
-//! portable), and the hand-written intrinsics paths through [`avx`], [`avx2`] and
-//! [`avx2_fma`]. What the CPU has is detected once; `GSIS_SIMD=portable` in the environment
+//! Every site asks this module: the two macros `dispatch!` (a body compiled three times:
+//! AVX-512, AVX2 + FMA, portable) and `avx2_fn!` (an existing function compiled twice: AVX2,
+//! portable), and the hand-written intrinsics paths through `avx`, `avx2` and
+//! `avx2_fma`. What the CPU has is detected once; `GSIS_SIMD=portable` in the environment
 //! (read once, the first time any site asks) makes every one of them answer "no", so the whole
 //! run takes the portable copies. `GSIS_SIMD=native` or an unset or empty variable keeps the
 //! detection; the command line refuses any other value ([`check_env`]).

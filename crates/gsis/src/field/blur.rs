@@ -25,7 +25,7 @@ const MAX_SIGMA_PX: f64 = 3.0;
 /// each side). Below σ ≈ 0.6 px a Gaussian sampled at σ has a smaller variance than σ² (at
 /// σ 0.3 px it is nearly a unit tap); the sampling width is raised until the variance is
 /// right, so that σ means the same as an optical blur's (variances add).
-pub fn gaussian_kernel(sigma_px: f64) -> Vec<f32> {
+pub(crate) fn gaussian_kernel(sigma_px: f64) -> Vec<f32> {
     let radius = ((3.0 * sigma_px).ceil() as usize).max(1);
     let variance =
         |k: &[f32]| 2.0 * k.iter().enumerate().map(|(i, &x)| (i * i) as f64 * x as f64).sum::<f64>();
@@ -46,7 +46,7 @@ pub fn gaussian_kernel(sigma_px: f64) -> Vec<f32> {
 }
 
 /// `img` blurred by [`gaussian_kernel`]`(sigma_px)`, edges replicated.
-pub fn gaussian_blur(img: ArrayView2<f32>, sigma_px: f64) -> Array2<f32> {
+pub(crate) fn gaussian_blur(img: ArrayView2<f32>, sigma_px: f64) -> Array2<f32> {
     let (h, w) = img.dim();
     let k = gaussian_kernel(sigma_px);
     let src = Plane { w, h, data: img.iter().copied().collect() };
@@ -100,7 +100,12 @@ fn sigma_for_ratio(
 /// the background blocks `inlier` (those the brightness fit kept): σ > 0 when the frame is
 /// the blurrier (blur the reference by σ to match), σ < 0 when the reference is (blur the
 /// frame by |σ|); 0 when the contrasts agree within `tol` (relative).
-pub fn relative_blur_px(fref: &FieldReference, frame: ArrayView2<f32>, inlier: &[bool], tol: f64) -> f64 {
+pub(crate) fn relative_blur_px(
+    fref: &FieldReference,
+    frame: ArrayView2<f32>,
+    inlier: &[bool],
+    tol: f64,
+) -> f64 {
     let blocks: Vec<usize> = (0..inlier.len()).filter(|&i| inlier[i]).collect();
     if blocks.len() < 6 {
         return 0.0;

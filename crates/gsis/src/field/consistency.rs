@@ -2,8 +2,8 @@
 //! motion, a smooth gain, a masked minority of the image. Beyond that the frame is not
 //! corrected but named:
 //!
-//! - `camera_moved`: the fitted motion reaches [`FieldParams::max_motion_px`] or
-//!   [`FieldParams::max_roll_deg`] (the reference no longer holds for this camera: the rig's
+//! - `camera_moved`: the fitted motion reaches [`super::FieldParams::max_motion_px`] or
+//!   [`super::FieldParams::max_roll_deg`] (the reference no longer holds for this camera: the rig's
 //!   geometry and the background's calibration moved with it), or the flow lost the background
 //!   and a coarse search finds it again at a large shift;
 //! - `frames_swapped`: the frame's background is another camera's (cabled to the wrong port,
@@ -35,7 +35,7 @@ pub fn binned(img: ArrayView2<f32>) -> Array2<f32> {
 
 /// Normalised cross-correlation of `a(q)` and `b(q + shift)` over the overlap (binned px);
 /// 0 when the overlap is under a quarter of the image or flat.
-pub fn shifted_ncc(a: ArrayView2<f32>, b: ArrayView2<f32>, shift: (isize, isize)) -> f64 {
+pub(crate) fn shifted_ncc(a: ArrayView2<f32>, b: ArrayView2<f32>, shift: (isize, isize)) -> f64 {
     let (h, w) = a.dim();
     let (su, sv) = shift;
     let u0 = 0.max(-su) as usize;
@@ -68,7 +68,7 @@ pub fn shifted_ncc(a: ArrayView2<f32>, b: ArrayView2<f32>, shift: (isize, isize)
 
 /// The binned shift (within ±`reach` binned px) that best matches `b` to `a`, and its
 /// correlation: an exhaustive search (it runs only for a frame that lost its background).
-pub fn coarse_search(a: ArrayView2<f32>, b: ArrayView2<f32>, reach: isize) -> ((isize, isize), f64) {
+pub(crate) fn coarse_search(a: ArrayView2<f32>, b: ArrayView2<f32>, reach: isize) -> ((isize, isize), f64) {
     let mut best = ((0, 0), shifted_ncc(a, b, (0, 0)));
     for sv in -reach..=reach {
         for su in -reach..=reach {
@@ -84,7 +84,7 @@ pub fn coarse_search(a: ArrayView2<f32>, b: ArrayView2<f32>, reach: isize) -> ((
 /// `b` rotated back by `roll_deg` about its centre, `out(q) = b(R(roll)(q − c) + c)`
 /// (bilinear, edges replicated): a frame whose content was rolled by `roll_deg` comes back
 /// upright.
-pub fn unrolled(b: ArrayView2<f32>, roll_deg: f64) -> Array2<f32> {
+pub(crate) fn unrolled(b: ArrayView2<f32>, roll_deg: f64) -> Array2<f32> {
     let (h, w) = b.dim();
     let (cu, cv) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
     let (sn, cs) = roll_deg.to_radians().sin_cos();
@@ -107,7 +107,7 @@ pub fn unrolled(b: ArrayView2<f32>, roll_deg: f64) -> Array2<f32> {
 /// Returns the best binned shift, its correlation and the roll (°). A knock turns a camera
 /// as well as shifting it; 2° moves the corners of a 640-px image by 11 px, enough to
 /// decorrelate a shift-only search.
-pub fn coarse_search_rolled(
+pub(crate) fn coarse_search_rolled(
     a: ArrayView2<f32>,
     b: ArrayView2<f32>,
     reach: isize,

@@ -14,7 +14,7 @@ use super::{Blocks, FieldParams};
 /// Per block, the normalised cross-correlation of `reference(q)` and `frame(q + w(q))`
 /// (bilinear look-up; `frame` brought to the reference's brightness). A block without
 /// contrast in either image gets 0.
-pub fn flow_ncc(
+pub(crate) fn flow_ncc(
     reference: ArrayView2<f32>,
     frame: ArrayView2<f32>,
     w: ArrayView3<f32>,
@@ -67,7 +67,7 @@ pub fn flow_ncc(
 
 /// The pixel mask of usable pixels (`true`) from the unusable blocks, each widened by
 /// `params.dilate_px`; `None` when every block is usable.
-pub fn pixel_mask(blocks: &Blocks, unusable: &[bool], params: &FieldParams) -> Option<Array2<bool>> {
+pub(crate) fn pixel_mask(blocks: &Blocks, unusable: &[bool], params: &FieldParams) -> Option<Array2<bool>> {
     if !unusable.iter().any(|&x| x) {
         return None;
     }
@@ -88,7 +88,7 @@ pub fn pixel_mask(blocks: &Blocks, unusable: &[bool], params: &FieldParams) -> O
 /// The raw mask carried to the aligned frame (section 5): an aligned pixel is usable when the
 /// raw pixel nearest its raw position is (outside the raw image: usable, as the displacement
 /// there takes the nearest edge value).
-pub fn aligned_mask(valid: &Array2<bool>, al: &crate::align::Alignment) -> Array2<bool> {
+pub(crate) fn aligned_mask(valid: &Array2<bool>, al: &crate::align::Alignment) -> Array2<bool> {
     let (h, w) = valid.dim();
     Array2::from_shape_fn((h, w), |(v, u)| {
         let x = al.aligned_to_raw([u as f64, v as f64]);
@@ -101,7 +101,7 @@ pub fn aligned_mask(valid: &Array2<bool>, al: &crate::align::Alignment) -> Array
 }
 
 /// Share of `false` in `valid` over `[u0, u1) × [v0, v1)` (0 for an empty window).
-pub fn masked_share(valid: &Array2<bool>, u: (usize, usize), v: (usize, usize)) -> f64 {
+pub(crate) fn masked_share(valid: &Array2<bool>, u: (usize, usize), v: (usize, usize)) -> f64 {
     let (h, w) = valid.dim();
     let (u0, u1) = (u.0.min(w), u.1.min(w));
     let (v0, v1) = (v.0.min(h), v.1.min(h));
@@ -120,7 +120,11 @@ pub fn masked_share(valid: &Array2<bool>, u: (usize, usize), v: (usize, usize)) 
 /// of the dot pattern and the potential carries that error into valid pixels. Started from
 /// 0 instead, the fit converges wherever the true displacement lies within its basin (a
 /// pixel or so), which a plume's is.
-pub fn zero_where_masked(w: &mut ndarray::Array3<f32>, valid: Option<&Array2<bool>>, margin_px: usize) {
+pub(crate) fn zero_where_masked(
+    w: &mut ndarray::Array3<f32>,
+    valid: Option<&Array2<bool>>,
+    margin_px: usize,
+) {
     let Some(valid) = valid else { return };
     let invalid = dilate_invalid(valid, margin_px);
     for ((v, u), &bad) in invalid.indexed_iter() {
@@ -133,7 +137,7 @@ pub fn zero_where_masked(w: &mut ndarray::Array3<f32>, valid: Option<&Array2<boo
 
 /// The invalid pixels of `valid` widened by `r` pixels (a square of side 2r + 1), by running
 /// counts along rows and then columns.
-pub fn dilate_invalid(valid: &Array2<bool>, r: usize) -> Array2<bool> {
+pub(crate) fn dilate_invalid(valid: &Array2<bool>, r: usize) -> Array2<bool> {
     let (h, w) = valid.dim();
     let widen = |line: &[bool]| -> Vec<bool> {
         let n = line.len();

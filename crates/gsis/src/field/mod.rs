@@ -67,7 +67,7 @@ pub struct FieldParams {
     /// Relative blur (σ, px) from which the sharper image is blurred to match ([`blur`]).
     pub min_blur_px: f64,
     /// Margin (px) around masked pixels within which the refinement starts from zero
-    /// displacement ([`mask::zero_where_masked`]): the windowed estimator's reach.
+    /// displacement ((`mask::zero_where_masked`)): the windowed estimator's reach.
     pub init_margin_px: usize,
 }
 
@@ -174,8 +174,9 @@ impl Blocks {
         [(u0 + u1) as f64 / 2.0 - 0.5, (v0 + v1) as f64 / 2.0 - 0.5]
     }
 
+    #[cfg(test)]
     /// Block index of pixel `(u, v)`.
-    pub fn of_pixel(&self, u: usize, v: usize) -> usize {
+    pub(crate) fn of_pixel(&self, u: usize, v: usize) -> usize {
         let iu = (u / self.b).min(self.nu - 1);
         let iv = (v / self.b).min(self.nv - 1);
         iv * self.nu + iu
@@ -183,7 +184,7 @@ impl Blocks {
 }
 
 /// Mean and standard deviation of each block of `img`.
-pub fn block_stats(img: ArrayView2<f32>, blocks: &Blocks) -> Vec<(f64, f64)> {
+pub(crate) fn block_stats(img: ArrayView2<f32>, blocks: &Blocks) -> Vec<(f64, f64)> {
     let mut out = Vec::with_capacity(blocks.len());
     for iv in 0..blocks.nv {
         for iu in 0..blocks.nu {

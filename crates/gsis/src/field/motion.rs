@@ -35,7 +35,7 @@ impl Motion {
     }
 
     /// A shift `t` and a roll of `roll_deg` (positive from +u toward +v) about `c`.
-    pub fn rigid(t: [f64; 2], roll_deg: f64, c: [f64; 2]) -> Self {
+    pub(crate) fn rigid(t: [f64; 2], roll_deg: f64, c: [f64; 2]) -> Self {
         let (sn, cs) = roll_deg.to_radians().sin_cos();
         Motion { a: [[cs, -sn], [sn, cs]], t, c }
     }
@@ -50,7 +50,7 @@ impl Motion {
     }
 
     /// `T⁻¹(x)`.
-    pub fn inverse_map(&self, x: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn inverse_map(&self, x: [f64; 2]) -> [f64; 2] {
         let det = self.a[0][0] * self.a[1][1] - self.a[0][1] * self.a[1][0];
         let (du, dv) = (x[0] - self.c[0] - self.t[0], x[1] - self.c[1] - self.t[1]);
         [
@@ -65,7 +65,7 @@ impl Motion {
     }
 
     /// The largest `|T(q) − q|` over a `w × h` image (at a corner: `T(q) − q` is affine).
-    pub fn max_displacement_px(&self, w: usize, h: usize) -> f64 {
+    pub(crate) fn max_displacement_px(&self, w: usize, h: usize) -> f64 {
         let (wf, hf) = (w as f64 - 1.0, h as f64 - 1.0);
         [[0.0, 0.0], [wf, 0.0], [0.0, hf], [wf, hf]]
             .iter()
@@ -88,7 +88,7 @@ impl Motion {
     /// The affine offset `o(p) = T⁻¹(p) − p` as `(o_u, o_v) = (o[0] + o[1]·u + o[2]·v,
     /// o[3] + o[4]·u + o[5]·v)` in the coordinates of an image whose column 0 is column `col0`
     /// of this one (see [`crate::flow::refine::RefineReference::refine_ray_offset`]).
-    pub fn offset_coeffs(&self, col0: usize) -> [f64; 6] {
+    pub(crate) fn offset_coeffs(&self, col0: usize) -> [f64; 6] {
         let b = self.inverse_linear();
         let (cu, cv) = (self.c[0] + self.t[0], self.c[1] + self.t[1]);
         let d = [self.c[0] - (b[0][0] * cu + b[0][1] * cv), self.c[1] - (b[1][0] * cu + b[1][1] * cv)];
@@ -100,7 +100,7 @@ impl Motion {
 /// The plume's ray displacement carried from the reference grid to the moved frame's grid:
 /// `w_f(p) = w(T⁻¹(p))` (bilinear; outside the image the nearest edge value). The refinement
 /// of a moved frame starts from it.
-pub fn to_frame_grid(w: ArrayView3<f32>, motion: &Motion) -> Array3<f32> {
+pub(crate) fn to_frame_grid(w: ArrayView3<f32>, motion: &Motion) -> Array3<f32> {
     let (h, wd, k) = w.dim();
     let mut out = Array3::<f32>::zeros((h, wd, k));
     for v in 0..h {
@@ -127,7 +127,11 @@ pub fn to_frame_grid(w: ArrayView3<f32>, motion: &Motion) -> Array3<f32> {
 /// A scalar field on the moved frame's grid (ρ*) read back on the reference grid (or the
 /// aligned one): `out(q) = factor · f(map(q))`, `map` giving the frame-grid position of `q`,
 /// Catmull–Rom cubic (ρ* is continuous, so a cubic is accurate well below its noise).
-pub fn from_frame_grid(f: ArrayView2<f32>, map: impl Fn([f64; 2]) -> [f64; 2], factor: f64) -> Array2<f32> {
+pub(crate) fn from_frame_grid(
+    f: ArrayView2<f32>,
+    map: impl Fn([f64; 2]) -> [f64; 2],
+    factor: f64,
+) -> Array2<f32> {
     use crate::flow::filters::{cubic_index, cubic_weights};
     let (h, w) = f.dim();
     Array2::from_shape_fn((h, w), |(v, u)| {
@@ -148,7 +152,7 @@ pub fn from_frame_grid(f: ArrayView2<f32>, map: impl Fn([f64; 2]) -> [f64; 2], f
 }
 
 /// A pixel mask on the reference grid carried to the moved frame's grid (nearest pixel).
-pub fn mask_to_frame_grid(valid: &Array2<bool>, motion: &Motion) -> Array2<bool> {
+pub(crate) fn mask_to_frame_grid(valid: &Array2<bool>, motion: &Motion) -> Array2<bool> {
     let (h, w) = valid.dim();
     Array2::from_shape_fn((h, w), |(v, u)| {
         let x = motion.inverse_map([u as f64, v as f64]);
@@ -172,7 +176,7 @@ pub struct MotionFit {
 
 impl MotionFit {
     /// Inlier blocks.
-    pub fn inliers(&self) -> usize {
+    pub(crate) fn inliers(&self) -> usize {
         self.inlier.iter().filter(|&&x| x).count()
     }
 }

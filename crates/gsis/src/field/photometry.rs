@@ -35,7 +35,7 @@ pub struct Photometry {
 
 impl Photometry {
     /// `g` at pixel `(u, v)`.
-    pub fn gain_at(&self, u: f64, v: f64) -> f64 {
+    pub(crate) fn gain_at(&self, u: f64, v: f64) -> f64 {
         let (w, h) = self.size;
         let t = terms((u - self.centre_px[0]) / w as f64, (v - self.centre_px[1]) / h as f64);
         t.iter().zip(&self.coeffs).map(|(a, b)| a * b).sum()
@@ -43,7 +43,7 @@ impl Photometry {
 
     /// Whether `g` stays within `tol` of 1 over the whole image (the four corners and the
     /// centre bound a quadratic's excursion closely enough for this test).
-    pub fn is_identity(&self, tol: f64) -> bool {
+    pub(crate) fn is_identity(&self, tol: f64) -> bool {
         let (w, h) = self.size;
         let (wf, hf) = (w as f64 - 1.0, h as f64 - 1.0);
         let pts = [
@@ -59,7 +59,7 @@ impl Photometry {
     }
 
     /// The frame divided by `g`: the reference's brightness.
-    pub fn normalise(&self, frame: ArrayView2<f32>) -> Array2<f32> {
+    pub(crate) fn normalise(&self, frame: ArrayView2<f32>) -> Array2<f32> {
         let (h, w) = frame.dim();
         let mut out = Array2::<f32>::zeros((h, w));
         for v in 0..h {

@@ -318,7 +318,11 @@ pub fn farneback(a: &Plane, b: &Plane, p: &FarnebackParams, init: Option<&FlowPl
 }
 
 /// [`farneback`] against a prepared reference (`b` of the reference's size).
-pub fn farneback_from(r: &ReferencePyramid, b: &Plane, init: Option<&FlowPlanes>) -> Result<FlowPlanes> {
+pub(crate) fn farneback_from(
+    r: &ReferencePyramid,
+    b: &Plane,
+    init: Option<&FlowPlanes>,
+) -> Result<FlowPlanes> {
     let p = &r.params;
     if (b.w, b.h) != (r.w, r.h) {
         return Err(Error::Shape {
@@ -429,7 +433,7 @@ fn level_image(img: &Plane, s: f64, w: usize, h: usize) -> Plane {
 }
 
 /// Carries a flow to another grid size, scaling its vectors by the size ratio per axis.
-pub fn resize_flow(f: &FlowPlanes, w: usize, h: usize) -> FlowPlanes {
+pub(crate) fn resize_flow(f: &FlowPlanes, w: usize, h: usize) -> FlowPlanes {
     let (su, sv) = (w as f32 / f.u.w as f32, h as f32 / f.u.h as f32);
     let mut u = resize_bilinear(&f.u, w, h);
     let mut v = resize_bilinear(&f.v, w, h);

@@ -20,9 +20,10 @@ impl Plane {
         Plane { w, h, data: vec![0.0; w * h] }
     }
 
+    #[cfg(test)]
     /// Value at integer `(u, v)`, clamped to the border (replicated edges).
     #[inline]
-    pub fn at_clamped(&self, u: isize, v: isize) -> f32 {
+    pub(crate) fn at_clamped(&self, u: isize, v: isize) -> f32 {
         let u = u.clamp(0, self.w as isize - 1) as usize;
         let v = v.clamp(0, self.h as isize - 1) as usize;
         self.data[v * self.w + u]
@@ -33,7 +34,7 @@ impl Plane {
 pub type HalfKernel = Vec<f32>;
 
 /// Normalised Gaussian half kernel of standard deviation `sigma_px` with `radius` taps each side.
-pub fn gaussian_half(sigma_px: f64, radius: usize) -> HalfKernel {
+pub(crate) fn gaussian_half(sigma_px: f64, radius: usize) -> HalfKernel {
     let raw: Vec<f64> =
         (0..=radius).map(|i| (-(i as f64).powi(2) / (2.0 * sigma_px * sigma_px)).exp()).collect();
     let sum = raw[0] + 2.0 * raw[1..].iter().sum::<f64>();
@@ -41,7 +42,7 @@ pub fn gaussian_half(sigma_px: f64, radius: usize) -> HalfKernel {
 }
 
 /// Normalised box half kernel of `2·radius + 1` equal taps.
-pub fn box_half(radius: usize) -> HalfKernel {
+pub(crate) fn box_half(radius: usize) -> HalfKernel {
     vec![1.0 / (2 * radius + 1) as f32; radius + 1]
 }
 
@@ -116,7 +117,7 @@ const COLUMN_BAND: usize = 32;
 /// Correlates every column of `src` with the symmetric half kernel `k`, edges replicated.
 /// Each output pixel sums its taps in the same order whatever the strip and band, so the
 /// result does not depend on them.
-pub fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
+pub(crate) fn column_symmetric(src: &Plane, dst: &mut Plane, k: &[f32]) {
     let w = src.w;
     dst.data.par_chunks_mut(w * COLUMN_BAND).enumerate().for_each(|(b, band)| {
         for x0 in (0..w).step_by(COLUMN_STRIP) {
@@ -212,7 +213,7 @@ fn tap_block<const B: usize>(lo: &[&[f32]], hi: &[&[f32]], x0: usize, k: &[f32],
 /// Separable: every source row is interpolated along x once (the gathers), then each output
 /// row mixes two of those rows; each value is the same expression as interpolating x within
 /// both rows and then y, so the result does not depend on the split.
-pub fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
+pub(crate) fn resize_bilinear(src: &Plane, w: usize, h: usize) -> Plane {
     // The column taps are the same on every row: computed once.
     let cols = bilinear_taps(src.w, w);
     let rows = bilinear_taps(src.h, h);
@@ -265,7 +266,7 @@ crate::simd::dispatch!(
 /// fractional offset `t ∈ [0, 1)`: exact for quadratics, far less biased toward integer
 /// positions ("pixel locking") than linear interpolation.
 #[inline]
-pub fn cubic_weights(t: f32) -> [f32; 4] {
+pub(crate) fn cubic_weights(t: f32) -> [f32; 4] {
     let t2 = t * t;
     let t3 = t2 * t;
     [-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1.0, -1.5 * t3 + 2.0 * t2 + 0.5 * t, 0.5 * t3 - 0.5 * t2]
@@ -274,7 +275,7 @@ pub fn cubic_weights(t: f32) -> [f32; 4] {
 /// Where a sub-pixel look-up at `x` falls: the integer base and fractional part, clamped so
 /// the 4 cubic taps `base−1 ..= base+2` stay in `0..n` (positions outside are clamped to the edge).
 #[inline]
-pub fn cubic_index(x: f32, n: usize) -> ([usize; 4], f32) {
+pub(crate) fn cubic_index(x: f32, n: usize) -> ([usize; 4], f32) {
     let xc = x.clamp(0.0, (n - 1) as f32);
     let b = (xc.floor() as isize).min(n as isize - 2).max(0);
     let t = xc - b as f32;
@@ -286,7 +287,7 @@ pub fn cubic_index(x: f32, n: usize) -> ([usize; 4], f32) {
 /// coefficients from [`bspline_prefilter`] they interpolate with a far smaller phase error
 /// (the cause of sub-pixel bias) than Catmull–Rom.
 #[inline]
-pub fn bspline_weights(t: f32) -> [f32; 4] {
+pub(crate) fn bspline_weights(t: f32) -> [f32; 4] {
     let s = 1.0 - t;
     let t2 = t * t;
     [
@@ -311,7 +312,7 @@ fn mirror(k: usize, n: usize) -> usize {
 
 /// Turns samples into cubic B-spline coefficients in place (Unser's recursive filter, pole
 /// √3 − 2, mirror boundaries), along rows then columns; `N` interleaved channels per pixel.
-pub fn bspline_prefilter<const N: usize>(data: &mut [[f32; N]], w: usize, h: usize) {
+pub(crate) fn bspline_prefilter<const N: usize>(data: &mut [[f32; N]], w: usize, h: usize) {
     let z = 3.0f32.sqrt() - 2.0;
     // Truncate the causal initialisation where z^k < 1e-7.
     let horizon = ((1e-7f32).ln() / z.abs().ln()).ceil() as usize;

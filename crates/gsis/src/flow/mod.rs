@@ -125,7 +125,10 @@ impl Reference {
     /// [`refine::RefineReference`] of the same reference to take over
     /// ([`refine::RefineReference::refine_ray_normalised`]) instead of checking and
     /// normalising the image again.
-    pub fn displacement_and_plane(&self, flow: ArrayView2<f32>) -> Result<(Array3<f32>, NormalisedFlow)> {
+    pub(crate) fn displacement_and_plane(
+        &self,
+        flow: ArrayView2<f32>,
+    ) -> Result<(Array3<f32>, NormalisedFlow)> {
         // The whole estimate on one worker of the pool: called from outside it (the command
         // line, a benchmark), each of its many short parallel loops would otherwise hand the
         // work over to the pool and put the caller to sleep, a pair of context switches apiece.
@@ -149,7 +152,7 @@ impl Reference {
 }
 
 /// A flow image checked (finite, not flat) and normalised with a reference's offset and scale
-/// (`(I − mean)·inv_sd`), as [`Reference::displacement_and_plane`] leaves it.
+/// (`(I − mean)·inv_sd`), as `Reference::displacement_and_plane` leaves it.
 #[derive(Debug, Clone)]
 pub struct NormalisedFlow {
     plane: Plane,

@@ -47,14 +47,14 @@ impl PolyBasis {
     }
 
     /// Expands `img` at every pixel (edges replicated). Rows run in parallel.
-    pub fn expand(&self, img: &Plane) -> Vec<Coeffs> {
+    pub(crate) fn expand(&self, img: &Plane) -> Vec<Coeffs> {
         let mut out = vec![[0.0f32; 5]; img.w * img.h];
         let mut hz = Vec::new();
         self.expand_into(img, &mut hz, &mut out);
         out
     }
 
-    /// [`PolyBasis::expand`] into `out` (`w·h` coefficients), with `hz` as reusable scratch
+    /// `PolyBasis::expand` into `out` (`w·h` coefficients), with `hz` as reusable scratch
     /// (grown to `3·w·h`): no allocation once the buffers have their size.
     pub fn expand_into(&self, img: &Plane, hz: &mut Vec<f32>, out: &mut [Coeffs]) {
         let (w, h) = (img.w, img.h);

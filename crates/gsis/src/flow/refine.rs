@@ -248,7 +248,7 @@ impl RefineReference {
     /// the frame's pixel `p` minus `p` (see [`crate::field::motion`]). The reference is then
     /// read at the positions its own quintic spline interpolates well and the frame is never
     /// resampled; the result is the plume's `w_ray` on the frame's grid.
-    pub fn refine_ray_offset(
+    pub(crate) fn refine_ray_offset(
         &self,
         flow: ArrayView2<f32>,
         w_ray_init: ArrayView3<f32>,
@@ -267,7 +267,7 @@ impl RefineReference {
     /// pixels of `valid` (`(H, W)`, `true`: usable) carry data: the image equation is dropped
     /// on the others (an occluder, a saturated patch), where `φ` follows the prior alone, as
     /// the masked Poisson solve fills such pixels harmonically.
-    pub fn refine_ray_masked(
+    pub(crate) fn refine_ray_masked(
         &self,
         flow: ArrayView2<f32>,
         w_ray_init: ArrayView3<f32>,
@@ -290,7 +290,7 @@ impl RefineReference {
     /// [`Self::refine_ray`] of a flow image that [`super::Reference::displacement_and_plane`]
     /// has already checked and normalised: it must have been normalised as this reference
     /// normalises (the same reference image, whole), else a `Param` error.
-    pub fn refine_ray_normalised(
+    pub(crate) fn refine_ray_normalised(
         &self,
         flow: &super::NormalisedFlow,
         w_ray_init: ArrayView3<f32>,
@@ -721,7 +721,7 @@ pub fn refine_potential(
 }
 
 /// `w_ray = −∇φ` as the `(H, W, 2)` f32 array of the contract.
-pub fn ray_from_potential(phi: &Array2<f64>) -> Array3<f32> {
+pub(crate) fn ray_from_potential(phi: &Array2<f64>) -> Array3<f32> {
     let (h, w) = phi.dim();
     let phi = phi.as_standard_layout();
     let x = phi.as_slice().expect("standard layout");

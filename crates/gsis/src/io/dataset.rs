@@ -244,7 +244,7 @@ impl Dataset {
 
     /// Each camera's canonical image size `(width, height)`, from its first reference's header
     /// alone (nothing decoded).
-    pub fn image_sizes(&self) -> Result<Vec<(usize, usize)>> {
+    pub(crate) fn image_sizes(&self) -> Result<Vec<(usize, usize)>> {
         self.cameras
             .iter()
             .zip(&self.rig.rig.cameras)

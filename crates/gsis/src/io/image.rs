@@ -146,7 +146,7 @@ pub fn bin(image: &Array2<f32>, factor: usize) -> Array2<f32> {
 }
 
 /// Turns a stored image so that +Z runs to the right (section 4, `z_axis_in_image`).
-pub fn to_canonical(image: Array2<f32>, z_axis: ZAxis) -> Array2<f32> {
+pub(crate) fn to_canonical(image: Array2<f32>, z_axis: ZAxis) -> Array2<f32> {
     // Canonical u = +Z; the turn is a rotation (never a mirror), so v follows as e_t.
     match z_axis {
         ZAxis::Right => image,

@@ -52,7 +52,7 @@ impl std::str::FromStr for Source {
 
 impl Source {
     /// The axis convention the tool writes by default (see the module's table).
-    pub fn default_y_axis(self) -> YAxis {
+    pub(crate) fn default_y_axis(self) -> YAxis {
         match self {
             Source::Pivlab => YAxis::Down,
             Source::Openpiv => YAxis::UpGrid,
@@ -61,7 +61,7 @@ impl Source {
     }
 
     /// Index of the first pixel in the file's positions (MATLAB counts from 1).
-    pub fn default_index_base(self) -> f64 {
+    pub(crate) fn default_index_base(self) -> f64 {
         match self {
             Source::Pivlab => 1.0,
             Source::Openpiv | Source::Davis => 0.0,
@@ -69,7 +69,7 @@ impl Source {
     }
 
     /// Guessed from the extension and, for text, the first lines.
-    pub fn detect(path: &Path, head: &[u8]) -> Result<Source> {
+    pub(crate) fn detect(path: &Path, head: &[u8]) -> Result<Source> {
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         if ext == "mat" {
             return Ok(Source::Pivlab);

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 
 /// The temporary name beside `path` that [`atomic_write`] writes before renaming.
-pub fn temp_path(path: &Path) -> PathBuf {
+pub(crate) fn temp_path(path: &Path) -> PathBuf {
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     // Keep the extension last so encoders that look at it still see it.
     path.with_file_name(format!(
@@ -34,7 +34,7 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// [`atomic_write`] of the bytes of `pieces`: large files are filled block by block from the
 /// pieces and written past the page cache where the filesystem allows it (see `io/direct.rs`).
-pub fn atomic_write_pieces(path: &Path, pieces: &[pieces::Piece]) -> Result<()> {
+pub(crate) fn atomic_write_pieces(path: &Path, pieces: &[pieces::Piece]) -> Result<()> {
     atomic_write_with(path, |tmp| direct::write_pieces(tmp, pieces).map_err(|e| Error::io(path, e)))
 }
 

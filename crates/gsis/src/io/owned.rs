@@ -50,14 +50,14 @@ impl Marker {
 }
 
 /// Writes `dir/MARKER` listing `paths` (atomically).
-pub fn write_marker(dir: &Path, paths: Vec<String>) -> Result<()> {
+pub(crate) fn write_marker(dir: &Path, paths: Vec<String>) -> Result<()> {
     let json =
         serde_json::to_vec_pretty(&Marker::new(paths)).map_err(|e| Error::stage("marker", e.to_string()))?;
     super::atomic_write(&dir.join(MARKER), &json)
 }
 
 /// Reads `dir/MARKER`; `None` when there is none or it is not a marker gsis wrote.
-pub fn read_marker(dir: &Path) -> Option<Marker> {
+pub(crate) fn read_marker(dir: &Path) -> Option<Marker> {
     let p = dir.join(MARKER);
     let meta = std::fs::symlink_metadata(&p).ok()?;
     if !meta.is_file() || meta.len() > 64 << 20 {
@@ -68,7 +68,7 @@ pub fn read_marker(dir: &Path) -> Option<Marker> {
 }
 
 /// Every file and folder below `dir`, relative, `/`-separated, sorted, markers left out.
-pub fn list_tree(dir: &Path) -> Result<Vec<String>> {
+pub(crate) fn list_tree(dir: &Path) -> Result<Vec<String>> {
     fn walk(dir: &Path, prefix: &str, out: &mut Vec<String>) -> Result<()> {
         for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
             let e = e.map_err(|e| Error::io(dir, e))?;
@@ -93,7 +93,7 @@ pub fn list_tree(dir: &Path) -> Result<Vec<String>> {
 
 /// The process id in a name of gsis's staging: `.NAME.partial-PID`, `.NAME.replaced-PID`
 /// (folders) or `.NAME.tmp-PID.EXT` (files of an atomic write).
-pub fn leftover_pid(name: &str) -> Option<u32> {
+pub(crate) fn leftover_pid(name: &str) -> Option<u32> {
     let rest = name.strip_prefix('.')?;
     for tag in [".partial-", ".replaced-"] {
         if let Some(i) = rest.rfind(tag) {
@@ -112,7 +112,7 @@ pub fn leftover_pid(name: &str) -> Option<u32> {
 }
 
 /// Whether process `pid` exists (this process included).
-pub fn pid_alive(pid: u32) -> bool {
+pub(crate) fn pid_alive(pid: u32) -> bool {
     if pid == std::process::id() {
         return true;
     }
@@ -133,7 +133,7 @@ fn dead_leftover(name: &str) -> bool {
 
 /// What in `dir` gsis cannot prove it wrote (empty: `dir` may be replaced). A missing `dir`
 /// holds nothing; a `dir` that is not a folder is itself in the way.
-pub fn foreign_entries(dir: &Path) -> Result<Vec<PathBuf>> {
+pub(crate) fn foreign_entries(dir: &Path) -> Result<Vec<PathBuf>> {
     let meta = match std::fs::symlink_metadata(dir) {
         Ok(m) => m,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
@@ -183,7 +183,7 @@ fn check(dir: &Path, prefix: &str, listed: &HashSet<String>, foreign: &mut Vec<P
 
 /// Removes `dir`, which [`foreign_entries`] found to be all gsis's, file by file; a file that
 /// appeared since stops the removal with an error (it is kept).
-pub fn remove_owned(dir: &Path) -> Result<()> {
+pub(crate) fn remove_owned(dir: &Path) -> Result<()> {
     fn walk(dir: &Path) -> Result<()> {
         for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
             let e = e.map_err(|e| Error::io(dir, e))?;
@@ -205,7 +205,7 @@ pub fn remove_owned(dir: &Path) -> Result<()> {
 }
 
 /// The refusal naming what gsis did not write in `dir`.
-pub fn in_the_way(dir: &Path, foreign: &[PathBuf]) -> Error {
+pub(crate) fn in_the_way(dir: &Path, foreign: &[PathBuf]) -> Error {
     let shown: Vec<String> = foreign.iter().take(5).map(|p| p.display().to_string()).collect();
     let more = if foreign.len() > 5 { format!(" and {} more", foreign.len() - 5) } else { String::new() };
     Error::dataset(
@@ -220,7 +220,7 @@ pub fn in_the_way(dir: &Path, foreign: &[PathBuf]) -> Error {
 
 /// Removes the leftovers of dead gsis runs named `.NAME.partial-PID` and `.NAME.replaced-PID`
 /// (`NAME` = `name`) in `parent`; nothing else is touched.
-pub fn remove_stale_staging(parent: &Path, name: &str) {
+pub(crate) fn remove_stale_staging(parent: &Path, name: &str) {
     let Ok(entries) = std::fs::read_dir(parent) else { return };
     for e in entries.flatten() {
         let n = e.file_name().to_string_lossy().into_owned();

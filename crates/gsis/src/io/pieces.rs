@@ -70,13 +70,13 @@ fn fill_f32(values: &[f32], start: usize, out: &mut [u8], f: impl Fn(f32) -> f32
 }
 
 /// Total bytes of `pieces`.
-pub fn total_len(pieces: &[Piece]) -> usize {
+pub(crate) fn total_len(pieces: &[Piece]) -> usize {
     pieces.iter().map(Piece::len).sum()
 }
 
 /// Writes the file bytes `[offset, offset + out.len())` of `pieces` into `out` (which must
 /// lie within the file).
-pub fn fill_range(pieces: &[Piece], offset: usize, out: &mut [u8]) {
+pub(crate) fn fill_range(pieces: &[Piece], offset: usize, out: &mut [u8]) {
     let (mut piece_start, mut done) = (0usize, 0usize);
     for p in pieces {
         let piece_end = piece_start + p.len();

@@ -23,7 +23,7 @@ pub const GUARD_PX: usize = 8;
 pub const FULL_FRACTION: f64 = 0.7;
 
 /// Raw-image columns `[start, end)` of a camera to refine for `grid`, or `None` for all of them.
-pub fn refine_columns(
+pub(crate) fn refine_columns(
     cam: &Camera,
     grid: &Grid,
     size: (usize, usize),
@@ -51,7 +51,7 @@ pub fn refine_columns(
 /// The part `(u0, u1, v0, v1)` (raw pixels, half-open) of a camera's image that the
 /// reconstruction reads: the columns of the reconstructed Z range (plus one for the
 /// interpolation) by the rows of the reconstruction disc.
-pub fn plume_window(
+pub(crate) fn plume_window(
     cam: &Camera,
     grid: &Grid,
     size: (usize, usize),
@@ -76,7 +76,7 @@ pub fn plume_window(
 
 /// Pastes a refinement of columns `[start, end)` into the full field, leaving out
 /// [`GUARD_PX`] columns at each edge that is not the image's own.
-pub fn paste(full: &mut Array3<f32>, band: ArrayView3<f32>, start: usize) {
+pub(crate) fn paste(full: &mut Array3<f32>, band: ArrayView3<f32>, start: usize) {
     let w = full.dim().1;
     let end = start + band.dim().1;
     let from = if start == 0 { 0 } else { GUARD_PX };

@@ -235,7 +235,7 @@ fn excluded_cameras(dir: &Path) -> Result<BTreeMap<String, Vec<String>>> {
 /// A field `(H, W, 2)` in stored-image pixels turned so that +Z runs to the right, as
 /// [`crate::io::image::to_canonical`] turns the images: the grid is rotated and each vector
 /// with it (a rotation, never a mirror).
-pub fn field_to_canonical(w: Array3<f32>, z: ZAxis) -> Array3<f32> {
+pub(crate) fn field_to_canonical(w: Array3<f32>, z: ZAxis) -> Array3<f32> {
     let turned = |w: &Array3<f32>, comp: usize| {
         crate::io::image::to_canonical(w.index_axis(ndarray::Axis(2), comp).to_owned(), z)
     };
@@ -342,7 +342,7 @@ impl Run<'_> {
     /// One frame from its fields (one file per camera, rig order): the cameras in parallel,
     /// those named in `excluded` left out of the reconstruction, then the tomography and the
     /// figures as for images.
-    pub fn process_fields(
+    pub(crate) fn process_fields(
         &self,
         frame: &str,
         files: &[PathBuf],

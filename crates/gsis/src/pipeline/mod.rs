@@ -2,11 +2,11 @@
 //! order: displacement → alignment → line integrals → sinograms → tomography → volume →
 //! plume figures → files.
 //!
-//! [`Run::process_frame`] below is that chain for one frame, every camera through one stage
-//! before the next. Work shared by every frame is done once ([`setup`]): references are read
+//! `Run::process_frame` below is that chain for one frame, every camera through one stage
+//! before the next. Work shared by every frame is done once (`setup`): references are read
 //! and prepared once per camera, the alignment is fitted once per camera, and the slice
 //! geometry is set up once for the run. When things happen (images decoded one frame ahead,
-//! a frame's files written while the next is processed, stage times) is [`schedule`]'s
+//! a frame's files written while the next is processed, stage times) is `schedule`'s
 //! concern, and the streaming of sequences [`stream`]'s.
 
 pub mod band;

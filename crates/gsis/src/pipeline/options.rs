@@ -130,7 +130,7 @@ pub const PRIORS: &[(&str, flow::refine::PriorShape)] =
     &[("cauchy", flow::refine::PriorShape::Cauchy), ("charbonnier", flow::refine::PriorShape::Charbonnier)];
 
 /// The name of `value` in one of the tables above.
-pub fn name_of<T: PartialEq>(names: &[(&'static str, T)], value: &T) -> &'static str {
+pub(crate) fn name_of<T: PartialEq>(names: &[(&'static str, T)], value: &T) -> &'static str {
     names.iter().find(|(_, v)| v == value).map_or("?", |(n, _)| n)
 }
 

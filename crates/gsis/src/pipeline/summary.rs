@@ -73,7 +73,7 @@ pub struct Summary {
     pub dataset: String,
     /// When the run started, RFC 3339 in UTC (`2026-12-22T10:40:00Z`).
     pub started_at: String,
-    /// The options the run used, each method's parameters included ([`options_used`]).
+    /// The options the run used, each method's parameters included (`options_used`).
     pub options: serde_json::Value,
     /// Ambient state.
     pub ambient: AmbientSummary,
@@ -118,7 +118,7 @@ impl std::ops::Deref for FrameSummary {
 }
 
 /// `t` as RFC 3339 in UTC to the second (`1970-01-01T00:00:00Z` for times before the epoch).
-pub fn rfc3339_utc(t: std::time::SystemTime) -> String {
+pub(crate) fn rfc3339_utc(t: std::time::SystemTime) -> String {
     let secs = t.duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
     let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
     // Days since 1970-01-01 to the proleptic Gregorian date (H. Hinnant's civil_from_days).
@@ -135,13 +135,13 @@ pub fn rfc3339_utc(t: std::time::SystemTime) -> String {
 }
 
 /// The dataset folder for summary.json: absolute where the path resolves, else as given.
-pub fn dataset_path(root: &std::path::Path) -> String {
+pub(crate) fn dataset_path(root: &std::path::Path) -> String {
     std::fs::canonicalize(root).unwrap_or_else(|_| root.to_path_buf()).display().to_string()
 }
 
 /// summary.json's `options`: the run's choices (`RunOptions`, with the method names resolved)
 /// and the parameters each stage ran with, so a run can be repeated from its summary alone.
-pub fn options_used(
+pub(crate) fn options_used(
     opts: &super::RunOptions,
     flow_method: &crate::flow::Method,
     tomo_method: crate::tomo::Method,

@@ -40,7 +40,7 @@ pub const LOW_CONFIDENCE_REL: f64 = 0.10;
 
 /// The 97.5 % quantile of Student's t with `dof` degrees of freedom (1..=30; the normal's
 /// 1.96 beyond).
-pub fn student_t975(dof: usize) -> f64 {
+pub(crate) fn student_t975(dof: usize) -> f64 {
     const T: [f64; 30] = [
         12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
@@ -56,7 +56,7 @@ pub fn student_t975(dof: usize) -> f64 {
 /// The jackknife 95 % interval of a figure `theta` from its leave-one-out values: the span of
 /// `theta` and its bias-corrected value, widened by [`jackknife_half_width`] (`None` with fewer
 /// than two values).
-pub fn jackknife_interval(theta: f64, values: &[f64]) -> Option<[f64; 2]> {
+pub(crate) fn jackknife_interval(theta: f64, values: &[f64]) -> Option<[f64; 2]> {
     let h = jackknife_half_width(values)?;
     let n = values.len() as f64;
     let mean = values.iter().sum::<f64>() / n;
@@ -66,7 +66,7 @@ pub fn jackknife_interval(theta: f64, values: &[f64]) -> Option<[f64; 2]> {
 
 /// Half-width of the jackknife 95 % interval from the leave-one-out values (`None` with fewer
 /// than two).
-pub fn jackknife_half_width(values: &[f64]) -> Option<f64> {
+pub(crate) fn jackknife_half_width(values: &[f64]) -> Option<f64> {
     let n = values.len();
     if n < 2 {
         return None;
@@ -79,7 +79,7 @@ pub fn jackknife_half_width(values: &[f64]) -> Option<f64> {
 /// Sets every beam's and slice's interval of `fig` from the figures of the leave-one-camera-out
 /// reconstructions `loo` (same beams, same grid). A slice that some of them find without
 /// plume takes the others; a figure with fewer than two values gets no interval.
-pub fn set_intervals(fig: &mut FrameFigures, loo: &[FrameFigures]) {
+pub(crate) fn set_intervals(fig: &mut FrameFigures, loo: &[FrameFigures]) {
     for (i, b) in fig.beams.iter_mut().enumerate() {
         let paths: Vec<f64> = loo.iter().filter_map(|f| f.beams.get(i)).map(|x| x.path_length_mm).collect();
         let cols: Vec<f64> =
@@ -129,7 +129,7 @@ impl ViewExtent {
 /// assumes, and two views cannot test it (a plume mirror-symmetric about the bisector of the
 /// two views projects the same into both, round or not), so no spread of the
 /// reconstructions can show the doubt.
-pub fn set_validity(fig: &mut FrameFigures, grid: &Grid, views: &[ViewExtent], excluded: &[String]) {
+pub(crate) fn set_validity(fig: &mut FrameFigures, grid: &Grid, views: &[ViewExtent], excluded: &[String]) {
     let r_disc = 0.5 * grid.diameter_mm;
     let z_last = grid.z_mm(grid.nz.saturating_sub(1));
     // A crossing within a voxel of the disc's rim or half a slice of the Z range's ends is

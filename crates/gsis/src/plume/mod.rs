@@ -66,9 +66,10 @@ pub struct FrameFigures {
 }
 
 impl FrameFigures {
+    #[cfg(test)]
     /// The voxel `[iz, iy, ix]` at the plume's centre: the plume slice of largest |peak| and
     /// the voxel nearest its mask centre (`None` without plume slices).
-    pub fn centre_voxel(&self, grid: &Grid) -> Option<[usize; 3]> {
+    pub(crate) fn centre_voxel(&self, grid: &Grid) -> Option<[usize; 3]> {
         let (iz, s) = self
             .slice_figures
             .iter()

@@ -135,7 +135,7 @@ pub struct FillCheck {
 /// errors pooled; the noise's expected share (each slice's noise deviation from
 /// [`regularised::noise_estimate`], on the measured view and on the two blended ones) is taken
 /// out before the comparison with [`TvParams::fill_check_rel`].
-pub fn check_fill(sinos: ArrayView3<f32>, geom: &Geometry, p: &TvParams) -> FillCheck {
+pub(crate) fn check_fill(sinos: ArrayView3<f32>, geom: &Geometry, p: &TvParams) -> FillCheck {
     let plan = wedge::fill_plan(&geom.angles_deg, p.fill_gap_deg);
     if plan.is_empty() || sinos.len_of(Axis(0)) == 0 {
         return FillCheck { filled: !plan.is_empty(), ..Default::default() };
@@ -162,9 +162,9 @@ pub fn check_fill(sinos: ArrayView3<f32>, geom: &Geometry, p: &TvParams) -> Fill
     FillCheck { holdout_error_rel: err, noise_rel: (n2 / r2).sqrt(), filled: err <= p.fill_check_rel }
 }
 
-/// `params` with the wedge fill turned off where [`check_fill`] finds the data against it
+/// `params` with the wedge fill turned off where `check_fill` finds the data against it
 /// (only for [`Method::Tv`] with [`TvParams::fill_check_rel`] > 0 and a fill asked for).
-pub fn params_for(
+pub(crate) fn params_for(
     sinos: ArrayView3<f32>,
     geom: &Geometry,
     method: Method,
@@ -183,7 +183,7 @@ pub fn params_for(
 }
 
 /// One slice with a projector set up already; with [`Method::Tv`] the wedge is filled only
-/// where [`check_fill`] on this slice agrees.
+/// where `check_fill` on this slice agrees.
 pub fn reconstruct_with(
     proj: &Projector,
     sino: ArrayView2<f32>,
@@ -302,9 +302,9 @@ pub fn reconstruct_batch(
     reconstruct_batch_checked(sinos, geom, method, params).map(|r| r.0)
 }
 
-/// [`reconstruct_batch`], with the wedge filled only where [`check_fill`] over the whole stack
+/// [`reconstruct_batch`], with the wedge filled only where `check_fill` over the whole stack
 /// agrees, and that check's result.
-pub fn reconstruct_batch_checked(
+pub(crate) fn reconstruct_batch_checked(
     sinos: ArrayView3<f32>,
     geom: &Geometry,
     method: Method,

@@ -46,7 +46,11 @@ impl PaperParams {
 
 /// The sinogram at `angles` evenly spaced angles over 180°, linear in angle between the
 /// measured views and their mirrors at θ + 180° (which see `t` reversed).
-pub fn extend_sinogram(sino: ArrayView2<f32>, geom: &Geometry, angles: usize) -> (Array2<f32>, Vec<f64>) {
+pub(crate) fn extend_sinogram(
+    sino: ArrayView2<f32>,
+    geom: &Geometry,
+    angles: usize,
+) -> (Array2<f32>, Vec<f64>) {
     let bins = geom.bins;
     // Measured views and mirrors on the circle [0, 360).
     let mut pts: Vec<(f64, usize, bool)> = Vec::new();
@@ -75,7 +79,7 @@ pub fn extend_sinogram(sino: ArrayView2<f32>, geom: &Geometry, angles: usize) ->
 }
 
 /// Separable Gaussian filter of σ voxels (truncated at 4σ), then 0 outside the disc.
-pub fn gaussian_filter(x: &Array2<f32>, sigma_px: f64, geom: &Geometry) -> Array2<f32> {
+pub(crate) fn gaussian_filter(x: &Array2<f32>, sigma_px: f64, geom: &Geometry) -> Array2<f32> {
     if !(sigma_px > 0.0) {
         return x.clone();
     }

@@ -36,13 +36,8 @@ impl Support {
         Support { n, runs }
     }
 
-    /// The voxels of `mask` (row-major `n × n`) that are true.
-    pub fn from_mask(n: usize, mask: &[bool]) -> Self {
-        Support::from_fn(n, |iy, ix| mask[iy * n + ix])
-    }
-
     /// The voxels of `mask` (row-major, of `within`'s side) that also belong to `within`.
-    pub fn from_mask_within(mask: &[bool], within: &Support) -> Self {
+    pub(crate) fn from_mask_within(mask: &[bool], within: &Support) -> Self {
         let n = within.n;
         let mut runs = Vec::new();
         for &(iy, a, b) in &within.runs {
@@ -84,7 +79,7 @@ impl Support {
     }
 
     /// Calls `f(flat_index)` for every voxel of the support.
-    pub fn for_each(&self, mut f: impl FnMut(usize)) {
+    pub(crate) fn for_each(&self, mut f: impl FnMut(usize)) {
         for &(iy, a, b) in &self.runs {
             let row = iy as usize * self.n;
             for ix in a as usize..b as usize {
@@ -95,7 +90,7 @@ impl Support {
 
     /// Rows `r0..r1` and columns `c0..c1` of the support's bounding box grown by `margin`
     /// voxels within the slice; `None` for an empty support.
-    pub fn bounds_grown(&self, margin: usize) -> Option<(usize, usize, usize, usize)> {
+    pub(crate) fn bounds_grown(&self, margin: usize) -> Option<(usize, usize, usize, usize)> {
         let (mut r0, mut r1, mut c0, mut c1) = (self.n, 0, self.n, 0);
         for &(iy, a, b) in &self.runs {
             r0 = r0.min(iy as usize);
@@ -221,7 +216,7 @@ impl Projector {
     /// Column sums of `A` (`Aᵀ·1`, row-major `n × n`, 0 off the disc): what each voxel adds to
     /// all bins together. A column does not depend on which other voxels take part, so one
     /// computation serves every support of every slice.
-    pub fn column_sums(&self) -> &[f32] {
+    pub(crate) fn column_sums(&self) -> &[f32] {
         self.col_sums.get_or_init(|| {
             let n = self.geom.n;
             let ones = vec![1.0f32; self.views.len() * self.geom.bins];

@@ -28,7 +28,7 @@ pub struct TvParams {
     pub lambda_rel: f64,
     /// Choose λ by the discrepancy principle (default true): as the iterations of a cold start
     /// go (every level), λ is raised from `lambda_rel` while the residual over the measured
-    /// views is below the noise read from the sinogram ([`noise_estimate`]),
+    /// views is below the noise read from the sinogram (`noise_estimate`),
     /// `‖A x − b‖² < τ²·m·σ²`, and lowered again (not below `lambda_rel`) while it is above,
     /// at most 5-fold. Exact data keep `lambda_rel`; a warm start keeps its predecessor's λ.
     pub lambda_auto: bool,
@@ -77,7 +77,7 @@ pub struct TvParams {
     /// The data decide whether the wedge is filled (0: always fill, the default; 0.05 in
     /// [`TvParams::auto_fill`]): the fill
     /// must first predict the measured views that bound the wedge, each left out in turn
-    /// ([`crate::tomo::wedge::holdout_error`], pooled over a volume's slices), to within this
+    /// (`tomo::wedge::holdout_error`, pooled over a volume's slices), to within this
     /// relative L2 error above the noise; where it does not, the plume is not of a shape the
     /// fill knows (two blobs, puffs) and the wedge is left to TV, the hull and the sign alone.
     pub fill_check_rel: f64,
@@ -168,7 +168,7 @@ pub struct TvReport {
 
 /// Noise deviation of a sinogram from the median absolute second difference along `t`
 /// (a smooth projection has almost none; white noise of deviation σ gives √6·σ).
-pub fn noise_estimate(b: ArrayView2<f32>) -> f64 {
+pub(crate) fn noise_estimate(b: ArrayView2<f32>) -> f64 {
     let (views, bins) = b.dim();
     let mut d: Vec<f64> = Vec::with_capacity(views * bins.saturating_sub(2));
     for row in b.outer_iter() {
@@ -220,7 +220,7 @@ fn kept_intervals(prof: &[f32], threshold: f64) -> Vec<(f64, f64)> {
 /// Visual hull ∩ disc: voxels where every view's projection (interpolated at the voxel's `t`)
 /// exceeds `threshold`, grown by `margin` voxels. Views that do not cover a voxel's `t` leave
 /// it in.
-pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin: usize) -> Support {
+pub(crate) fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin: usize) -> Support {
     let g = proj.geometry();
     let n = g.n;
     let bins = g.bins;
@@ -379,7 +379,7 @@ pub fn visual_hull(proj: &Projector, b: ArrayView2<f32>, threshold: f64, margin:
 }
 
 /// Sign of a sinogram's content: that of the view sum largest in magnitude.
-pub fn data_sign(b: ArrayView2<f32>) -> f64 {
+pub(crate) fn data_sign(b: ArrayView2<f32>) -> f64 {
     let best = b
         .outer_iter()
         .map(|r| r.iter().map(|&v| v as f64).sum::<f64>())

@@ -70,7 +70,7 @@ impl SartParams {
 }
 
 /// View order of one sweep.
-pub fn view_order(views: usize, order: Order) -> Vec<usize> {
+pub(crate) fn view_order(views: usize, order: Order) -> Vec<usize> {
     match order {
         Order::Sequential => (0..views).collect(),
         Order::Spread => {
@@ -98,7 +98,7 @@ pub fn sart(proj: &Projector, sino: ArrayView2<f32>, p: &SartParams) -> Result<A
 }
 
 /// SART restricted to `support`.
-pub fn sart_on(
+pub(crate) fn sart_on(
     proj: &Projector,
     support: &Support,
     sino: ArrayView2<f32>,

@@ -20,7 +20,7 @@ pub type FilledView = (f64, [(usize, bool, f64); 2]);
 /// circle of directions (measured views and their mirrors at θ + 180°) exceeds `max_gap_deg`,
 /// each with the two bounding views `(k, flipped, weight)`: the projection there is
 /// `Σ weight·p_k(±t)`. Empty when the views are spread closely enough already.
-pub fn fill_plan(angles_deg: &[f64], max_gap_deg: f64) -> Vec<FilledView> {
+pub(crate) fn fill_plan(angles_deg: &[f64], max_gap_deg: f64) -> Vec<FilledView> {
     if angles_deg.len() < 2 || !(max_gap_deg > 0.0) {
         return Vec::new();
     }
@@ -48,7 +48,7 @@ pub fn fill_plan(angles_deg: &[f64], max_gap_deg: f64) -> Vec<FilledView> {
     out
 }
 
-/// The geometry with the filled views of [`fill_plan`] appended after the measured ones, and
+/// The geometry with the filled views of `fill_plan` appended after the measured ones, and
 /// the sinogram of that geometry for `sino` (`(views, bins)` of `geom`); `None` when nothing
 /// is to be filled.
 pub fn fill_geometry(geom: &Geometry, max_gap_deg: f64) -> Result<Option<Geometry>> {
@@ -304,7 +304,7 @@ fn blend_view(
 }
 
 /// `sino` (`(views, bins)`, measured angles `angles_deg`) with the filled views of
-/// [`fill_plan`] appended as further rows, by [`FillMode::Linear`]. Each filled view blends
+/// `fill_plan` appended as further rows, by [`FillMode::Linear`]. Each filled view blends
 /// its two bounding views after shifting them so that the slice's centre of mass projects
 /// where it must at the new angle: a plume off the axis then moves across the wedge instead of
 /// appearing twice.
@@ -313,7 +313,7 @@ pub fn fill_sinogram(sino: ArrayView2<f32>, angles_deg: &[f64], max_gap_deg: f64
 }
 
 /// [`fill_sinogram`] with the filled views made as `mode` says.
-pub fn fill_sinogram_by(
+pub(crate) fn fill_sinogram_by(
     sino: ArrayView2<f32>,
     angles_deg: &[f64],
     max_gap_deg: f64,
@@ -340,7 +340,7 @@ pub fn fill_sinogram_by(
 /// result sums `‖prediction − measured‖²` and `‖measured‖²` over those views (kg²/m⁴), so that
 /// a volume's slices can be pooled. A round slice (any mode) or an elliptic one
 /// ([`FillMode::Stretch`]) is predicted to the noise; two blobs or puffs are not.
-pub fn holdout_error(
+pub(crate) fn holdout_error(
     sino: ArrayView2<f32>,
     angles_deg: &[f64],
     max_gap_deg: f64,

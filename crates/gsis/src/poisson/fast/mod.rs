@@ -190,7 +190,7 @@ impl FastPoisson {
     }
 
     /// Whether the operator is singular (Neumann on both axes: ρ fixed up to a constant).
-    pub fn is_singular(&self) -> bool {
+    pub(crate) fn is_singular(&self) -> bool {
         self.rows == AxisBc::Neumann && self.cols == AxisBc::Neumann
     }
 
@@ -213,7 +213,7 @@ impl FastPoisson {
 
     /// [`Self::solve`] on a row-major `(H, W)` slice (length checked by the caller: panics on a
     /// wrong length, which is a programming error).
-    pub fn solve_slice(&mut self, data: &mut [f64]) {
+    pub(crate) fn solve_slice(&mut self, data: &mut [f64]) {
         if self.rows == AxisBc::Dirichlet {
             self.solve_dirichlet_rows(data);
             return;
@@ -288,7 +288,7 @@ impl FastPoisson {
 
     /// Applies the operator that the transforms diagonalise with eigenvalue `symbol[ku·H + kv]`
     /// for mode `(ku, kv)` (layout `(W, H)`): `data ← C⁻¹ diag(symbol) C data`. With
-    /// `symbol = 1/(e_u + e_v)` (0 for the null mode) this is [`Self::solve_slice`]; other
+    /// `symbol = 1/(e_u + e_v)` (0 for the null mode) this is `Self::solve_slice`; other
     /// functions of the Laplacian (a preconditioner of `L²`, a smoothing) cost the same.
     pub fn apply_symbol(&mut self, data: &mut [f64], symbol: &[f64]) {
         let (h, w) = (self.height, self.width);

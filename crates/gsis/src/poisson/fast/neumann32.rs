@@ -58,7 +58,7 @@ impl NeumannSpectral32 {
     /// `out ← C⁻¹ diag(symbol) C src` as [`Self::apply_symbol`], and returns `⟨src, out⟩`
     /// (f64): the preconditioning step of conjugate gradients (`z = M r` and `⟨r, z⟩`) in three
     /// sweeps over the field instead of a copy, five sweeps and a dot product.
-    pub fn apply_symbol_dot(&mut self, src: &[f32], out: &mut [f32], symbol: &[f32]) -> f64 {
+    pub(crate) fn apply_symbol_dot(&mut self, src: &[f32], out: &mut [f32], symbol: &[f32]) -> f64 {
         assert!(src.len() == out.len(), "spectral grid: source and output lengths differ");
         self.run(Some(src), out, symbol, Some(src))
     }
