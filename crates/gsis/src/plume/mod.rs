@@ -6,7 +6,7 @@
 //! contract's keys (a few extra keys are added, as the contract allows).
 
 mod beam;
-pub mod confidence;
+pub(crate) mod confidence;
 mod slice;
 #[cfg(test)]
 mod tests;
