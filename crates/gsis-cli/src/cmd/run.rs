@@ -45,7 +45,7 @@ pub struct Args {
     no_pictures: bool,
     /// Add 95 % intervals (docs/dataset.md section 8: path length, column density, diameter) and
     /// the `low_confidence` flag, by reconstructing the frame again without each camera in
-    /// turn (about 1.25× the frame time; default: rig.toml [processing] `intervals`, else off).
+    /// turn (about 1.4× the frame time; default: rig.toml [processing] `intervals`, else off).
     #[arg(long)]
     intervals: bool,
     /// Run from displacement fields instead of the frame images (DATASET still gives rig.toml,

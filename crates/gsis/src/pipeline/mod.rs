@@ -216,8 +216,8 @@ impl Run<'_> {
             cameras.iter().filter(|c| !c.field.used).map(|c| c.field.camera.clone()).collect();
         if self.opts.intervals {
             let (subset, views) = self.used(cameras);
-            let loo = clock.stage("intervals", || self.leave_one_out(&views, &subset))?;
-            plume::confidence::set_intervals(&mut figures, &loo);
+            let (loo, again) = clock.stage("intervals", || self.leave_one_out(volume, &views, &subset))?;
+            plume::confidence::set_intervals(&mut figures, &loo, again.as_ref());
         }
         let extents: Vec<_> = used.iter().map(|&k| st.view_extents[k].clone()).collect();
         plume::confidence::set_validity(&mut figures, &st.grid, &extents, &excluded);
@@ -227,21 +227,37 @@ impl Run<'_> {
     }
 
     /// The figures of the frame reconstructed without each camera in turn (the jackknife of
-    /// [`plume::confidence`]): the same sinograms with one view left out, the same method.
+    /// [`plume::confidence`]): the same sinograms with one view left out, the same method; and
+    /// those of `volume` projected into the same views and reconstructed again (what the
+    /// reconstruction does to an answer it is given: the bias the cameras share).
     fn leave_one_out(
         &self,
+        volume: &Array3<f32>,
         line_integrals: &[ArrayView2<f32>],
         rig: &Rig,
-    ) -> Result<Vec<plume::FrameFigures>> {
+    ) -> Result<(Vec<plume::FrameFigures>, Option<plume::FrameFigures>)> {
         let st = &self.st;
         let frac = self.opts.threshold;
         let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
         let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
         let views = geom.views();
         if views < 2 {
-            return Ok(Vec::new());
+            return Ok((Vec::new(), None));
         }
-        (0..views)
+        let again = if volume.dim().1 == geom.n {
+            let proj = tomo::Projector::new(&geom);
+            let mut re = Array3::<f32>::zeros(sinos.dim());
+            re.outer_iter_mut()
+                .into_par_iter()
+                .zip(volume.outer_iter().into_par_iter())
+                // The projector integrates kg/m³ over mm; ρ* is in kg/m².
+                .for_each(|(mut dst, x)| dst.assign(&(proj.project(x) * 1e-3)));
+            let vol = tomo::reconstruct_batch(re.view(), &geom, st.tomo_method, &self.opts.tomo_params)?;
+            Some(plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)?)
+        } else {
+            None
+        };
+        let loo = (0..views)
             .map(|k| {
                 let keep: Vec<usize> = (0..views).filter(|&i| i != k).collect();
                 let sub = sinos.select(Axis(1), &keep);
@@ -257,7 +273,8 @@ impl Run<'_> {
                 let vol = tomo::reconstruct_batch(sub.view(), &g, st.tomo_method, &self.opts.tomo_params)?;
                 plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
             })
-            .collect()
+            .collect::<Result<Vec<_>>>()?;
+        Ok((loo, again))
     }
 }
 

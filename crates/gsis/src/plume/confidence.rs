@@ -12,6 +12,16 @@
 //! also bias a few-view reconstruction (the wedge it cannot see grows), and the jackknife
 //! estimates that bias too, `(n − 1)·(θ̄ − θ)`: the interval spans the figure and its
 //! bias-corrected value `θ − (n − 1)·(θ̄ − θ)`, each widened by the half-width.
+//!
+//! A bias that every camera shares moves no leave-one-out value: the resolution of a few-view
+//! reconstruction (a sharp edge rounded, a Gaussian widened) and the half-maximum threshold
+//! taken on the reconstructed peak. It is estimated the way a forward model allows: the
+//! reconstruction `x̂ = R(b)` is projected into the same views and reconstructed again,
+//! `x̂₂ = R(P x̂)`. Where the reconstruction acts on a figure as a small smoothing `A = R P`
+//! (`x̂ = A x`), `θ(x̂₂) − θ(x̂) ≈ θ(x̂) − θ(x)`: each pass moves the figure by about the same
+//! amount (for a Gaussian of variance `s²` blurred by `σ²`, the half-maximum width grows by
+//! `σ²/2s` per pass, to first order), so `2θ − θ(x̂₂)` is the figure with that bias removed, and
+//! the interval spans it too.
 
 use super::{FrameFigures, SliceSummary};
 use crate::geometry::Grid;
@@ -53,15 +63,22 @@ pub(crate) fn student_t975(dof: usize) -> f64 {
     }
 }
 
-/// The jackknife 95 % interval of a figure `theta` from its leave-one-out values: the span of
-/// `theta` and its bias-corrected value, widened by [`jackknife_half_width`] (`None` with fewer
-/// than two values).
-pub(crate) fn jackknife_interval(theta: f64, values: &[f64]) -> Option<[f64; 2]> {
+/// The 95 % interval of a figure `theta` from its leave-one-out values and, where known, its
+/// value `again` on the reconstruction re-projected and reconstructed again: the span of
+/// `theta`, its jackknife bias-corrected value and `2·theta − again`, widened by
+/// [`jackknife_half_width`] (`None` with fewer than two leave-one-out values).
+pub(crate) fn jackknife_interval(theta: f64, values: &[f64], again: Option<f64>) -> Option<[f64; 2]> {
     let h = jackknife_half_width(values)?;
     let n = values.len() as f64;
     let mean = values.iter().sum::<f64>() / n;
     let corrected = theta - (n - 1.0) * (mean - theta);
-    Some([theta.min(corrected) - h, theta.max(corrected) + h])
+    let (mut lo, mut hi) = (theta.min(corrected), theta.max(corrected));
+    if let Some(a) = again {
+        let resolved = 2.0 * theta - a;
+        lo = lo.min(resolved);
+        hi = hi.max(resolved);
+    }
+    Some([lo - h, hi + h])
 }
 
 /// Half-width of the jackknife 95 % interval from the leave-one-out values (`None` with fewer
@@ -77,23 +94,28 @@ pub(crate) fn jackknife_half_width(values: &[f64]) -> Option<f64> {
 }
 
 /// Sets every beam's and slice's interval of `fig` from the figures of the leave-one-camera-out
-/// reconstructions `loo` (same beams, same grid). A slice that some of them find without
-/// plume takes the others; a figure with fewer than two values gets no interval.
-pub(crate) fn set_intervals(fig: &mut FrameFigures, loo: &[FrameFigures]) {
+/// reconstructions `loo` and of the re-projected reconstruction `again` (same beams, same
+/// grid). A slice that some of them find without plume takes the others; a figure with fewer
+/// than two leave-one-out values gets no interval.
+pub(crate) fn set_intervals(fig: &mut FrameFigures, loo: &[FrameFigures], again: Option<&FrameFigures>) {
     for (i, b) in fig.beams.iter_mut().enumerate() {
         let paths: Vec<f64> = loo.iter().filter_map(|f| f.beams.get(i)).map(|x| x.path_length_mm).collect();
         let cols: Vec<f64> =
             loo.iter().filter_map(|f| f.beams.get(i)).map(|x| x.column_density_kg_m2).collect();
-        if let Some([lo, hi]) = jackknife_interval(b.path_length_mm, &paths) {
+        let twice = again.and_then(|f| f.beams.get(i));
+        if let Some([lo, hi]) = jackknife_interval(b.path_length_mm, &paths, twice.map(|x| x.path_length_mm))
+        {
             b.path_length_ci95_mm = Some([lo.max(0.0), hi]);
         }
-        b.column_density_ci95_kg_m2 = jackknife_interval(b.column_density_kg_m2, &cols);
+        b.column_density_ci95_kg_m2 =
+            jackknife_interval(b.column_density_kg_m2, &cols, twice.map(|x| x.column_density_kg_m2));
     }
     for s in fig.slices.iter_mut() {
         let same = |x: &&SliceSummary| (x.z_mm - s.z_mm).abs() < 1e-6;
         let d: Vec<f64> =
             loo.iter().filter_map(|f| f.slices.iter().find(same)).map(|x| x.diameter_mm).collect();
-        if let Some([lo, hi]) = jackknife_interval(s.diameter_mm, &d) {
+        let twice = again.and_then(|f| f.slices.iter().find(same)).map(|x| x.diameter_mm);
+        if let Some([lo, hi]) = jackknife_interval(s.diameter_mm, &d, twice) {
             s.diameter_ci95_mm = Some([lo.max(0.0), hi]);
         }
     }
@@ -198,10 +220,29 @@ mod tests {
                 var_n(&x.iter().enumerate().filter(|(i, _)| *i != k).map(|(_, v)| *v).collect::<Vec<_>>())
             })
             .collect();
-        let [lo, hi] = jackknife_interval(theta, &loo_var).unwrap();
+        let [lo, hi] = jackknife_interval(theta, &loo_var, None).unwrap();
         let h = jackknife_half_width(&loo_var).unwrap();
         assert!((lo - (theta - h)).abs() < 1e-12, "{lo}");
         assert!((hi - (s2 + h)).abs() < 1e-9, "{hi} vs {}", s2 + h);
+    }
+
+    #[test]
+    fn the_reprojection_term_brings_a_shared_blur_bias_into_the_interval() {
+        // A Gaussian plume of σ s seen through a reconstruction that blurs by σ b: the
+        // half-maximum width 2√(2 ln 2)·σ is w₁ for √(s² + b²), w₂ for √(s² + 2b²) after a
+        // second pass. Every camera shares the blur, so the leave-one-out values do not move.
+        let fwhm = |var: f64| 2.0 * (2.0 * 2f64.ln()).sqrt() * var.sqrt();
+        let (s, b) = (5.0f64, 1.5f64);
+        let (truth, w1, w2) = (fwhm(s * s), fwhm(s * s + b * b), fwhm(s * s + 2.0 * b * b));
+        let loo = [w1; 6];
+        let [lo, hi] = jackknife_interval(w1, &loo, None).unwrap();
+        assert!(truth < lo, "without the term the interval [{lo}, {hi}] misses {truth}");
+        // With it the interval reaches down to within 0.5 % of the truth (the width is concave
+        // in the blur, so the second order is left: 0.18 % here), where the figure is 4.4 %
+        // off; the leave-one-out spread of real data covers that remainder.
+        let [lo, hi] = jackknife_interval(w1, &loo, Some(w2)).unwrap();
+        assert!(hi == w1 && (lo - truth).abs() < 0.005 * truth, "[{lo}, {hi}] vs {truth}");
+        assert!(w1 - truth > 0.04 * truth);
     }
 
     #[test]
