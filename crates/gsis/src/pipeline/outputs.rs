@@ -132,6 +132,7 @@ pub(super) fn write_camera_files(
             &cam.name,
             cf.displacement.view(),
             cf.line_integral.view(),
+            Some(volume::ObjectPlane::of(cam, cf.line_integral.ncols(), cf.line_integral.nrows())),
         )
     };
     let per_camera: Vec<Result<Vec<IndexEntry>>> = if parallel {

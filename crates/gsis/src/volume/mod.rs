@@ -13,7 +13,7 @@ pub mod vtk;
 
 pub use html::{write_index_html, write_report, FigureFormat, IndexEntry, Report};
 pub use mesh::{iso_surface, write_stl, Mesh};
-pub use report::{peak_section, write_camera_pictures, write_frame_pictures, write_profile};
+pub use report::{peak_section, write_camera_pictures, write_frame_pictures, write_profile, ObjectPlane};
 pub use vtk::{write_vti, write_vtp};
 
 use ndarray::{Array3, ArrayView2};

@@ -10,11 +10,11 @@ use super::html::IndexEntry;
 use super::mesh::{iso_surface, write_stl};
 use super::picture::{
     write_field_png, write_histograms_png, write_mesh_png, ColourMap, FieldPlot, HistogramPanel, MeshView,
-    Segment,
+    SecondaryAxes, Segment,
 };
 use super::vtk::write_vtp;
 use crate::error::{Error, Result};
-use crate::geometry::{Beam, Grid};
+use crate::geometry::{Beam, Camera, Grid};
 use crate::plume::{volume_chord, FrameFigures};
 
 /// Pixels count as the plume's in the histogram's panel (b) where `|ρ*|` reaches this
@@ -110,17 +110,48 @@ pub fn write_frame_pictures(
     Ok(out)
 }
 
+/// The plane of the axis as one camera's aligned pixels see it (docs/dataset.md section 1):
+/// pixel `(u, v)` looks at `Z = (u − u_c)·s`, `t = (v − v_c)·s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectPlane {
+    /// The object pixel `s`, mm per px.
+    pub s_mm: f64,
+    /// `(u_c, v_c)`, px.
+    pub centre_px: [f64; 2],
+}
+
+impl ObjectPlane {
+    /// The plane of `camera` for images of `width × height` px.
+    pub fn of(camera: &Camera, width: usize, height: usize) -> Self {
+        ObjectPlane { s_mm: camera.object_pixel_mm(), centre_px: camera.principal_point(width, height) }
+    }
+
+    /// The mm axes of a camera picture: Z along u on the top, t along v on the right.
+    pub fn axes(&self) -> SecondaryAxes {
+        SecondaryAxes {
+            x_label: "Z (mm)".into(),
+            y_label: "t (mm)".into(),
+            x_origin: self.centre_px[0],
+            x_scale: self.s_mm,
+            y_origin: self.centre_px[1],
+            y_scale: self.s_mm,
+        }
+    }
+}
+
 /// Writes into `dir` (relative path `dir_rel`) the pictures of one camera: `w_magnitude.png`
 /// (|w| in px over the aligned image), `line_integral.png` (ρ* in kg/m²) and `histogram.png`
 /// (the paper's Fig. 11: |w| of every pixel, and of the pixels whose |ρ*| reaches
 /// [`PLUME_PIXEL_FRAC`] of its maximum). `displacement` is `(H, W, 2)`, `line_integral`
-/// `(H, W)`, `camera` names the pictures.
+/// `(H, W)`, `camera` names the pictures. With the camera's `plane`, the two field pictures
+/// have axes in mm (Z on the top, t on the right) beside those in pixels.
 pub fn write_camera_pictures(
     dir: &Path,
     dir_rel: &str,
     camera: &str,
     displacement: ArrayView3<f32>,
     line_integral: ArrayView2<f32>,
+    plane: Option<ObjectPlane>,
 ) -> Result<Vec<IndexEntry>> {
     let (h, w, c) = displacement.dim();
     if c != 2 || line_integral.dim() != (h, w) {
@@ -143,6 +174,7 @@ pub fn write_camera_pictures(
         y_range: (0.0, h.saturating_sub(1) as f64),
         rows_down: true,
         colours,
+        secondary: plane.map(|p| p.axes()),
         ..FieldPlot::default()
     };
     let mut out = Vec::new();

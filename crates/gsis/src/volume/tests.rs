@@ -223,9 +223,18 @@ fn write_report(out: &std::path::Path) -> Vec<IndexEntry> {
         .unwrap()
         .into_dimensionality::<ndarray::Ix2>()
         .unwrap();
+    let rig = crate::io::rig::load_rig(&crate::example_dataset().join("rig.toml")).unwrap().rig;
+    let plane = super::ObjectPlane::of(rig.camera("cam0").unwrap(), r.ncols(), r.nrows());
     entries.extend(
-        write_camera_pictures(&out.join("frame_0001/cam0"), "frame_0001/cam0", "cam0", w.view(), r.view())
-            .unwrap(),
+        write_camera_pictures(
+            &out.join("frame_0001/cam0"),
+            "frame_0001/cam0",
+            "cam0",
+            w.view(),
+            r.view(),
+            Some(plane),
+        )
+        .unwrap(),
     );
     write_index_html(out, "gsis: lab-pipe-independent truth", &entries).unwrap();
     entries
@@ -268,4 +277,139 @@ fn peak_section_is_the_volume_peak() {
     assert_eq!(iz, 11);
     assert_eq!(iy, 20);
     assert_eq!(peak_section(Array3::<f32>::zeros((16, 32, 32)).view(), &g, &f), [8, 16]);
+}
+
+/// A camera of known geometry (pitch 6 µm, f = 50 mm, Z_CM = 1000 mm, Z_MB = 500 mm) and a
+/// principal point off the image centre.
+fn mm_axes_camera() -> crate::geometry::Camera {
+    crate::geometry::Camera {
+        name: "cam0".into(),
+        angle_deg: 0.0,
+        focal_length_mm: 50.0,
+        pixel_pitch_um: 6.0,
+        distance_to_axis_mm: 1000.0,
+        axis_to_background_mm: 500.0,
+        principal_point_px: Some([37.0, 22.0]),
+        object_pixel_mm: None,
+        z_axis_in_image: Default::default(),
+        address: None,
+    }
+}
+
+/// Screen centres of the runs of `hit` along a line of the raster.
+fn runs(n: u32, hit: impl Fn(u32) -> bool) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for i in 0..=n {
+        match (i < n && hit(i), start) {
+            (true, None) => start = Some(i),
+            (false, Some(a)) => {
+                out.push((a + i - 1) as f64 / 2.0);
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+#[test]
+fn camera_picture_mm_ticks_sit_where_the_rig_geometry_puts_them() {
+    use super::picture::{write_field_png, ColourMap, FieldPlot};
+    let cam = mm_axes_camera();
+    // docs/dataset.md section 1, by hand: Z_CB = 1500 mm,
+    // s = pitch·Z_CM·(Z_CB − f)/(f·Z_CB) = 0.006·1000·1450/(50·1500) = 0.116 mm.
+    let s_mm = 0.116;
+    let [uc, vc] = [37.0, 22.0];
+    let (h, w) = (60usize, 80usize);
+    // Bright marker columns and rows at known pixels, so the raster itself gives the pixel →
+    // screen mapping without trusting the drawing code's.
+    let (u_marks, v_marks) = ([8usize, 71], [6usize, 53]);
+    let field = Array2::from_shape_fn((h, w), |(v, u)| {
+        if u_marks.contains(&u) || v_marks.contains(&v) {
+            1.0f32
+        } else {
+            0.0
+        }
+    });
+    let plane = ObjectPlane::of(&cam, w, h);
+    let plot = FieldPlot {
+        title: "cam0: |w|".into(),
+        x_label: "u (px)".into(),
+        y_label: "v (px)".into(),
+        unit: "|w| (px)".into(),
+        x_range: (0.0, (w - 1) as f64),
+        y_range: (0.0, (h - 1) as f64),
+        rows_down: true,
+        colours: ColourMap::Sequential,
+        value_range: Some((0.0, 1.0)),
+        secondary: Some(plane.axes()),
+        ..FieldPlot::default()
+    };
+    let dir = std::env::temp_dir().join(format!("gsis-mm-axes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("w_magnitude.png");
+    let layout = write_field_png(&path, field.view(), &plot).unwrap();
+    let img = image::open(&path).unwrap().to_rgb8();
+    let hi = ColourMap::Sequential.at(1.0);
+    let ((x0, x1), (y0, y1)) = layout.area_px;
+    // A row and a column of the field between the marker rows and columns.
+    let (row, col) = ((y0 + y1) as u32 / 2, (x0 + x1) as u32 / 2);
+    let xs = runs(img.width(), |x| x as i32 >= x0 && (x as i32) < x1 && img.get_pixel(x, row).0 == hi);
+    let ys = runs(img.height(), |y| y as i32 >= y0 && (y as i32) < y1 && img.get_pixel(col, y).0 == hi);
+    assert_eq!((xs.len(), ys.len()), (2, 2), "marker runs {xs:?} {ys:?}");
+    let screen = |p: f64, marks: [usize; 2], at: &[f64]| {
+        at[0] + (p - marks[0] as f64) * (at[1] - at[0]) / (marks[1] - marks[0]) as f64
+    };
+    let dark = |x: u32, y: u32| img.get_pixel(x, y).0.iter().all(|&c| c < 90);
+    // A marker run's middle is known to half a screen pixel and plotters floors a tick's
+    // position: 1.5 screen px (0.2 image px, 0.024 mm at 62.5 px/mm). Using the pixel pitch
+    // for s, or the image centre for (u_c, v_c), moves the ticks by 8 px and more.
+    let tol_px = 1.5;
+    // Z ticks on the top: each at u = u_c + Z/s, a tick mark drawn there above the field, and
+    // labelled with its value in mm (U+2212 for the negative ones).
+    assert!(layout.top_ticks.len() >= 3, "{:?}", layout.top_ticks);
+    for t in &layout.top_ticks {
+        let want = screen(uc + t.value / s_mm, u_marks, &xs);
+        assert!(
+            (t.screen_px as f64 - want).abs() <= tol_px,
+            "Z {} mm at x {} want {want:.1}",
+            t.value,
+            t.screen_px
+        );
+        let mark = (t.screen_px - 1..=t.screen_px + 1).any(|x| dark(x as u32, (y0 - 3) as u32));
+        assert!(mark, "no tick mark drawn at Z {} mm", t.value);
+        assert_eq!(t.label.replace('\u{2212}', "-").parse::<f64>().unwrap(), t.value, "{t:?}");
+        assert_eq!(t.label.starts_with('\u{2212}'), t.value < 0.0, "{t:?}");
+    }
+    // The tick marks above the field are those listed, no others.
+    let marks = runs(img.width(), |x| x as i32 >= x0 && (x as i32) < x1 && dark(x, (y0 - 3) as u32));
+    assert_eq!(marks.len(), layout.top_ticks.len(), "{marks:?}");
+    // The span of Z shown is the image's: (−0.5 − u_c)·s .. (W − 0.5 − u_c)·s.
+    let (zlo, zhi) = ((-0.5 - uc) * s_mm, (w as f64 - 0.5 - uc) * s_mm);
+    assert!(layout.top_ticks.iter().all(|t| t.value >= zlo - 1e-9 && t.value <= zhi + 1e-9));
+    assert!(layout.top_ticks.iter().any(|t| t.value == 0.0));
+    // t ticks on the right, v growing down the picture: each at v = v_c + t/s.
+    assert!(layout.right_ticks.len() >= 3, "{:?}", layout.right_ticks);
+    for t in &layout.right_ticks {
+        let want = screen(vc + t.value / s_mm, v_marks, &ys);
+        assert!(
+            (t.screen_px as f64 - want).abs() <= tol_px,
+            "t {} mm at y {} want {want:.1}",
+            t.value,
+            t.screen_px
+        );
+        let mark = (t.screen_px - 1..=t.screen_px + 1).any(|y| dark((x1 + 2) as u32, y as u32));
+        assert!(mark, "no tick mark drawn at t {} mm", t.value);
+    }
+    // Without the geometry there are no second axes.
+    let plain =
+        write_field_png(&dir.join("plain.png"), field.view(), &FieldPlot { secondary: None, ..plot.clone() })
+            .unwrap();
+    assert!(plain.top_ticks.is_empty() && plain.right_ticks.is_empty());
+    assert!(plain.size_px.0 < layout.size_px.0 && plain.size_px.1 < layout.size_px.1);
+    // GSIS_KEEP_PICTURES keeps the picture for a look.
+    if std::env::var_os("GSIS_KEEP_PICTURES").is_none() {
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -9,7 +9,7 @@ mod lines;
 mod render;
 
 pub use colour::ColourMap;
-pub use field::{write_field_png, FieldPlot};
+pub use field::{write_field_png, FieldLayout, FieldPlot, SecondaryAxes, Tick};
 pub use histogram::{write_histograms_png, HistogramPanel};
 pub use lines::{
     line_figure_svg, minus_sign, write_line_figure_png, LineFigure, Panel, Series, SERIES_COLOURS,
