@@ -103,7 +103,37 @@ fn toml_error(text: &str, path: &Path, e: &toml::de::Error, what: &str, unknown:
         let list: Vec<String> = unknown.iter().map(|k| format!("`{k}`")).collect();
         format!("; unknown key {} beside it (misspelt?)", list.join(", "))
     };
+    // serde's own "invalid value: ..." says what `what` would say again.
+    let message = message.strip_prefix(what).and_then(|m| m.strip_prefix(": ")).unwrap_or(&message);
     Error::config(path, key, format!("{what}: {message}{at}{beside}"))
+}
+
+/// A decoding error of a table taken out of its file (no position in the text left): the key
+/// the decoder names (its closing "in `key`") joined to `table`, the message on one line.
+pub(crate) fn table_error(path: &Path, table: &str, e: &toml::de::Error) -> Error {
+    let full = e.to_string();
+    let mut lines: Vec<&str> = full.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let inner = lines
+        .last()
+        .and_then(|l| l.strip_prefix("in `"))
+        .and_then(|r| r.strip_suffix('`'))
+        .map(str::to_string);
+    if inner.is_some() {
+        lines.pop();
+    }
+    let key = match inner {
+        Some(k) if table.is_empty() => k,
+        Some(k) => format!("{table}.{k}"),
+        None if table.is_empty() => "(top level)".to_string(),
+        None => table.to_string(),
+    };
+    Error::config(path, key, format!("invalid value: {}", lines.join(" ")))
+}
+
+/// A syntax error of a TOML file's `text`, named by the table and key at its position and
+/// with its line and column (as rig.toml's).
+pub(crate) fn syntax_error(text: &str, path: &Path, e: &toml::de::Error) -> Error {
+    toml_error(text, path, e, "invalid TOML", &[])
 }
 
 /// `v` must be finite and within `lo..=hi`; the message gives the unit.
@@ -284,6 +314,49 @@ pixel_pitch_um = 9.82
 distance_to_axis_mm = 1000.0
 axis_to_background_mm = 800.0
 "#;
+
+    /// The message of `text` as a rig file `rigs/bad.toml`, checked for what every TOML error
+    /// must give: the file, then the key, on one line, with no placeholder key such as
+    /// "(value)" or "(syntax)" and no phrase said twice.
+    fn rig_error(text: &str) -> String {
+        let e = parse_rig(text, Path::new("rigs/bad.toml")).unwrap_err().to_string();
+        assert!(e.starts_with("rigs/bad.toml: "), "{e}");
+        assert!(!e.contains('\n'), "{e}");
+        for stray in ["(value)", "(syntax)", "invalid value: invalid value", "invalid TOML: invalid TOML"] {
+            assert!(!e.contains(stray), "`{stray}` in: {e}");
+        }
+        e
+    }
+
+    #[test]
+    fn toml_errors_name_the_file_and_the_key_without_a_placeholder() {
+        // MINIMAL's `pixel_pitch_um = 9.82` is its line 6; the value starts at column 18.
+        let pitch = |v: &str| MINIMAL.replace("pixel_pitch_um = 9.82", &format!("pixel_pitch_um = {v}"));
+        for (text, key, at) in [
+            (pitch("\"abc\""), "camera[0] (cam0).pixel_pitch_um: invalid value: ", "(line 6, column 18)"),
+            (pitch("[1.0]"), "camera[0] (cam0).pixel_pitch_um: invalid value: ", "(line 6, column 18)"),
+            (pitch("9.82.1"), "camera[0] (cam0).pixel_pitch_um: invalid TOML: ", "(line 6, column 22)"),
+            (
+                format!("{MINIMAL}[alignment]\nmarkers = -5\n"),
+                "alignment.markers: invalid value: ",
+                "(line 10, column 11)",
+            ),
+            (format!("{MINIMAL}[ambient\n"), "ambient: invalid TOML: ", "(line 9, column 9)"),
+        ] {
+            let e = rig_error(&text);
+            assert!(e.starts_with(&format!("rigs/bad.toml: {key}")), "{e}");
+            assert!(e.contains(at), "{e}");
+        }
+        // A key given twice is named at its second line.
+        let e = rig_error(
+            &MINIMAL.replace("pixel_pitch_um = 9.82", "pixel_pitch_um = 9.82\npixel_pitch_um = 9.82"),
+        );
+        assert!(
+            e.starts_with("rigs/bad.toml: camera[0] (cam0).pixel_pitch_um: invalid TOML: duplicate key"),
+            "{e}"
+        );
+        assert!(e.contains("(line 7,"), "{e}");
+    }
 
     #[test]
     fn example_rig_parses_with_spec_geometry() {

@@ -429,9 +429,9 @@ impl Field {
         };
         let mut f = Field { present: true, ..Field::default() };
         for (k, v) in t {
-            let c: CameraConditions = v.try_into().map_err(|e: toml::de::Error| {
-                Error::config(path, format!("field.{k}"), e.to_string().trim())
-            })?;
+            let c: CameraConditions = v
+                .try_into()
+                .map_err(|e: toml::de::Error| crate::io::rig::table_error(path, &format!("field.{k}"), &e))?;
             if k == "all" {
                 f.all = c;
             } else {
@@ -445,9 +445,8 @@ impl Field {
     /// tables at the top level.
     pub fn load(path: &std::path::Path) -> Result<Field> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let mut t: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| Error::config(path, "(syntax)", e.to_string().trim()))?;
+        let mut t: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| crate::io::rig::syntax_error(&text, path, &e))?;
         let v = t.remove("field").unwrap_or(toml::Value::Table(t));
         Field::from_toml(v, path)
     }

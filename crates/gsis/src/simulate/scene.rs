@@ -181,19 +181,18 @@ impl Scene {
 
     /// Parses scene-file text; `path` only names the file in messages.
     pub fn parse(text: &str, path: &Path) -> Result<(Scene, Vec<String>)> {
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| Error::config(path, "(syntax)", e.to_string().trim()))?;
+        let mut table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| crate::io::rig::syntax_error(text, path, &e))?;
         let section: SceneSection = match table.remove("scene") {
-            Some(v) => v
-                .try_into()
-                .map_err(|e: toml::de::Error| Error::config(path, "scene", e.to_string().trim()))?,
+            Some(v) => {
+                v.try_into().map_err(|e: toml::de::Error| crate::io::rig::table_error(path, "scene", &e))?
+            }
             None => return Err(Error::config(path, "scene", "no [scene] table: not a scene file")),
         };
         let pattern: DotPattern = match table.remove("background") {
             Some(v) => v
                 .try_into()
-                .map_err(|e: toml::de::Error| Error::config(path, "background", e.to_string().trim()))?,
+                .map_err(|e: toml::de::Error| crate::io::rig::table_error(path, "background", &e))?,
             None => DotPattern::default(),
         };
         let phantoms: Vec<Phantom> = match table.remove("phantom") {
@@ -202,7 +201,7 @@ impl Scene {
                 .enumerate()
                 .map(|(i, v)| {
                     v.try_into().map_err(|e: toml::de::Error| {
-                        Error::config(path, format!("phantom[{i}]"), e.to_string().trim())
+                        crate::io::rig::table_error(path, &format!("phantom[{i}]"), &e)
                     })
                 })
                 .collect::<Result<_>>()?,
@@ -215,7 +214,7 @@ impl Scene {
                 .enumerate()
                 .map(|(i, v)| {
                     v.try_into().map_err(|e: toml::de::Error| {
-                        Error::config(path, format!("misalignment[{i}]"), e.to_string().trim())
+                        crate::io::rig::table_error(path, &format!("misalignment[{i}]"), &e)
                     })
                 })
                 .collect::<Result<_>>()?,
@@ -226,7 +225,7 @@ impl Scene {
             Some(v) => Field::from_toml(v, path)?,
             None => Field::default(),
         };
-        let rig_text = toml::to_string(&table).map_err(|e| Error::config(path, "(rig)", e.to_string()))?;
+        let rig_text = toml::to_string(&table).map_err(|e| Error::config(path, "rig", e.to_string()))?;
         let loaded = crate::io::rig::parse_rig(&rig_text, path)?;
         let rig = loaded.rig;
         let mut warnings = loaded.warnings;
@@ -415,6 +414,37 @@ mod tests {
         let r = Misalignment { rotation_deg: 10.0, ..Default::default() };
         let q = r.raw_to_aligned([c[0] + 100.0, c[1]], c);
         assert!(q[1] > c[1]);
+    }
+
+    #[test]
+    fn scene_file_errors_name_the_file_and_the_key_on_one_line() {
+        let good = crate::simulate::builtin_scene("lab-pipe").unwrap().to_toml().unwrap();
+        let path = Path::new("scenes/bad.toml");
+        let error = |text: &str| {
+            let e = Scene::parse(text, path).map(|_| ()).unwrap_err().to_string();
+            assert!(e.starts_with("scenes/bad.toml: "), "{e}");
+            assert!(!e.contains('\n') && !e.contains("(syntax)") && !e.contains("(value)"), "{e}");
+            e
+        };
+        for (from, to, key) in [
+            (
+                "frames = 1\n",
+                "frames = \"one\"\n",
+                "scene.frames: invalid value: invalid type: string \"one\"",
+            ),
+            ("dot_sigma_px = 0.9\n", "dot_sigma_px = \"x\"\n", "background.dot_sigma_px: invalid value: "),
+            ("kind = \"jet\"\n", "kind = \"jot\"\n", "phantom[0].kind: invalid value: unknown variant `jot`"),
+        ] {
+            assert!(good.contains(from), "{from}");
+            let e = error(&good.replacen(from, to, 1));
+            assert!(e.starts_with(&format!("scenes/bad.toml: {key}")), "{e}");
+        }
+        // A syntax error: its table and line, as in rig.toml.
+        let e = error(&good.replacen("[scene]", "[scene", 1));
+        let line = good.lines().position(|l| l == "[scene]").unwrap() + 1;
+        // The table named by its `name`, as a camera is.
+        assert!(e.starts_with("scenes/bad.toml: scene (lab-pipe): invalid TOML: "), "{e}");
+        assert!(e.contains(&format!("(line {line}, column 7)")), "{e}");
     }
 
     #[test]
