@@ -115,7 +115,7 @@ def test_gas_identical_to_cli_and_table_1(cli):
         out = json.loads(cli("gas", "--temperature-c", "22", "--pressure-pa", "96800", "--rh", "0.56",
                              "--co2", str(co2)))
         assert gsis.gas(22, 96800, 0.56, co2=co2) == out
-    # The paper's Table 1 (docs/dataset.md section 2): 1.436, 1.556, 1.736 kg/m^3.
+    # The paper's Table 1 (docs/dataset.md section 2): 1.436, 1.556, 1.736 kg/m³.
     for co2, rho in [(0.5, 1.436), (0.7, 1.556), (1.0, 1.736)]:
         assert round(gsis.gas(22.0, 96800.0, 0.56, co2=co2)["mixture_density_kg_m3"], 3) == rho
     with pytest.raises(gsis.GsisError, match="rh 56 must be a fraction in 0..1"):

@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use gsis::io::dataset::open_dataset;
 use gsis::pipeline::{self, RunOptions, Summary};
-use gsis::simulate::{builtin_scene, simulate};
+use gsis::simulate::{builtin_scene, simulate_with};
 
 use super::progress::Reporter;
 use super::run::preflight;
@@ -39,7 +39,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let staged = stage_out(&a.out, true)?;
     let scene = builtin_scene(&a.scene)?;
     reporter.info(&format!("simulating `{}` ...", scene.name));
-    let sim = simulate(&scene)?;
+    let sim = simulate_with(&scene, &reporter)?;
     let dataset = write_dataset(&scene, &sim, staged, &a.out)?;
     if !a.quiet {
         print_report(&scene, &sim, &dataset, t0.elapsed().as_secs_f64());

@@ -92,6 +92,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     {
         anyhow::bail!("the Farneback options apply to --method farneback only");
     }
+    let reporter = super::progress::Reporter::new(super::progress::quiet());
+    if super::progress::verbose() {
+        reporter.info(&format!("flow: {method:?}"));
+    }
     let reference = gsis::io::image::read_luminance(&a.reference)?;
     let flow = gsis::io::image::read_luminance(&a.flow)?;
     if reference.dim() != flow.dim() {
@@ -114,7 +118,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             );
         }
     }
-    let w = gsis::flow::displacement(reference.view(), flow.view(), &method)
+    let w = reporter
+        .step("flow: displacement", || gsis::flow::displacement(reference.view(), flow.view(), &method))
         .with_context(|| format!("displacement from {} to {}", a.reference.display(), a.flow.display()))?;
     gsis::io::npy::write_npy(&a.out, &w)?;
     if let Some(path) = &a.ray_out {
@@ -122,7 +127,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let w_ray = if a.no_refine {
             inverted
         } else {
-            gsis::flow::refine_ray(reference.view(), flow.view(), inverted.view(), &Default::default())
+            reporter
+                .step("flow: w_ray refinement", || {
+                    gsis::flow::refine_ray(
+                        reference.view(),
+                        flow.view(),
+                        inverted.view(),
+                        &Default::default(),
+                    )
+                })
                 .with_context(|| format!("refining w_ray of {}", a.flow.display()))?
         };
         gsis::io::npy::write_npy(path, &w_ray)?;
@@ -141,7 +154,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             colours: gsis::volume::picture::ColourMap::Sequential,
             ..Default::default()
         };
-        gsis::volume::picture::write_field_png(path, mag.view(), &plot)?;
+        reporter.step("flow: preview", || gsis::volume::picture::write_field_png(path, mag.view(), &plot))?;
     }
     Ok(())
 }

@@ -86,10 +86,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         pivlab_vectors: a.pivlab_vectors.clone(),
         outside: a.outside.parse().map_err(|e| anyhow::anyhow!("--outside: {e}"))?,
     };
-    let grid = interop::read_vectors(&a.file, h, &opts)?;
-    let field = interop::resample(&grid, h, w, opts.outside);
+    let reporter = super::progress::Reporter::new(super::progress::quiet());
+    let grid = reporter.step("import: reading the vectors", || interop::read_vectors(&a.file, h, &opts))?;
+    let field = reporter.step("import: resampling", || interop::resample(&grid, h, w, opts.outside));
     gsis::io::npy::write_npy(&a.out, &field)?;
-    eprintln!(
+    reporter.info(&format!(
         "gsis: {} ({:?}): {}×{} vectors, u {:.1}..{:.1} px, v {:.1}..{:.1} px{} -> {}×{} px",
         a.file.display(),
         grid.source,
@@ -102,6 +103,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         if grid.flagged > 0 { format!(", {} flagged invalid", grid.flagged) } else { String::new() },
         h,
         w
-    );
+    ));
     Ok(())
 }

@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use gsis::pipeline::Progress;
 use gsis::poisson::{BoundaryMode, PoissonParams};
 use ndarray::Ix3;
 
@@ -74,11 +75,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     // w_ray(p) = w(p − w_ray(p)) (section 2); invalid vectors stay invalid for the solve.
     let w_ray = if a.ray { w } else { gsis::flow::ray_from_measured(&w) };
     let params = PoissonParams { boundary, binning: a.binning, ..Default::default() };
-    let rho = gsis::poisson::line_integral_for_camera(w_ray.view(), &rig, &camera, &params)
+    let reporter = super::progress::Reporter::new(super::progress::quiet());
+    let rho = reporter
+        .step("integrate: Poisson solve", || {
+            gsis::poisson::line_integral_for_camera(w_ray.view(), &rig, &camera, &params)
+        })
         .with_context(|| format!("integrating {}", a.displacement.display()))?;
     gsis::io::npy::write_npy(&a.out, &rho)?;
     if invalid > 0 {
-        eprintln!("gsis: {invalid} invalid vector(s) left out of the solve and filled from their neighbours");
+        reporter.warn(&format!(
+            "{invalid} invalid vector(s) left out of the solve and filled from their neighbours"
+        ));
     }
     Ok(())
 }

@@ -108,6 +108,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
     };
     let mut cfg = NodeConfig::new(&camera, a.store, key, backend);
+    if super::progress::quiet() {
+        // -q: the node's event log (requests served, refused, frames taken) is not printed;
+        // an error that stops the node still is.
+        cfg.log = Arc::new(|_: &str| {});
+    }
     cfg.trigger = Trigger::parse(&a.trigger, std::path::Path::new("/sys/class/gpio"))?;
     cfg.window_ms = (a.window_s * 1000.0) as u64;
     if let Some(r) = a.max_send_rate_mb_s {

@@ -36,6 +36,9 @@ pub fn verbose() -> bool {
     VERBOSITY.load(Ordering::Relaxed) == 2
 }
 
+/// Steps of at least this wall time report it after them, s.
+pub const LONG_STEP_S: f64 = 1.0;
+
 /// The command line's [`Progress`].
 pub struct Reporter {
     quiet: bool,
@@ -60,6 +63,37 @@ impl Reporter {
         if !self.quiet {
             self.println(message);
         }
+    }
+
+    /// Runs `work`, one call that reports no steps of its own, as the stage `stage`: a spinner
+    /// with the elapsed time on a terminal; after it, its wall time when that reached
+    /// [`LONG_STEP_S`] (every step's with `-v`, which also marks each start in a log); nothing
+    /// with `-q`.
+    pub fn step<T>(&self, stage: &str, work: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let spinner = (!self.quiet && self.terminal).then(|| {
+            let s = ProgressBar::new_spinner();
+            s.set_style(
+                ProgressStyle::with_template("{spinner} {msg:60} {elapsed}")
+                    .expect("valid template")
+                    .tick_chars("|/-\\ "),
+            );
+            s.set_message(fit(stage, 60));
+            s.enable_steady_tick(std::time::Duration::from_millis(120));
+            s
+        });
+        if !self.quiet && !self.terminal && verbose() {
+            eprintln!("[{:7.2} s] {stage}", self.start.elapsed().as_secs_f64());
+        }
+        let out = work();
+        if let Some(s) = spinner {
+            s.finish_and_clear();
+        }
+        let seconds = t.elapsed().as_secs_f64();
+        if !self.quiet && (seconds >= LONG_STEP_S || verbose()) {
+            eprintln!("{stage}: {seconds:.2} s");
+        }
+        out
     }
 
     fn println(&self, message: &str) {

@@ -244,7 +244,7 @@ fn fmt_opt(x: Option<f64>, digits: usize) -> String {
 /// The figures of each frame in a short table.
 pub fn print_summary(s: &Summary) {
     println!(
-        "grid: {} x {} x {} voxels of {:.3} mm; flow {}, tomography {}; {:.2} s in total",
+        "grid: {}×{}×{} voxels of {:.3} mm; flow {}, tomography {}; {:.2} s in total",
         s.grid.n,
         s.grid.n,
         s.grid.nz,

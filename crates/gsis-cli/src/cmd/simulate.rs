@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use gsis::io::StagedDir;
-use gsis::simulate::{builtin_scene, simulate, Field, RandomBounds, Scene, Simulation};
+use gsis::simulate::{builtin_scene, simulate_with, Field, RandomBounds, Scene, Simulation};
 
 /// Arguments of `gsis simulate`.
 #[derive(clap::Args)]
@@ -224,7 +224,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         scene.width_px,
         scene.height_px
     ));
-    let sim = simulate(&scene)?;
+    let sim = simulate_with(&scene, &reporter)?;
     reporter.info(&format!("simulated in {:.1} s; writing the images", t0.elapsed().as_secs_f64()));
     let out = write_dataset(&scene, &sim, staged, &a.out)?;
     if !super::progress::quiet() {
@@ -237,7 +237,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 pub fn print_report(scene: &Scene, sim: &Simulation, out: &Path, seconds: f64) {
     let t = &sim.truth;
     println!(
-        "wrote {} ({}: {} cameras, {} frame(s), {}x{} px) in {:.1} s",
+        "wrote {} ({}: {} cameras, {} frame(s), {}×{} px) in {:.1} s",
         out.display(),
         scene.name,
         sim.cameras.len(),

@@ -67,7 +67,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     anyhow::ensure!(n <= 16384, "--n {n} is too large (at most 16384)");
     let geom = Geometry::new(a.angles_deg.clone(), bins, a.pixel_mm, n, d / n as f64, d)?;
     let sino = sino.into_dimensionality::<ndarray::Ix2>().expect("checked 2-D");
-    let slice = tomo::reconstruct(sino.view(), &geom, method, &Params::default())
+    let reporter = super::progress::Reporter::new(super::progress::quiet());
+    if super::progress::verbose() {
+        reporter.info(&format!(
+            "tomo {method}: {rows} angles, {bins} bins of {} mm, {n}×{n} voxels of {:.4} mm, disc {d} mm",
+            a.pixel_mm,
+            d / n as f64
+        ));
+    }
+    let slice = reporter
+        .step(&format!("tomo {method}"), || tomo::reconstruct(sino.view(), &geom, method, &Params::default()))
         .with_context(|| format!("reconstructing {}", a.sinogram.display()))?;
     gsis::io::npy::write_npy(&a.out, &slice)?;
     if let Some(k) = a.time_repeats.filter(|&k| k > 0) {

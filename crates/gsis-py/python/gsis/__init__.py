@@ -85,18 +85,18 @@ def line_integral(
     zero_level: str = "edge_rows",
     mask_nan: bool = False,
 ) -> np.ndarray:
-    """Line-integrated density rho* (kg/m^2) from the ray displacement: solves the Poisson
+    """Line-integrated density rho* (kg/m²) from the ray displacement: solves the Poisson
     equation ``grad rho* = -c * w_ray`` (docs/dataset.md section 2, paper eq. 3 / B11).
 
     w_ray: float (H, W, 2), pixels. c_kg_m2: the camera's Poisson constant
-        ``c = pitch * s * n0 / (K * G)`` in kg/m^2 (:func:`camera_c_kg_m2` reads it off a rig).
+        ``c = pitch * s * n0 / (K * G)`` in kg/m² (:func:`camera_c_kg_m2` reads it off a rig).
     boundary: ``"auto"`` (default: rho* = 0 on plume-free first/last rows, else measured flux),
         ``"measured_flux"``, ``"dirichlet_rows"``, ``"paper"`` (rows 0, zero side flux).
     binning: bin w_ray by this factor before the solve (1..16). zero_level: where rho* = 0 when
         the data fix it only up to a constant: ``"edge_rows"``, ``"border"``, ``"mean"``.
     mask_nan: leave non-finite pixels out of the solve (filled harmonically) instead of raising.
 
-    Returns float32 (H, W), kg/m^2.
+    Returns float32 (H, W), kg/m².
     """
     return _gsis.line_integral(
         w_ray, float(c_kg_m2), boundary=boundary, binning=binning, zero_level=zero_level, mask_nan=mask_nan
@@ -113,13 +113,13 @@ def tomo(
 ) -> np.ndarray:
     """One cross-section from a sinogram, as ``gsis tomo``.
 
-    sinogram: (cameras, bins) of rho* in kg/m^2; row k is seen from ``angles_deg[k]`` (theta as
+    sinogram: (cameras, bins) of rho* in kg/m²; row k is seen from ``angles_deg[k]`` (theta as
         in rig.toml: t = -X sin(theta) + Y cos(theta)), bin j at t = (j - (bins-1)/2) * pixel_mm.
     method: ``"tv"`` (default), ``"sart"``, ``"paper"``, ``"fbp"``, ``"abel"``.
     diameter_mm: disc of the reconstruction, mm (default bins * pixel_mm); n: voxels per side
         (default round(diameter_mm / pixel_mm)); voxel size diameter_mm / n.
 
-    Returns float32 (n, n) of delta rho in kg/m^3, index [iy, ix], 0 outside the disc.
+    Returns float32 (n, n) of delta rho in kg/m³, index [iy, ix], 0 outside the disc.
     """
     return _gsis.tomo(
         sinogram, [float(a) for a in angles_deg], float(pixel_mm), method, diameter_mm=diameter_mm, n=n
@@ -127,8 +127,8 @@ def tomo(
 
 
 def gas(temperature_c: float, pressure_pa: float, rh: float, co2: float = 0.0, wavelength_nm: float = 550.0) -> dict:
-    """Gas physics of ``gsis gas``: densities (kg/m^3), ambient refractive index and
-    Gladstone-Dale constants (m^3/kg) of humid air at ``temperature_c`` (deg C),
+    """Gas physics of ``gsis gas``: densities (kg/m³), ambient refractive index and
+    Gladstone-Dale constants (m³/kg) of humid air at ``temperature_c`` (°C),
     ``pressure_pa`` (Pa) and relative humidity ``rh`` (fraction 0..1), with a CO2 volume
     fraction ``co2`` (0..1) mixed in, at vacuum wavelength ``wavelength_nm`` (nm)."""
     return _gsis.gas(float(temperature_c), float(pressure_pa), float(rh), float(co2), float(wavelength_nm))
@@ -141,7 +141,7 @@ def read_image(path: PathLike) -> np.ndarray:
 
 
 def camera_c_kg_m2(rig: PathLike, camera: str) -> float:
-    """The Poisson constant c (kg/m^2) of the camera named ``camera`` in rig.toml ``rig``, with
+    """The Poisson constant c (kg/m²) of the camera named ``camera`` in rig.toml ``rig``, with
     the rig's ambient state, wavelength and plume Gladstone-Dale constant."""
     return _gsis.camera_c_kg_m2(os.fspath(rig), camera)
 
@@ -208,8 +208,8 @@ def simulate(
         (8 or 16): overrides of the scene. misalignment=False: ``--no-misalignment``.
         force=True: replace a non-empty ``out``.
 
-    Returns truth/truth.json as a dict (peak delta rho in kg/m^3, diameter in mm, beams' path
-    lengths in mm and columns in kg/m^2).
+    Returns truth/truth.json as a dict (peak delta rho in kg/m³, diameter in mm, beams' path
+    lengths in mm and columns in kg/m²).
     """
     return _gsis.simulate(
         os.fspath(scene) if isinstance(scene, os.PathLike) else scene,
@@ -271,9 +271,9 @@ def run(
 class Result:
     """The outputs of a ``gsis run`` folder (docs/dataset.md section 6) as arrays.
 
-    ``Result(out)`` reads OUT/summary.json. ``volume(frame)`` is the delta rho volume (kg/m^3,
+    ``Result(out)`` reads OUT/summary.json. ``volume(frame)`` is the delta rho volume (kg/m³,
     (nz, ny, nx), index [iz, iy, ix]), ``density(frame)`` adds the ambient density;
-    ``line_integral(frame, camera)`` rho* (kg/m^2) and ``displacement(frame, camera)`` w (px);
+    ``line_integral(frame, camera)`` rho* (kg/m²) and ``displacement(frame, camera)`` w (px);
     ``beams(frame)`` the beams' figures as a list of dicts, ``beams_frame()`` every frame's
     beams as a pandas DataFrame (pandas must be installed). Arrays are memory-mapped from the
     .npy files, not copied.
@@ -300,19 +300,19 @@ class Result:
         return frame
 
     def volume(self, frame: Optional[str] = None) -> np.ndarray:
-        """delta rho (kg/m^3), float32 (nz, ny, nx) of ``frame`` (default the first)."""
+        """delta rho (kg/m³), float32 (nz, ny, nx) of ``frame`` (default the first)."""
         import numpy as np
 
         return np.load(self.path / self._frame(frame) / "delta_density.npy", mmap_mode="r")
 
     def density(self, frame: Optional[str] = None) -> np.ndarray:
-        """rho = rho0 + delta rho (kg/m^3) of ``frame``."""
+        """rho = rho0 + delta rho (kg/m³) of ``frame``."""
         import numpy as np
 
         return self.volume(frame) + np.float32(self.summary["ambient"]["density_kg_m3"])
 
     def line_integral(self, frame: Optional[str], camera: str) -> np.ndarray:
-        """rho* (kg/m^2), float32 (H, W) of ``camera`` in ``frame`` (aligned frame)."""
+        """rho* (kg/m²), float32 (H, W) of ``camera`` in ``frame`` (aligned frame)."""
         import numpy as np
 
         return np.load(self.path / self._frame(frame) / camera / "line_integral.npy", mmap_mode="r")

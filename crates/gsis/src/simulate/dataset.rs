@@ -1,6 +1,8 @@
 //! A whole synthetic dataset in memory (docs/dataset.md section 3): every camera's images and
 //! truth, the exact Δρ grid, rig.toml text and `truth.json`; the CLI writes it out.
 
+use std::time::Instant;
+
 use ndarray::Array3;
 use rayon::prelude::*;
 use serde_json::{json, Value};
@@ -11,6 +13,12 @@ use super::truth::{beam_truth, slice_step_mm, slice_truth, truth_volume, SliceTr
 use crate::error::{Error, Result};
 use crate::geometry::Grid;
 use crate::physics;
+use crate::pipeline::{Progress, Silent};
+
+/// The progress stage of the cameras' rendering (one step a camera).
+pub const STAGE_CAMERAS: &str = "simulate: cameras";
+/// The progress stage of the exact slices (one step a grid slice).
+pub const STAGE_TRUTH: &str = "simulate: truth";
 
 /// A simulated dataset, ready to be written.
 #[derive(Debug, Clone)]
@@ -40,10 +48,26 @@ pub const ALIGNMENT_CONVENTION: &str =
 
 /// Simulates `scene`: images of every camera, their truth, and the expected figures.
 pub fn simulate(scene: &Scene) -> Result<Simulation> {
+    simulate_with(scene, &Silent)
+}
+
+/// [`simulate`], reporting to `progress` the cameras rendered (stage `simulate: cameras`) and
+/// the truth slices computed (stage `simulate: truth`): the forward model of a lab scene runs
+/// for many seconds.
+pub fn simulate_with(scene: &Scene, progress: &dyn Progress) -> Result<Simulation> {
     let rig = &scene.rig;
     let rig_toml = toml::to_string(rig).map_err(|e| Error::stage("simulate", format!("rig.toml: {e}")))?;
-    let mut cameras: Vec<CameraRender> =
-        (0..rig.cameras.len()).into_par_iter().map(|k| render_camera(scene, k)).collect();
+    let t = Instant::now();
+    progress.begin(STAGE_CAMERAS, rig.cameras.len() as u64);
+    let mut cameras: Vec<CameraRender> = (0..rig.cameras.len())
+        .into_par_iter()
+        .map(|k| {
+            let r = render_camera(scene, k);
+            progress.advance(1);
+            r
+        })
+        .collect();
+    progress.end(STAGE_CAMERAS, t.elapsed().as_secs_f64());
     // "Cabled to the wrong port": the two cameras' frame files exchanged, references in place.
     let names: Vec<String> = rig.cameras.iter().map(|c| c.name.clone()).collect();
     for (i, j) in scene.field.swaps(&names) {
@@ -56,10 +80,17 @@ pub fn simulate(scene: &Scene) -> Result<Simulation> {
     let frame_names: Vec<String> = (1..=scene.frames).map(|f| format!("frame_{f:04}")).collect();
 
     let step = slice_step_mm(&grid);
+    let t = Instant::now();
+    progress.begin(STAGE_TRUTH, grid.nz as u64);
     let slices: Vec<SliceTruth> = (0..grid.nz)
         .into_par_iter()
-        .filter_map(|iz| slice_truth(&scene.phantoms, grid.diameter_mm, grid.z_mm(iz), step))
+        .filter_map(|iz| {
+            let s = slice_truth(&scene.phantoms, grid.diameter_mm, grid.z_mm(iz), step);
+            progress.advance(1);
+            s
+        })
         .collect();
+    progress.end(STAGE_TRUTH, t.elapsed().as_secs_f64());
     let beams: Vec<_> =
         rig.beams.iter().map(|b| beam_truth(&scene.phantoms, &grid, &slices, b, 0.01)).collect();
 

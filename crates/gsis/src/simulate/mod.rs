@@ -23,7 +23,7 @@ pub mod truth;
 pub mod write;
 
 pub use builtin::{builtin_scene, BUILTIN_SCENES};
-pub use dataset::{simulate, Simulation};
+pub use dataset::{simulate, simulate_with, Simulation};
 pub use field::{CameraConditions, Field, RandomBounds};
 pub use phantom::{Blob, Jet, Phantom, Profile};
 pub use scene::{Misalignment, Scene};

@@ -1,0 +1,177 @@
+//! `-q` and `-v` mean the same on every command: `-q` prints nothing but errors and a
+//! command's results, `-v` adds each step's wall time; the steps that run long report their
+//! progress (docs/dataset.md section 7). stderr is a pipe here, so progress shows as log lines.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// Two cameras of 160×120 px and a grid of 5 slices (Z = −10, −5, 0, 5, 10 mm).
+const SMALL: &str = r#"
+[scene]
+name = "small-verbosity"
+width_px = 160
+height_px = 120
+misalignment = "none"
+
+[ambient]
+temperature_c = 22.0
+pressure_pa = 96800.0
+relative_humidity = 0.56
+
+[plume]
+gas = "co2"
+
+[reconstruction]
+diameter_mm = 60.0
+voxel_mm = 1.0
+z_range_mm = [-10.0, 10.0]
+dz_mm = 5.0
+
+[[camera]]
+name = "left"
+angle_deg = 45.0
+focal_length_mm = 16.0
+pixel_pitch_um = 39.28
+distance_to_axis_mm = 1000.0
+axis_to_background_mm = 800.0
+
+[[camera]]
+name = "right"
+angle_deg = 135.0
+focal_length_mm = 16.0
+pixel_pitch_um = 39.28
+distance_to_axis_mm = 1000.0
+axis_to_background_mm = 800.0
+
+[[phantom]]
+kind = "jet"
+profile = "tophat"
+co2_fraction = 1.0
+radius_mm = 11.0
+edge_mm = 1.0
+"#;
+
+fn gsis(args: &[&str]) -> Output {
+    let o = Command::new(env!("CARGO_BIN_EXE_gsis")).args(args).output().unwrap();
+    assert!(o.status.success(), "gsis {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8(b.to_vec()).unwrap()
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// `stage: X s` lines of stderr.
+fn timed(stderr: &str, stage: &str) -> usize {
+    let head = format!("{stage}: ");
+    stderr
+        .lines()
+        .filter(|l| {
+            l.strip_prefix(&head).and_then(|r| r.strip_suffix(" s")).is_some_and(|x| x.parse::<f64>().is_ok())
+        })
+        .count()
+}
+
+#[test]
+fn quiet_and_verbose_mean_the_same_on_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("small.toml");
+    std::fs::write(&scene, SMALL).unwrap();
+
+    // simulate: the rendering reports one step a camera and the truth one a slice.
+    let ds = dir.path().join("ds");
+    let o = gsis(&["simulate", p(&scene), "--out", p(&ds)]);
+    let err = text(&o.stderr);
+    assert!(err.contains("] simulate: cameras (2 steps)"), "{err}");
+    assert!(err.contains("] simulate: truth (5 steps)"), "{err}");
+    assert_eq!(timed(&err, "simulate: cameras"), 1, "{err}");
+    assert!(text(&o.stdout).starts_with(&format!(
+        "wrote {} (small-verbosity: 2 cameras, 1 frame(s), 160×120 px)",
+        ds.display()
+    )));
+    let quiet = dir.path().join("ds-quiet");
+    let o = gsis(&["simulate", p(&scene), "--out", p(&quiet), "-q"]);
+    assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}{}", text(&o.stdout), text(&o.stderr));
+    assert!(quiet.join("left/frame_0001.png").is_file());
+
+    let (reference, frame) = (ds.join("left/reference.png"), ds.join("left/frame_0001.png"));
+    let w = dir.path().join("w.npy");
+    let flow = |extra: &[&str]| {
+        let mut a = vec!["flow", p(&reference), p(&frame), "--out", p(&w)];
+        a.extend_from_slice(extra);
+        gsis(&a)
+    };
+    // A 160×120 pair takes well under a second: by default flow prints nothing.
+    let o = flow(&[]);
+    assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}", text(&o.stderr));
+    let o = flow(&["-v"]);
+    let err = text(&o.stderr);
+    assert_eq!(timed(&err, "flow: displacement"), 1, "{err}");
+    assert!(err.contains("] flow: displacement\n"), "-v marks the start in a log: {err}");
+    let o = flow(&["--quiet"]);
+    assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}", text(&o.stderr));
+
+    let rho = dir.path().join("rho.npy");
+    let rig = ds.join("rig.toml");
+    let integrate = |flag: &str| {
+        gsis(&["integrate", p(&w), "--rig", p(&rig), "--camera", "left", "--out", p(&rho), flag])
+    };
+    let err = text(&integrate("--verbose").stderr);
+    assert_eq!(timed(&err, "integrate: Poisson solve"), 1, "{err}");
+    let o = integrate("-q");
+    assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}", text(&o.stderr));
+
+    // tomo on two rows of the line integral (the two cameras' views of one slice).
+    let r = gsis::io::npy::read_npy(&rho).unwrap().into_dimensionality::<ndarray::Ix2>().unwrap();
+    let sino = ndarray::stack(ndarray::Axis(0), &[r.row(60), r.row(60)]).unwrap();
+    let sino_path = dir.path().join("sino.npy");
+    gsis::io::npy::write_npy(&sino_path, &sino).unwrap();
+    let slice = dir.path().join("slice.npy");
+    let tomo = |flag: &str| {
+        gsis(&[
+            "tomo",
+            p(&sino_path),
+            "--angles-deg",
+            "45,135",
+            "--pixel-mm",
+            "0.5",
+            "--out",
+            p(&slice),
+            "--method",
+            "sart",
+            flag,
+        ])
+    };
+    let err = text(&tomo("-v").stderr);
+    assert_eq!(timed(&err, "tomo sart"), 1, "{err}");
+    assert!(err.contains("tomo sart: 2 angles, 160 bins of 0.5 mm, 160×160 voxels of 0.5000 mm"), "{err}");
+    let o = tomo("-q");
+    assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}", text(&o.stderr));
+
+    // import-displacement: its one line says what was read; -q drops it.
+    let piv = dir.path().join("vectors.txt");
+    let mut rows = String::new();
+    for y in [10, 20, 30] {
+        for x in [10, 20, 30, 40] {
+            rows.push_str(&format!("{x} {y} 0.5 -0.25\n"));
+        }
+    }
+    std::fs::write(&piv, rows).unwrap();
+    let imported = dir.path().join("imported.npy");
+    let import = |flag: &str| {
+        let mut a = vec!["import-displacement", p(&piv), "--source", "openpiv", "--shape", "40x50", "--out"];
+        a.push(p(&imported));
+        if !flag.is_empty() {
+            a.push(flag);
+        }
+        gsis(&a)
+    };
+    let err = text(&import("").stderr);
+    assert!(err.contains("4×3 vectors") && err.contains("-> 40×50 px"), "{err}");
+    let o = import("-q");
+    assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}", text(&o.stderr));
+}
