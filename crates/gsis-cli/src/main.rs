@@ -16,7 +16,8 @@ struct Cli {
     /// Print nothing but errors and the results a command exists to print (any command).
     #[arg(short, long, global = true)]
     quiet: bool,
-    /// Print more: the options a run used, each file `init` writes (any command).
+    /// Print more: the options used, every step's wall time, each file `init` writes (any
+    /// command).
     #[arg(short, long, global = true, conflicts_with = "quiet")]
     verbose: bool,
 }
