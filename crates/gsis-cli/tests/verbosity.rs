@@ -112,6 +112,9 @@ fn quiet_and_verbose_mean_the_same_on_every_command() {
     let err = text(&o.stderr);
     assert_eq!(timed(&err, "flow: displacement"), 1, "{err}");
     assert!(err.contains("] flow: displacement\n"), "-v marks the start in a log: {err}");
+    // The options as summary.json writes them (JSON), not as Rust prints its values.
+    assert!(err.contains("options used: {") && err.contains("\"method\": \"farneback\""), "{err}");
+    assert!(err.contains("\"winsize\": 31") && !err.contains("Params {"), "{err}");
     let o = flow(&["--quiet"]);
     assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}", text(&o.stderr));
 

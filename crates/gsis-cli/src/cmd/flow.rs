@@ -94,7 +94,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let reporter = super::progress::Reporter::new(super::progress::quiet());
     if super::progress::verbose() {
-        reporter.info(&format!("flow: {method:?}"));
+        // As summary.json's options.flow: the method's name and its parameters.
+        let (name, params) = match &method {
+            Method::Farneback(p) => ("farneback", serde_json::to_value(p)?),
+            Method::Dic(p) => ("dic", serde_json::to_value(p)?),
+        };
+        let used = serde_json::json!({ "method": name, "params": params });
+        reporter.info(&format!("options used: {}", serde_json::to_string_pretty(&used)?));
     }
     let reference = gsis::io::image::read_luminance(&a.reference)?;
     let flow = gsis::io::image::read_luminance(&a.flow)?;
