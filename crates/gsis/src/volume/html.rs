@@ -619,7 +619,7 @@ fn run_section(s: &Value) -> String {
         for (k, c) in cams.iter().enumerate() {
             let cp = |key: &str| format!("/cameras/{k}/{key}");
             h.push_str(&format!(
-                "<tr><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{} × {}</td></tr>\n",
+                "<tr><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}×{}</td></tr>\n",
                 text(c.get("camera")),
                 num(s, &cp("s_mm")),
                 num(s, &cp("k_mm")),
