@@ -93,6 +93,20 @@ fn quiet_and_verbose_mean_the_same_on_every_command() {
         "wrote {} (small-verbosity: 2 cameras, 1 frame(s), 160×120 px)",
         ds.display()
     )));
+    // run: -v adds the options and each stage's wall time on stderr; stdout keeps the results.
+    let out = dir.path().join("out");
+    let o = gsis(&["run", p(&ds), "--out", p(&out), "-v"]);
+    let (stdout, err) = (text(&o.stdout), text(&o.stderr));
+    assert!(stdout.starts_with("grid: ") && !stdout.contains("options used"), "{stdout}");
+    assert!(err.contains("options used: {"), "{err}");
+    for stage in ["flow", "tomo", "total"] {
+        assert!(
+            err.lines().any(|l| l.starts_with(&format!("{stage}: ")) && l.ends_with(" s CPU)")),
+            "{stage}: {err}"
+        );
+    }
+    let o = gsis(&["run", p(&ds), "--out", p(&out), "-q"]);
+    assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}{}", text(&o.stdout), text(&o.stderr));
     let quiet = dir.path().join("ds-quiet");
     let o = gsis(&["simulate", p(&scene), "--out", p(&quiet), "-q"]);
     assert!(o.stderr.is_empty() && o.stdout.is_empty(), "{}{}", text(&o.stdout), text(&o.stderr));

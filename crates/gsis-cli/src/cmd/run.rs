@@ -106,7 +106,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         print_summary(&summary);
     }
     if super::progress::verbose() {
-        println!("options used: {}", serde_json::to_string_pretty(&summary.options)?);
+        // Diagnostics on stderr, as every command's -v: stdout keeps the results alone.
+        reporter.info(&format!("options used: {}", serde_json::to_string_pretty(&summary.options)?));
+        for (stage, wall) in &summary.timing_s {
+            let cpu = summary.cpu_s.get(stage).map_or(String::new(), |c| format!(" ({c:.2} s CPU)"));
+            reporter.info(&format!("{stage}: {wall:.2} s{cpu}"));
+        }
     }
     Ok(())
 }
