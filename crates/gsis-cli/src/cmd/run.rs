@@ -106,7 +106,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         print_summary(&summary);
     }
     if super::progress::verbose() {
-        println!("options used: {}", serde_json::to_string_pretty(&summary.options)?);
+        // Diagnostics on stderr, as every command's -v: stdout keeps the results alone.
+        reporter.info(&format!("options used: {}", serde_json::to_string_pretty(&summary.options)?));
+        for (stage, wall) in &summary.timing_s {
+            let cpu = summary.cpu_s.get(stage).map_or(String::new(), |c| format!(" ({c:.2} s CPU)"));
+            reporter.info(&format!("{stage}: {wall:.2} s{cpu}"));
+        }
     }
     Ok(())
 }
@@ -244,7 +249,7 @@ fn fmt_opt(x: Option<f64>, digits: usize) -> String {
 /// The figures of each frame in a short table.
 pub fn print_summary(s: &Summary) {
     println!(
-        "grid: {} x {} x {} voxels of {:.3} mm; flow {}, tomography {}; {:.2} s in total",
+        "grid: {}×{}×{} voxels of {:.3} mm; flow {}, tomography {}; {:.2} s in total",
         s.grid.n,
         s.grid.n,
         s.grid.nz,
