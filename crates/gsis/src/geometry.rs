@@ -8,13 +8,17 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Ray model of the rig; only the paper's parallel-ray approximation exists so far.
+pub mod pinhole;
+
+/// Ray model of the rig (docs/dataset.md sections 1 and 9).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum RayModel {
     /// Every pixel sees a ray parallel to the camera's viewing direction (section 1).
     #[default]
     Parallel,
+    /// Every pixel sees the ray from the camera's entrance pupil through it (section 9).
+    Pinhole,
 }
 
 /// Ambient state (`[ambient]`).
@@ -161,6 +165,16 @@ pub struct Camera {
     pub z_axis_in_image: ZAxis,
     /// Capture node address (`host:port`).
     pub address: Option<String>,
+    /// `pinhole` rigs (section 9): the entrance pupil C, mm, overriding the nominal pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_mm: Option<[f64; 3]>,
+    /// `pinhole` rigs (section 9): a point of the optical axis, mm (`d ∝ look_at − C`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub look_at_mm: Option<[f64; 3]>,
+    /// `pinhole` rigs (section 9): rotation of the image axes about `d`, degrees,
+    /// counter-clockwise seen from behind the camera (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub roll_deg: Option<f64>,
 }
 
 impl Camera {
@@ -212,8 +226,8 @@ impl Camera {
         [-a.sin(), a.cos(), 0.0]
     }
 
-    /// Position of the entrance pupil, mm.
-    pub fn position_mm(&self) -> [f64; 3] {
+    /// Nominal position of the entrance pupil (section 1), mm.
+    pub fn nominal_position_mm(&self) -> [f64; 3] {
         let a = self.angle_deg.to_radians();
         let r = self.distance_to_axis_mm;
         [r * a.cos(), r * a.sin(), 0.0]
@@ -234,7 +248,7 @@ pub struct Beam {
 /// `[rig]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RigSection {
-    /// Ray model (default and only: parallel).
+    /// Ray model (default parallel).
     #[serde(default)]
     pub model: RayModel,
     /// Wavelength of the illumination, nm (default 550).

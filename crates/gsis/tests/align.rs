@@ -20,6 +20,9 @@ fn camera() -> Camera {
         object_pixel_mm: None,
         z_axis_in_image: Default::default(),
         address: None,
+        position_mm: None,
+        look_at_mm: None,
+        roll_deg: None,
     }
 }
 

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::geometry::Rig;
+use crate::geometry::{RayModel, Rig};
 
 /// A parsed rig with the warnings that parsing raised (unknown keys and the like).
 #[derive(Debug, Clone)]
@@ -29,7 +29,9 @@ pub fn parse_rig(text: &str, path: &Path) -> Result<LoadedRig> {
     let rig: Rig = serde_ignored::deserialize(de, |p| unknown.push(p.to_string()))
         .map_err(|e| toml_error(text, path, &e, "invalid value", &unknown))?;
     validate_rig(&rig, path)?;
-    let warnings = unknown.iter().map(|k| format!("{}: unknown key `{k}` ignored", path.display())).collect();
+    let mut warnings: Vec<String> =
+        unknown.iter().map(|k| format!("{}: unknown key `{k}` ignored", path.display())).collect();
+    warnings.extend(pose_warnings(&rig, path));
     Ok(LoadedRig { rig, warnings })
 }
 
@@ -115,6 +117,60 @@ fn within(v: f64, lo: f64, hi: f64, unit: &str) -> std::result::Result<(), Strin
     } else {
         Ok(())
     }
+}
+
+/// The pose keys of a `pinhole` camera (docs/dataset.md section 9): finite, and a pose that
+/// sees a cross-section (a camera looking along the world axis is refused).
+fn validate_pose(rig: &Rig, i: usize, c: &crate::geometry::Camera, path: &Path) -> Result<()> {
+    let key = |k: &str| format!("camera[{i}] ({}).{k}", c.name);
+    for (k, v) in [("position_mm", c.position_mm), ("look_at_mm", c.look_at_mm)] {
+        for (j, x) in v.iter().flatten().enumerate() {
+            if let Err(why) = within(*x, -1e9, 1e9, "mm") {
+                return Err(Error::config(path, key(&format!("{k}[{j}]")), why));
+            }
+        }
+    }
+    if let Some(roll) = c.roll_deg {
+        if !roll.is_finite() || roll.abs() > 360.0 {
+            return Err(Error::config(path, key("roll_deg"), format!("{roll} is not an angle in degrees")));
+        }
+    }
+    if rig.rig.model == RayModel::Pinhole {
+        crate::geometry::pinhole::pose(c).map_err(|(k, why)| Error::config(path, key(k), why))?;
+    }
+    Ok(())
+}
+
+/// Warnings about keys that a valid rig.toml holds but that do not act: pose keys under the
+/// parallel model, and a moved pinhole camera whose `distance_to_axis_mm` is not the distance
+/// from its pupil to the point of its optical axis nearest the world axis (section 9).
+fn pose_warnings(rig: &Rig, path: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    for (i, c) in rig.cameras.iter().enumerate() {
+        let key = |k: &str| format!("{}: camera[{i}] ({}).{k}", path.display(), c.name);
+        let posed = c.position_mm.is_some() || c.look_at_mm.is_some() || c.roll_deg.is_some();
+        if rig.rig.model == RayModel::Parallel && posed {
+            out.push(format!(
+                "{}: pose keys are read by `[rig] model = \"pinhole\"` only; ignored by the parallel model",
+                key("position_mm/look_at_mm/roll_deg")
+            ));
+        }
+        if rig.rig.model == RayModel::Pinhole && posed {
+            if let Ok(p) = crate::geometry::pinhole::PinholeCamera::new(c, 1, 1) {
+                if let Some(zcm) = p.axis_distance_mm() {
+                    if (zcm - c.distance_to_axis_mm).abs() > 0.01 * c.distance_to_axis_mm {
+                        out.push(format!(
+                            "{}: {} mm, but the pose puts the optical axis's point nearest the world axis \
+                             {zcm:.1} mm from the pupil (Z_CB = distance_to_axis_mm + axis_to_background_mm is used)",
+                            key("distance_to_axis_mm"),
+                            c.distance_to_axis_mm
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    out
 }
 
 /// Checks every constraint the contract implies; the error names the key.
@@ -221,6 +277,7 @@ pub fn validate_rig(rig: &Rig, path: &Path) -> Result<()> {
                 }
             }
         }
+        validate_pose(rig, i, c, path)?;
         let (s, lever) = (c.object_pixel_mm(), c.lever_mm());
         if !(s > 0.0 && s.is_finite() && lever > 0.0 && lever.is_finite()) {
             return bad(
@@ -314,6 +371,25 @@ axis_to_background_mm = 800.0
     }
 
     #[test]
+    fn pinhole_rigs_parse_with_their_poses() {
+        let text = format!(
+            "[rig]\nmodel = \"pinhole\"\n{MINIMAL}position_mm = [990.0, 150.0, 20.0]\nroll_deg = -2.0\n"
+        );
+        let r = parse_rig(&text, Path::new("rig.toml")).unwrap();
+        assert_eq!(r.rig.rig.model, RayModel::Pinhole);
+        assert_eq!(r.rig.cameras[0].position_mm, Some([990.0, 150.0, 20.0]));
+        assert_eq!(r.rig.cameras[0].roll_deg, Some(-2.0));
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+        // A pose 20 % nearer than distance_to_axis_mm says, and pose keys under `parallel`, warn.
+        let near = format!("[rig]\nmodel = \"pinhole\"\n{MINIMAL}position_mm = [800.0, 0.0, 0.0]\n");
+        let w = parse_rig(&near, Path::new("rig.toml")).unwrap().warnings;
+        assert!(w.len() == 1 && w[0].contains("camera[0] (cam0).distance_to_axis_mm"), "{w:?}");
+        let par = format!("{MINIMAL}roll_deg = 3.0\n");
+        let w = parse_rig(&par, Path::new("rig.toml")).unwrap().warnings;
+        assert!(w.len() == 1 && w[0].contains("ignored by the parallel model"), "{w:?}");
+    }
+
+    #[test]
     fn invalid_values_name_their_key() {
         let cases = [
             (MINIMAL.replace("1000.0", "10.0"), "distance_to_axis_mm"),
@@ -321,7 +397,21 @@ axis_to_background_mm = 800.0
             (format!("{MINIMAL}{}", MINIMAL.replace("40.0", "220.0")), "name"),
             (format!("{MINIMAL}{}", MINIMAL.replace("cam0", "cam1").replace("40.0", "220.0")), "angle_deg"),
             (format!("[ambient]\nrelative_humidity = 56\n{MINIMAL}"), "relative_humidity"),
-            ("[rig]\nmodel = \"pinhole\"\n".to_string() + MINIMAL, "rig.model"),
+            ("[rig]\nmodel = \"fisheye\"\n".to_string() + MINIMAL, "rig.model"),
+            (format!("[rig]\nmodel = \"pinhole\"\n{MINIMAL}roll_deg = 1e400\n"), "roll_deg"),
+            (format!("[rig]\nmodel = \"pinhole\"\n{MINIMAL}roll_deg = 400.0\n"), "camera[0] (cam0).roll_deg"),
+            (
+                format!("[rig]\nmodel = \"pinhole\"\n{MINIMAL}position_mm = [1.0, 2.0, 1e12]\n"),
+                "camera[0] (cam0).position_mm[2]",
+            ),
+            (
+                format!("[rig]\nmodel = \"pinhole\"\n{MINIMAL}position_mm = [0.0, 0.0, 5.0]\n"),
+                "camera[0] (cam0).position_mm",
+            ),
+            (
+                format!("[rig]\nmodel = \"pinhole\"\n{MINIMAL}position_mm = [0.0, 0.0, -100.0]\nlook_at_mm = [0.0, 0.0, 100.0]\n"),
+                "camera[0] (cam0).look_at_mm",
+            ),
             ("[[camera]]\nname = \"c\"\n".to_string(), "camera[0] (c).angle_deg"),
         ];
         for (text, key) in cases {

@@ -53,6 +53,9 @@ fn camera(k: usize, angle_deg: f64, zcm: f64, zmb: f64) -> Camera {
         object_pixel_mm: None,
         z_axis_in_image: ZAxis::Right,
         address: None,
+        position_mm: None,
+        look_at_mm: None,
+        roll_deg: None,
     }
 }
 

@@ -238,6 +238,9 @@ fn sinogram_build_samples_each_camera_at_its_own_scale() {
         object_pixel_mm: Some(s),
         z_axis_in_image: Default::default(),
         address: None,
+        position_mm: None,
+        look_at_mm: None,
+        roll_deg: None,
     };
     let cams = [cam("a", 40.0, 0.25), cam("b", 120.0, 0.4)];
     let blob = |z: f64| Phantom {

@@ -23,6 +23,9 @@ fn camera(angle_deg: f64) -> Camera {
         object_pixel_mm: None,
         z_axis_in_image: ZAxis::Right,
         address: None,
+        position_mm: None,
+        look_at_mm: None,
+        roll_deg: None,
     }
 }
 
