@@ -5,7 +5,7 @@ use ndarray::Array3;
 use rayon::prelude::*;
 use serde_json::{json, Value};
 
-use super::render::{render_camera, CameraRender};
+use super::render::{try_render_camera, CameraRender};
 use super::scene::Scene;
 use super::truth::{beam_truth, slice_step_mm, slice_truth, truth_volume, SliceTruth};
 use crate::error::{Error, Result};
@@ -43,7 +43,7 @@ pub fn simulate(scene: &Scene) -> Result<Simulation> {
     let rig = &scene.rig;
     let rig_toml = toml::to_string(rig).map_err(|e| Error::stage("simulate", format!("rig.toml: {e}")))?;
     let mut cameras: Vec<CameraRender> =
-        (0..rig.cameras.len()).into_par_iter().map(|k| render_camera(scene, k)).collect();
+        (0..rig.cameras.len()).into_par_iter().map(|k| try_render_camera(scene, k)).collect::<Result<_>>()?;
     // "Cabled to the wrong port": the two cameras' frame files exchanged, references in place.
     let names: Vec<String> = rig.cameras.iter().map(|c| c.name.clone()).collect();
     for (i, j) in scene.field.swaps(&names) {

@@ -11,6 +11,7 @@ pub mod builtin;
 pub mod dataset;
 pub mod field;
 pub mod flow_cases;
+pub mod optics;
 pub mod phantom;
 pub mod raytrace;
 pub mod render;

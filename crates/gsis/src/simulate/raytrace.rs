@@ -155,9 +155,27 @@ pub fn solve_w_from(
     w_ray_q: [f64; 2],
     gradient_guess: Option<[[f64; 2]; 2]>,
 ) -> [f64; 2] {
-    let f = |w: [f64; 2]| w_ray(view, phantoms, q[0] + w[0], q[1] + w[1]);
+    solve_w_with(
+        |u, v| w_ray(view, phantoms, u, v),
+        || meets_support(view, phantoms, q[0], q[1]),
+        q,
+        w_ray_q,
+        gradient_guess,
+    )
+}
+
+/// [`solve_w_from`] for any ray model: `w_ray_at(u, v)` gives `w_ray` of a pixel and
+/// `meets_q()` whether the ray of `q` meets the phantom at all.
+pub fn solve_w_with(
+    w_ray_at: impl Fn(f64, f64) -> [f64; 2],
+    meets_q: impl FnOnce() -> bool,
+    q: [f64; 2],
+    w_ray_q: [f64; 2],
+    gradient_guess: Option<[[f64; 2]; 2]>,
+) -> [f64; 2] {
+    let f = |w: [f64; 2]| w_ray_at(q[0] + w[0], q[1] + w[1]);
     let mut w = w_ray_q;
-    if w == [0.0, 0.0] && !meets_support(view, phantoms, q[0], q[1]) {
+    if w == [0.0, 0.0] && !meets_q() {
         return w;
     }
     const H: f64 = 1e-3;
@@ -193,6 +211,8 @@ pub fn solve_w_from(
     }
     w
 }
+
+pub mod pinhole;
 
 #[cfg(test)]
 mod tests;

@@ -7,9 +7,11 @@ use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 
 use super::background::{to_counts, DotBackground};
-use super::raytrace::{solve_w_from, trace, w_ray, CameraView};
+use super::optics::Optics;
+use super::raytrace::{pinhole::PinholeView, CameraView};
 use super::scene::Scene;
-use crate::geometry::MarkerColor;
+use crate::error::{Error, Result};
+use crate::geometry::{MarkerColor, RayModel};
 
 /// Everything simulated for one camera.
 #[derive(Debug, Clone)]
@@ -41,14 +43,36 @@ pub(crate) fn seed(scene_seed: u64, k: usize, image: u64) -> u64 {
         ^ image.wrapping_mul(0xD1B5_4A32_D192_ED03)
 }
 
-/// Renders camera `k` of `scene`.
+/// Renders camera `k` of `scene` through the rays of its rig's model (docs/dataset.md
+/// sections 1 and 9). A scene's rig is validated when it is made ([`crate::io::rig`] refuses a
+/// pinhole camera without a valid pose); [`try_render_camera`] reports one instead.
 pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
+    try_render_camera(scene, k).expect("rig validation refuses pinhole cameras without a valid pose")
+}
+
+/// [`render_camera`], or an error naming the camera whose pinhole pose is invalid.
+pub fn try_render_camera(scene: &Scene, k: usize) -> Result<CameraRender> {
     let cam = &scene.rig.cameras[k];
     let (w, h) = (scene.width_px, scene.height_px);
     let (n0, g) = scene.optics();
-    let view = CameraView::new(cam, w, h, n0, g);
+    match scene.rig.rig.model {
+        RayModel::Parallel => Ok(render_with(scene, k, &CameraView::new(cam, w, h, n0, g))),
+        RayModel::Pinhole => match PinholeView::new(cam, w, h, n0, g) {
+            Some(view) => Ok(render_with(scene, k, &view)),
+            None => Err(Error::param(
+                format!("camera {}", cam.name),
+                "no valid pinhole pose (docs/dataset.md section 9)",
+            )),
+        },
+    }
+}
+
+/// Renders camera `k` of `scene` through `view`.
+fn render_with<V: Optics>(scene: &Scene, k: usize, view: &V) -> CameraRender {
+    let cam = &scene.rig.cameras[k];
+    let (w, h) = (scene.width_px, scene.height_px);
     let mis = scene.misalignment[k];
-    let c = view.centre_px;
+    let c = view.centre_px();
     let phantoms = &scene.phantoms;
 
     // Truth in the aligned frame at integer pixels: ρ* and w_ray first, then w, whose Newton
@@ -63,8 +87,8 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
         .for_each(|(v, (rho_row, wr_row))| {
             for u in 0..w {
                 let (uf, vf) = (u as f64, v as f64);
-                if super::raytrace::meets_support(&view, phantoms, uf, vf) {
-                    let r = trace(&view, phantoms, uf, vf);
+                if view.meets_support(phantoms, uf, vf) {
+                    let r = view.trace(phantoms, uf, vf);
                     rho_row[u] = r.line_integral_kg_m2 as f32;
                     wr_row[u] = r.w_ray_px;
                 }
@@ -74,7 +98,7 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
     wm.as_slice_mut().expect("contiguous").par_chunks_mut(2 * w).enumerate().for_each(|(v, row)| {
         for u in 0..w {
             let (uf, vf) = (u as f64, v as f64);
-            if !super::raytrace::meets_support(&view, phantoms, uf, vf) {
+            if !view.meets_support(phantoms, uf, vf) {
                 continue;
             }
             let at = |uu: usize, vv: usize| wr64[vv * w + uu];
@@ -85,7 +109,7 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
                 [(at(u1, v)[0] - at(u0, v)[0]) / du, (at(u, v1)[0] - at(u, v0)[0]) / dv],
                 [(at(u1, v)[1] - at(u0, v)[1]) / du, (at(u, v1)[1] - at(u, v0)[1]) / dv],
             ];
-            let m = solve_w_from(&view, phantoms, [uf, vf], at(u, v), Some(g));
+            let m = view.solve_w_from(phantoms, [uf, vf], at(u, v), Some(g));
             row[2 * u] = m[0] as f32;
             row[2 * u + 1] = m[1] as f32;
         }
@@ -104,7 +128,7 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
     } else {
         bg.render(w, h, |u, v| {
             let q = mis.raw_to_aligned([u as f64, v as f64], c);
-            mis.w_to_raw(w_ray(&view, phantoms, q[0], q[1]))
+            mis.w_to_raw(view.w_ray(phantoms, q[0], q[1]))
         })
     };
     let reference = to_counts(&reference_i, &scene.pattern, seed(scene.seed, k, 1));
@@ -116,10 +140,10 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
     let moved_i = field.moves().then(|| {
         let w_raw = |s: [f64; 2]| {
             if mis.is_identity() {
-                w_ray(&view, phantoms, s[0], s[1])
+                view.w_ray(phantoms, s[0], s[1])
             } else {
                 let q = mis.raw_to_aligned(s, c);
-                mis.w_to_raw(w_ray(&view, phantoms, q[0], q[1]))
+                mis.w_to_raw(view.w_ray(phantoms, q[0], q[1]))
             }
         };
         bg.render(w, h, |u, v| geometry.background_shift(&field, [u as f64, v as f64], w_raw))
@@ -140,13 +164,13 @@ pub fn render_camera(scene: &Scene, k: usize) -> CameraRender {
     // misaligned camera sees them.
     let (mut markers_raw_px, mut markers_aligned_px) = (Vec::new(), Vec::new());
     let calibration_rgb = scene.rig.alignment.map(|al| {
-        let spacing_px = al.marker_spacing_mm / view.s_mm;
+        let spacing_px = al.marker_spacing_mm / view.s_mm();
         for i in 0..al.markers {
             let q = [c[0] + (i as f64 - (al.markers as f64 - 1.0) / 2.0) * spacing_px, c[1]];
             markers_aligned_px.push(q);
             markers_raw_px.push(mis.aligned_to_raw(q, c));
         }
-        let radius_px = 0.5 * scene.marker_diameter_mm / view.s_mm / mis.scale;
+        let radius_px = 0.5 * scene.marker_diameter_mm / view.s_mm() / mis.scale;
         let grey = to_counts(&reference_i, &scene.pattern, seed(scene.seed, k, 1_000_000));
         let colour: [f64; 3] = match al.marker_color {
             MarkerColor::Green => [0.12, 0.72, 0.18],
@@ -254,5 +278,69 @@ mod tests {
             );
         }
         assert_eq!(r.markers_aligned_px.len(), 5);
+    }
+
+    /// A road-rig pinhole scene (docs/dataset.md section 9): every pixel's ρ* is the exact line
+    /// integral of the Gaussian column along that pixel's own ray from the pupil, written out
+    /// here from the section's ray formula, `A·√(2π)·σ·exp(−b²/2σ²)/|a_xy|` (b the ray's
+    /// distance from the column's centre in XY, a its unit direction), not the parallel
+    /// model's (which would put every column at the same t and leave out the slant).
+    #[test]
+    fn pinhole_scene_line_integrals_are_exact_along_each_pixels_ray() {
+        use crate::geometry::pinhole::{add, cross, scale};
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/scenes/road-round-8.toml");
+        let (mut scene, _) = crate::simulate::Scene::load(&path).unwrap();
+        assert_eq!(scene.rig.rig.model, RayModel::Pinhole);
+        scene.height_px = 200;
+        let amp = scene.phantoms[0].amplitude_kg_m3();
+        assert!(amp < 0.0, "hot exhaust is lighter than the ambient: {amp}");
+        let (sigma, c) = (45.0, [60.0, -40.0]);
+        let (w, h) = (scene.width_px, scene.height_px);
+        for k in [0, 3, 7] {
+            let cam = &scene.rig.cameras[k];
+            let r = render_camera(&scene, k);
+            let (sn, cs) = cam.angle_deg.to_radians().sin_cos();
+            let pupil = [3000.0 * cs, 3000.0 * sn, 0.0];
+            let d = [-cs, -sn, 0.0];
+            let (right, down) = ([0.0, 0.0, 1.0], cross(d, [0.0, 0.0, 1.0]));
+            let zi = 16.0 * 5000.0 / (5000.0 - 16.0);
+            let peak = amp.abs() * (2.0 * std::f64::consts::PI).sqrt() * sigma * 1e-3;
+            let mut worst = 0.0f64;
+            for v in 0..h {
+                for u in 0..w {
+                    let (du, dv) =
+                        ((u as f64 - 319.5) * 9.82e-3, (v as f64 - 0.5 * (h as f64 - 1.0)) * 9.82e-3);
+                    let a = add(add(scale(d, zi), scale(right, du)), scale(down, dv));
+                    let axy = a[0].hypot(a[1]);
+                    let la = (axy * axy + a[2] * a[2]).sqrt();
+                    let (ox, oy) = (pupil[0] - c[0], pupil[1] - c[1]);
+                    let b = (ox * a[1] - oy * a[0]).abs() / axy;
+                    let want = amp
+                        * (2.0 * std::f64::consts::PI).sqrt()
+                        * sigma
+                        * (-b * b / (2.0 * sigma * sigma)).exp()
+                        * la
+                        / axy
+                        * 1e-3;
+                    let got = r.line_integral_kg_m2[[v, u]] as f64;
+                    worst = worst.max((got - want).abs() / peak);
+                }
+            }
+            assert!(worst < 1e-5, "camera {k}: worst ρ* error {worst} of the peak");
+            // The principal ray passes through the axis: b is the column's distance from the
+            // line of sight through the origin, |t| of its centre.
+            let t = -c[0] * sn + c[1] * cs;
+            let want0 = amp
+                * (2.0 * std::f64::consts::PI).sqrt()
+                * sigma
+                * (-t * t / (2.0 * sigma * sigma)).exp()
+                * 1e-3;
+            let v0 = 0.5 * (h as f64 - 1.0);
+            let got0 = 0.5
+                * (r.line_integral_kg_m2[[v0.floor() as usize, 319]]
+                    + r.line_integral_kg_m2[[v0.ceil() as usize, 320]]);
+            assert!((got0 as f64 - want0).abs() < 0.02 * peak, "camera {k}: {got0} vs {want0}");
+        }
     }
 }
