@@ -67,7 +67,7 @@ pub struct FieldParams {
     /// Relative blur (σ, px) from which the sharper image is blurred to match ([`blur`]).
     pub min_blur_px: f64,
     /// Margin (px) around masked pixels within which the refinement starts from zero
-    /// displacement ([`mask::zero_where_masked`]): the windowed estimator's reach.
+    /// displacement ((`mask::zero_where_masked`)): the windowed estimator's reach.
     pub init_margin_px: usize,
 }
 
@@ -89,6 +89,40 @@ impl Default for FieldParams {
             min_blur_px: 0.2,
             init_margin_px: 24,
         }
+    }
+}
+
+impl FieldParams {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        use crate::error::Error;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        let share = |v: f64| v.is_finite() && (0.0..=1.0).contains(&v);
+        Error::check(self.block_px >= 4, "block_px", || {
+            format!("{} px; at least 4 are needed", self.block_px)
+        })?;
+        Error::check((-1.0..1.0).contains(&self.min_ncc), "min_ncc", || {
+            format!("{} is not in [-1, 1)", self.min_ncc)
+        })?;
+        for (name, v) in [
+            ("min_contrast", self.min_contrast),
+            ("min_motion_px", self.min_motion_px),
+            ("min_gain_change", self.min_gain_change),
+            ("blur_tolerance", self.blur_tolerance),
+            ("min_blur_px", self.min_blur_px),
+        ] {
+            Error::check(nonneg(v), name, || format!("{v} is not ≥ 0"))?;
+        }
+        for (name, v) in [("max_motion_px", self.max_motion_px), ("max_roll_deg", self.max_roll_deg)] {
+            Error::check(v.is_finite() && v > 0.0, name, || format!("{v} is not positive"))?;
+        }
+        for (name, v) in [
+            ("max_masked_fraction", self.max_masked_fraction),
+            ("max_masked_in_plume", self.max_masked_in_plume),
+        ] {
+            Error::check(share(v), name, || format!("{v} is not a share in [0, 1]"))?;
+        }
+        Ok(())
     }
 }
 
@@ -140,8 +174,9 @@ impl Blocks {
         [(u0 + u1) as f64 / 2.0 - 0.5, (v0 + v1) as f64 / 2.0 - 0.5]
     }
 
+    #[cfg(test)]
     /// Block index of pixel `(u, v)`.
-    pub fn of_pixel(&self, u: usize, v: usize) -> usize {
+    pub(crate) fn of_pixel(&self, u: usize, v: usize) -> usize {
         let iu = (u / self.b).min(self.nu - 1);
         let iv = (v / self.b).min(self.nv - 1);
         iv * self.nu + iu
@@ -149,7 +184,7 @@ impl Blocks {
 }
 
 /// Mean and standard deviation of each block of `img`.
-pub fn block_stats(img: ArrayView2<f32>, blocks: &Blocks) -> Vec<(f64, f64)> {
+pub(crate) fn block_stats(img: ArrayView2<f32>, blocks: &Blocks) -> Vec<(f64, f64)> {
     let mut out = Vec::with_capacity(blocks.len());
     for iv in 0..blocks.nv {
         for iu in 0..blocks.nu {

@@ -53,8 +53,24 @@ impl Default for SartParams {
     }
 }
 
+impl SartParams {
+    /// Checks every field's range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        Error::check(self.iterations >= 1, "iterations", || "must be at least 1".into())?;
+        Error::check(self.relaxation > 0.0 && self.relaxation < 2.0, "relaxation", || {
+            format!("{} is outside (0, 2)", self.relaxation)
+        })?;
+        match self.bounds {
+            Bounds::Range(lo, hi) if !(lo.is_finite() && hi.is_finite() && lo < hi) => {
+                Err(Error::param("bounds", format!("[{lo}, {hi}] is not a range lo < hi")))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 /// View order of one sweep.
-pub fn view_order(views: usize, order: Order) -> Vec<usize> {
+pub(crate) fn view_order(views: usize, order: Order) -> Vec<usize> {
     match order {
         Order::Sequential => (0..views).collect(),
         Order::Spread => {
@@ -82,7 +98,7 @@ pub fn sart(proj: &Projector, sino: ArrayView2<f32>, p: &SartParams) -> Result<A
 }
 
 /// SART restricted to `support`.
-pub fn sart_on(
+pub(crate) fn sart_on(
     proj: &Projector,
     support: &Support,
     sino: ArrayView2<f32>,
