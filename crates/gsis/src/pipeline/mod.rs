@@ -26,7 +26,7 @@ use ndarray::{Array2, Array3, ArrayView2, Axis};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::geometry::Rig;
+use crate::geometry::{RayModel, Rig};
 use crate::io::dataset::Dataset;
 use crate::{field, plume, tomo};
 use setup::Setup;
@@ -186,6 +186,12 @@ impl Run<'_> {
     ) -> Result<(Array3<f32>, Option<tomo::FillCheck>)> {
         let (rig, views) = self.used(cameras);
         let st = &self.st;
+        if rig.rig.model == RayModel::Pinhole {
+            progress.begin("tomography", st.grid.nz as u64);
+            let vol = self.reconstruct_pinhole(&views, &rig)?;
+            progress.advance(st.grid.nz as u64);
+            return Ok((vol, None));
+        }
         let (sinos, dt) = tomo::sinogram::build(&views, &rig.cameras, &st.grid, &Default::default())?;
         let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
         progress.begin("tomography", st.grid.nz as u64);
@@ -193,6 +199,28 @@ impl Run<'_> {
             tomo::reconstruct_batch_checked(sinos.view(), &geom, st.tomo_method, &self.opts.tomo_params)?;
         progress.advance(st.grid.nz as u64);
         Ok(vol)
+    }
+
+    /// Δρ of one frame of a `pinhole` rig (docs/dataset.md section 9) from its cameras' ρ*:
+    /// every pixel whose ray crosses the volume is one row of the ray-driven projector
+    /// ([`tomo::rays`]), the rays crossing slices as they do, and SART solves the volume at
+    /// once.
+    fn reconstruct_pinhole(&self, line_integrals: &[ArrayView2<f32>], rig: &Rig) -> Result<Array3<f32>> {
+        let grid = &self.st.grid;
+        let mut views = Vec::with_capacity(rig.cameras.len());
+        let mut b = Vec::new();
+        for (img, cam) in line_integrals.iter().zip(&rig.cameras) {
+            let (h, w) = img.dim();
+            let pin = crate::geometry::pinhole::PinholeCamera::new(cam, w, h)
+                .map_err(|(key, why)| Error::param(format!("camera {}: {key}", cam.name), why))?;
+            let (pixels, rays) = tomo::rays::camera_rays(&pin, cam.object_pixel_mm(), grid, w, h);
+            b.extend(pixels.iter().map(|&[u, v]| img[[v, u]] as f64));
+            views.push(rays);
+        }
+        let proj = tomo::rays::RayProjector::new(grid, &views)?;
+        let x = tomo::rays::sart(&proj, &b, &self.opts.tomo_params.sart)?;
+        Ok(Array3::from_shape_vec((grid.nz, grid.n, grid.n), x.iter().map(|&v| v as f32).collect())
+            .expect("the projector's volume is the grid's"))
     }
 
     /// The plume figures of one frame's volume, with their intervals (from the cameras' ρ*,
@@ -235,6 +263,25 @@ impl Run<'_> {
     ) -> Result<Vec<plume::FrameFigures>> {
         let st = &self.st;
         let frac = self.opts.threshold;
+        if rig.rig.model == RayModel::Pinhole {
+            if line_integrals.len() < 2 {
+                return Ok(Vec::new());
+            }
+            return (0..line_integrals.len())
+                .map(|k| {
+                    let mut sub = rig.clone();
+                    sub.cameras.remove(k);
+                    let views: Vec<ArrayView2<f32>> = line_integrals
+                        .iter()
+                        .enumerate()
+                        .filter(|&(i, _)| i != k)
+                        .map(|(_, v)| v.view())
+                        .collect();
+                    let vol = self.reconstruct_pinhole(&views, &sub)?;
+                    plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
+                })
+                .collect();
+        }
         let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
         let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
         let views = geom.views();

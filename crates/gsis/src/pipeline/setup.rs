@@ -57,6 +57,19 @@ pub(super) fn setup(ds: &Dataset, opts: &RunOptions, progress: &dyn Progress) ->
         None if rig.cameras.len() <= 2 => tomo::Method::Abel,
         None => tomo::Method::default(),
     };
+    // Rays that cross slices (docs/dataset.md section 9) are reconstructed as one volume, by
+    // SART over the ray-driven projector: the slice methods do not apply.
+    let tomo_method = if rig.rig.model == crate::geometry::RayModel::Pinhole {
+        if opts.tomo.is_some_and(|m| m != tomo::Method::Sart) {
+            progress.warn(&format!(
+                "model = \"pinhole\": the volume is reconstructed by sart over the cameras' rays; method {} applies to the parallel model only",
+                tomo_method
+            ));
+        }
+        tomo::Method::Sart
+    } else {
+        tomo_method
+    };
     if rig.cameras.len() < 3 && tomo_method != tomo::Method::Abel {
         progress.warn(
             "fewer than three cameras: a few-view reconstruction is badly under-determined; abel is advised",

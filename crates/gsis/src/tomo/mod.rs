@@ -25,6 +25,7 @@ mod pdhg;
 #[cfg(test)]
 use crate::simulate::slice_phantom as phantom;
 pub mod projector;
+pub mod rays;
 pub mod regularised;
 pub mod sart;
 pub mod sinogram;
