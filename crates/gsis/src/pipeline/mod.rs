@@ -205,20 +205,55 @@ impl Run<'_> {
     /// every pixel whose ray crosses the volume is one row of the ray-driven projector
     /// ([`tomo::rays`]), the rays crossing slices as they do, and SART solves the volume at
     /// once.
+    ///
+    /// The Poisson step integrates each camera with its constant at the axis (pixel size `s`,
+    /// lever `Z_MB`). Along a pinhole ray the bending happens where the plume is: at distance
+    /// `l` from the pupil a pixel spans `pitch·l·(a·d)/Z_i` and the lever to the background is
+    /// `L_B − l` (section 9), so `∇ρ* = −c(l)·w_ray` with `c(l) = p(l)·p_B/(L_B − l)` (n0/G
+    /// aside; `p_B` the background pixel) instead of the axis' `pitch·s/K`. A first volume
+    /// says where along each ray the plume lies (its |Δρ|-weighted mean `l`); each pixel's ρ*
+    /// is rescaled by `c(l)/c_axis` and the volume solved again from the first.
     fn reconstruct_pinhole(&self, line_integrals: &[ArrayView2<f32>], rig: &Rig) -> Result<Array3<f32>> {
         let grid = &self.st.grid;
         let mut views = Vec::with_capacity(rig.cameras.len());
         let mut b = Vec::new();
-        for (img, cam) in line_integrals.iter().zip(&rig.cameras) {
+        // Per ray: its background length L_B, a·d, and the camera's constants.
+        let mut per_ray: Vec<(f64, f64, usize)> = Vec::new();
+        let mut consts = Vec::with_capacity(rig.cameras.len());
+        for (k, (img, cam)) in line_integrals.iter().zip(&rig.cameras).enumerate() {
             let (h, w) = img.dim();
             let pin = crate::geometry::pinhole::PinholeCamera::new(cam, w, h)
                 .map_err(|(key, why)| Error::param(format!("camera {}: {key}", cam.name), why))?;
             let (pixels, rays) = tomo::rays::camera_rays(&pin, cam.object_pixel_mm(), grid, w, h);
             b.extend(pixels.iter().map(|&[u, v]| img[[v, u]] as f64));
+            for &[u, v] in &pixels {
+                let r = pin.ray(u as f64, v as f64);
+                per_ray.push((r.background_length_mm, crate::geometry::pinhole::dot(r.direction, pin.d), k));
+            }
+            let c_axis_mm = cam.pixel_pitch_mm() * cam.object_pixel_mm() / cam.lever_mm();
+            consts.push((pin.pitch_mm / pin.image_distance_mm, pin.background_pixel_mm(), c_axis_mm));
             views.push(rays);
         }
         let proj = tomo::rays::RayProjector::new(grid, &views)?;
-        let x = tomo::rays::sart(&proj, &b, &self.opts.tomo_params.sart)?;
+        let p = &self.opts.tomo_params.sart;
+        let first = tomo::rays::sart(&proj, &b, p)?;
+        let moments = proj.depth_moments(&first);
+        let floor = 1e-3 * moments.iter().map(|m| m.0).fold(0.0, f64::max);
+        let mut changed = false;
+        for (bi, (&(m0, m1), &(lb, ad, k))) in b.iter_mut().zip(moments.iter().zip(&per_ray)) {
+            if !(m0 > floor) {
+                continue;
+            }
+            let l = m1 / m0;
+            let (pitch_over_zi, pb, c_axis) = consts[k];
+            if !(l > 0.0 && l < lb) {
+                continue;
+            }
+            let c_l = pitch_over_zi * l * ad * pb / (lb - l);
+            *bi *= c_l / c_axis;
+            changed = true;
+        }
+        let x = if changed { tomo::rays::sart_from(&proj, &b, p, Some(&first))? } else { first };
         Ok(Array3::from_shape_vec((grid.nz, grid.n, grid.n), x.iter().map(|&v| v as f32).collect())
             .expect("the projector's volume is the grid's"))
     }

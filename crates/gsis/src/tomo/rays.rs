@@ -35,6 +35,8 @@ struct Samples {
     step: [f64; 3],
     count: u32,
     dl_mm: f64,
+    /// Distance of the first sample from the ray's origin, mm.
+    l0_mm: f64,
 }
 
 /// The matched pair `A`, `Aᵀ` of a set of rays grouped in views, over a volume grid.
@@ -185,6 +187,16 @@ pub fn camera_rays(
 /// kg/m²; returns Δρ in kg/m³ `(nz, n, n)`, row-major. The slice warm start
 /// ([`super::SartParams::init`]) does not apply to a volume and is refused.
 pub fn sart(proj: &RayProjector, b_kg_m2: &[f64], p: &super::SartParams) -> Result<Vec<f64>> {
+    sart_from(proj, b_kg_m2, p, None)
+}
+
+/// [`sart`] from the volume `x0` (Δρ, kg/m³, `(nz, n, n)` row-major) instead of zeros.
+pub fn sart_from(
+    proj: &RayProjector,
+    b_kg_m2: &[f64],
+    p: &super::SartParams,
+    x0: Option<&[f64]>,
+) -> Result<Vec<f64>> {
     use super::sart::{view_order, Bounds};
     if !(p.relaxation > 0.0 && p.relaxation < 2.0) {
         return Err(Error::param("sart.relaxation", format!("{} is outside (0, 2)", p.relaxation)));
@@ -235,7 +247,19 @@ pub fn sart(proj: &RayProjector, b_kg_m2: &[f64], p: &super::SartParams) -> Resu
             c
         })
         .collect();
-    let mut x = vec![0.0f64; voxels];
+    let mut x = match x0 {
+        Some(x0) if x0.len() == voxels => {
+            x0.iter().enumerate().map(|(q, &v)| if inside(q) { v.clamp(lo, hi) } else { 0.0 }).collect()
+        }
+        Some(x0) => {
+            return Err(Error::Shape {
+                what: "sart start volume".into(),
+                expected: vec![voxels],
+                found: vec![x0.len()],
+            })
+        }
+        None => vec![0.0f64; voxels],
+    };
     let mut upd = vec![0.0f64; voxels];
     let order = view_order(nv, p.order);
     for _ in 0..p.iterations {
@@ -259,6 +283,36 @@ pub fn sart(proj: &RayProjector, b_kg_m2: &[f64], p: &super::SartParams) -> Resu
     Ok(x)
 }
 
+impl RayProjector {
+    /// Per ray, `(∫|x| dl, ∫|x|·l dl)` with `l` the distance from the ray's origin (mm): their
+    /// ratio is where along the ray the volume's content lies, on average.
+    pub fn depth_moments(&self, x: &[f64]) -> Vec<(f64, f64)> {
+        assert_eq!(x.len(), self.voxels(), "volume size");
+        let (n, nz) = (self.grid.n, self.grid.nz);
+        self.samples
+            .par_iter()
+            .map(|s| {
+                let (mut m0, mut m1) = (0.0, 0.0);
+                for i in 0..s.count {
+                    let one = Samples { start: at(s, i), step: [0.0; 3], count: 1, ..*s };
+                    let mut v = 0.0;
+                    each_weight(&one, n, nz, |q, w| v += w * x[q]);
+                    let l = s.l0_mm + i as f64 * s.dl_mm;
+                    m0 += v.abs();
+                    m1 += v.abs() * l;
+                }
+                (m0, m1)
+            })
+            .collect()
+    }
+}
+
+/// Sample `i` of `s`, in voxel-index coordinates.
+fn at(s: &Samples, i: u32) -> [f64; 3] {
+    let t = i as f64;
+    [s.start[0] + t * s.step[0], s.start[1] + t * s.step[1], s.start[2] + t * s.step[2]]
+}
+
 /// The chord of `ray` through the grid's cylinder (radius one voxel beyond the disc), as
 /// evenly spaced samples in voxel-index coordinates.
 fn clip(grid: &Grid, ray: &Ray) -> Result<Samples> {
@@ -277,7 +331,7 @@ fn clip(grid: &Grid, ray: &Ray) -> Result<Samples> {
     // |o_xy + l·a_xy|² = radius²: l = lc ± half.
     let lc = -(o[0] * a[0] + o[1] * a[1]) / axy;
     let off2 = (o[0] + lc * a[0]).powi(2) + (o[1] + lc * a[1]).powi(2);
-    let empty = Samples { start: [0.0; 3], step: [0.0; 3], count: 0, dl_mm: 0.0 };
+    let empty = Samples { start: [0.0; 3], step: [0.0; 3], count: 0, dl_mm: 0.0, l0_mm: 0.0 };
     if off2 >= radius * radius {
         return Ok(empty);
     }
@@ -293,7 +347,7 @@ fn clip(grid: &Grid, ray: &Ray) -> Result<Samples> {
     let p0 = [o[0] + first * a[0], o[1] + first * a[1], o[2] + first * a[2]];
     let start = index(p0);
     let step = [dl * a[0] / grid.voxel_mm, dl * a[1] / grid.voxel_mm, dl * a[2] * zscale];
-    Ok(Samples { start, step, count: count as u32, dl_mm: dl })
+    Ok(Samples { start, step, count: count as u32, dl_mm: dl, l0_mm: first })
 }
 
 /// Calls `f(voxel, weight)` for every trilinear weight of every sample of `s` (weights in mm:

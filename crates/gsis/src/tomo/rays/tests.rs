@@ -206,3 +206,40 @@ fn sart_on_road_rig_rays_recovers_an_off_axis_column() {
         assert!((cx - c[0]).hypot(cy - c[1]) < 2.0, "slice {iz}: centre ({cx}, {cy})");
     }
 }
+
+#[test]
+fn depth_moments_place_a_blob_where_it_stands_along_the_ray() {
+    // A blob symmetric about its centre: along any ray through it, the |x|-weighted mean
+    // distance from the pupil is the distance to the ray's point nearest the centre.
+    let (sigma, c) = (15.0, [50.0, -35.0, 4.0]);
+    let g = grid(100, 2.0, 21, 2.0);
+    let mut x = vec![0.0; g.nz * g.n * g.n];
+    for iz in 0..g.nz {
+        for iy in 0..g.n {
+            for ix in 0..g.n {
+                let d2 = (g.coord_mm(ix) - c[0]).powi(2)
+                    + (g.coord_mm(iy) - c[1]).powi(2)
+                    + (g.z_mm(iz) - c[2]).powi(2);
+                x[(iz * g.n + iy) * g.n + ix] = -0.3 * (-d2 / (2.0 * sigma * sigma)).exp();
+            }
+        }
+    }
+    let cams = cameras(&[30.0, 120.0], 640, 480);
+    let rays = views(&cams, 310..330, 480, 7);
+    let p = RayProjector::new(&g, &rays).unwrap();
+    let m = p.depth_moments(&x);
+    let mut seen = 0;
+    for (r, &(m0, m1)) in rays.iter().flatten().zip(&m) {
+        let a = r.direction;
+        let oc = [c[0] - r.origin_mm[0], c[1] - r.origin_mm[1], c[2] - r.origin_mm[2]];
+        let l = oc[0] * a[0] + oc[1] * a[1] + oc[2] * a[2];
+        let b2 = (0..3).map(|i| (oc[i] - l * a[i]).powi(2)).sum::<f64>();
+        if b2 < (sigma * sigma) {
+            seen += 1;
+            // Within a tenth of a voxel: the sampled |x| is symmetric about the centre up to
+            // interpolation.
+            assert!((m1 / m0 - l).abs() < 0.2, "mean depth {} vs {l}", m1 / m0);
+        }
+    }
+    assert!(seen > 5, "{seen}");
+}
