@@ -193,3 +193,39 @@ fn road_kidney_two_cameras_is_flagged_or_bracketed() {
         }
     }
 }
+
+/// Issue 28: the 8-camera road rig at 3 m (docs/dataset.md section 9's pinhole rays, a hot
+/// round plume of σ 45 mm 72 mm off the axis) with `model = "pinhole"`: both beams' path
+/// lengths and the mean diameter within 2 % of the truth, the issue's goal. A coarser grid
+/// and a shorter Z range than `data/scenes/road-round-8.toml` keep it to CI's scale (measured
+/// there: path −1.6 / +1.6 %, diameter +0.5 %; BENCHMARKS.md has the full-size figures).
+#[test]
+fn road_pinhole_eight_cameras_path_and_diameter_within_2_percent() {
+    let scenes = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/scenes");
+    let text = std::fs::read_to_string(scenes.join("road-round-8.toml")).unwrap();
+    let small = text
+        .replace("voxel_mm = 2.0", "voxel_mm = 4.0")
+        .replace("z_range_mm = [-40.0, 40.0]", "z_range_mm = [-10.0, 10.0]");
+    assert_ne!(small, text, "the scene's grid keys as this test expects them");
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = tmp.path().join("road-round-small.toml");
+    std::fs::write(&scene, small).unwrap();
+    let ds = tmp.path().join("ds");
+    let o = gsis().arg("simulate").arg(&scene).arg("--out").arg(&ds).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = run_ok(&ds, &tmp.path().join("out"));
+    assert_eq!(s["methods"]["tomo"], "sart");
+    let truth = json(&ds.join("truth/truth.json"));
+    let f = &s["frames"][0];
+    assert!(f64_at(f, "peak_delta_density_kg_m3") < 0.0, "hot exhaust is lighter than the air");
+    for b in f["beams"].as_array().unwrap() {
+        let tb = truth["beams"].as_array().unwrap().iter().find(|t| t["name"] == b["name"]).unwrap();
+        let (got, want) = (f64_at(b, "path_length_mm"), f64_at(tb, "path_length_mm"));
+        assert!((got / want - 1.0).abs() < 0.02, "{}: path {got:.2} mm against {want:.2}", b["name"]);
+    }
+    let slices = f["slices"].as_array().unwrap();
+    assert!(!slices.is_empty());
+    let mean = slices.iter().map(|x| f64_at(x, "diameter_mm")).sum::<f64>() / slices.len() as f64;
+    let want = f64_at(&truth, "diameter_mm");
+    assert!((mean / want - 1.0).abs() < 0.02, "diameter {mean:.2} mm, true {want:.2} mm");
+}
