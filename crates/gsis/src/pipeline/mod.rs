@@ -26,7 +26,7 @@ use ndarray::{Array2, Array3, ArrayView2, Axis};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::geometry::Rig;
+use crate::geometry::{RayModel, Rig};
 use crate::io::dataset::Dataset;
 use crate::{field, plume, tomo};
 use setup::Setup;
@@ -186,6 +186,12 @@ impl Run<'_> {
     ) -> Result<(Array3<f32>, Option<tomo::FillCheck>)> {
         let (rig, views) = self.used(cameras);
         let st = &self.st;
+        if rig.rig.model == RayModel::Pinhole {
+            progress.begin("tomography", st.grid.nz as u64);
+            let vol = self.reconstruct_pinhole(&views, &rig)?;
+            progress.advance(st.grid.nz as u64);
+            return Ok((vol, None));
+        }
         let (sinos, dt) = tomo::sinogram::build(&views, &rig.cameras, &st.grid, &Default::default())?;
         let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
         progress.begin("tomography", st.grid.nz as u64);
@@ -193,6 +199,63 @@ impl Run<'_> {
             tomo::reconstruct_batch_checked(sinos.view(), &geom, st.tomo_method, &self.opts.tomo_params)?;
         progress.advance(st.grid.nz as u64);
         Ok(vol)
+    }
+
+    /// Δρ of one frame of a `pinhole` rig (docs/dataset.md section 9) from its cameras' ρ*:
+    /// every pixel whose ray crosses the volume is one row of the ray-driven projector
+    /// ([`tomo::rays`]), the rays crossing slices as they do, and SART solves the volume at
+    /// once.
+    ///
+    /// The Poisson step integrates each camera with its constant at the axis (pixel size `s`,
+    /// lever `Z_MB`). Along a pinhole ray the bending happens where the plume is: at distance
+    /// `l` from the pupil a pixel spans `pitch·l·(a·d)/Z_i` and the lever to the background is
+    /// `L_B − l` (section 9), so `∇ρ* = −c(l)·w_ray` with `c(l) = p(l)·p_B/(L_B − l)` (n0/G
+    /// aside; `p_B` the background pixel) instead of the axis' `pitch·s/K`. A first volume
+    /// says where along each ray the plume lies (its |Δρ|-weighted mean `l`); each pixel's ρ*
+    /// is rescaled by `c(l)/c_axis` and the volume solved again from the first.
+    fn reconstruct_pinhole(&self, line_integrals: &[ArrayView2<f32>], rig: &Rig) -> Result<Array3<f32>> {
+        let grid = &self.st.grid;
+        let mut views = Vec::with_capacity(rig.cameras.len());
+        let mut b = Vec::new();
+        // Per ray: its background length L_B, a·d, and the camera's constants.
+        let mut per_ray: Vec<(f64, f64, usize)> = Vec::new();
+        let mut consts = Vec::with_capacity(rig.cameras.len());
+        for (k, (img, cam)) in line_integrals.iter().zip(&rig.cameras).enumerate() {
+            let (h, w) = img.dim();
+            let pin = crate::geometry::pinhole::PinholeCamera::new(cam, w, h)
+                .map_err(|(key, why)| Error::param(format!("camera {}: {key}", cam.name), why))?;
+            let (pixels, rays) = tomo::rays::camera_rays(&pin, cam.object_pixel_mm(), grid, w, h);
+            b.extend(pixels.iter().map(|&[u, v]| img[[v, u]] as f64));
+            for &[u, v] in &pixels {
+                let r = pin.ray(u as f64, v as f64);
+                per_ray.push((r.background_length_mm, crate::geometry::pinhole::dot(r.direction, pin.d), k));
+            }
+            let c_axis_mm = cam.pixel_pitch_mm() * cam.object_pixel_mm() / cam.lever_mm();
+            consts.push((pin.pitch_mm / pin.image_distance_mm, pin.background_pixel_mm(), c_axis_mm));
+            views.push(rays);
+        }
+        let proj = tomo::rays::RayProjector::new(grid, &views)?;
+        let p = &self.opts.tomo_params.sart;
+        let first = tomo::rays::sart(&proj, &b, p)?;
+        let moments = proj.depth_moments(&first);
+        let floor = 1e-3 * moments.iter().map(|m| m.0).fold(0.0, f64::max);
+        let mut changed = false;
+        for (bi, (&(m0, m1), &(lb, ad, k))) in b.iter_mut().zip(moments.iter().zip(&per_ray)) {
+            if !(m0 > floor) {
+                continue;
+            }
+            let l = m1 / m0;
+            let (pitch_over_zi, pb, c_axis) = consts[k];
+            if !(l > 0.0 && l < lb) {
+                continue;
+            }
+            let c_l = pitch_over_zi * l * ad * pb / (lb - l);
+            *bi *= c_l / c_axis;
+            changed = true;
+        }
+        let x = if changed { tomo::rays::sart_from(&proj, &b, p, Some(&first))? } else { first };
+        Ok(Array3::from_shape_vec((grid.nz, grid.n, grid.n), x.iter().map(|&v| v as f32).collect())
+            .expect("the projector's volume is the grid's"))
     }
 
     /// The plume figures of one frame's volume, with their intervals (from the cameras' ρ*,
@@ -238,6 +301,26 @@ impl Run<'_> {
     ) -> Result<(Vec<plume::FrameFigures>, Option<plume::FrameFigures>)> {
         let st = &self.st;
         let frac = self.opts.threshold;
+        if rig.rig.model == RayModel::Pinhole {
+            if line_integrals.len() < 2 {
+                return Ok((Vec::new(), None));
+            }
+            return (0..line_integrals.len())
+                .map(|k| {
+                    let mut sub = rig.clone();
+                    sub.cameras.remove(k);
+                    let views: Vec<ArrayView2<f32>> = line_integrals
+                        .iter()
+                        .enumerate()
+                        .filter(|&(i, _)| i != k)
+                        .map(|(_, v)| v.view())
+                        .collect();
+                    let vol = self.reconstruct_pinhole(&views, &sub)?;
+                    plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
+                })
+                .collect::<Result<Vec<_>>>()
+                .map(|loo| (loo, None));
+        }
         let (sinos, dt) = tomo::sinogram::build(line_integrals, &rig.cameras, &st.grid, &Default::default())?;
         let geom = tomo::sinogram::geometry(&rig.cameras, &st.grid, sinos.dim().2, dt)?;
         let views = geom.views();

@@ -7,7 +7,7 @@ use ndarray::Array3;
 use rayon::prelude::*;
 use serde_json::{json, Value};
 
-use super::render::{render_camera, CameraRender};
+use super::render::{try_render_camera, CameraRender};
 use super::scene::Scene;
 use super::truth::{beam_truth, slice_step_mm, slice_truth, truth_volume, SliceTruth};
 use crate::error::{Error, Result};
@@ -62,11 +62,11 @@ pub fn simulate_with(scene: &Scene, progress: &dyn Progress) -> Result<Simulatio
     let mut cameras: Vec<CameraRender> = (0..rig.cameras.len())
         .into_par_iter()
         .map(|k| {
-            let r = render_camera(scene, k);
+            let r = try_render_camera(scene, k);
             progress.advance(1);
             r
         })
-        .collect();
+        .collect::<Result<_>>()?;
     progress.end(STAGE_CAMERAS, t.elapsed().as_secs_f64());
     // "Cabled to the wrong port": the two cameras' frame files exchanged, references in place.
     let names: Vec<String> = rig.cameras.iter().map(|c| c.name.clone()).collect();

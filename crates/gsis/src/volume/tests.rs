@@ -293,6 +293,9 @@ fn mm_axes_camera() -> crate::geometry::Camera {
         object_pixel_mm: None,
         z_axis_in_image: Default::default(),
         address: None,
+        position_mm: None,
+        look_at_mm: None,
+        roll_deg: None,
     }
 }
 
