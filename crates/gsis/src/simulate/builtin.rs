@@ -173,7 +173,7 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
             let delta = physics::mixture_density_kg_m3(&amb, 1.0) - rho0;
             scene(
                 name,
-                "paper's lab validation: 22 mm pipe of 100 % CO2 on the axis, 6 cameras 40..140 deg",
+                "paper's lab validation: 22 mm pipe of 100 % CO2 on the axis, 6 cameras at 40–140°",
                 lab_rig(Gas::Co2, None, recon_pipe),
                 vec![Phantom::Jet(jet(Profile::Tophat, delta, 11.0))],
             )
@@ -212,7 +212,7 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
             j.spread = 0.1;
             scene(
                 name,
-                "heat-gun jet (350 C setting, 0.761 kg/m3 at the core), lighter than ambient",
+                "heat-gun jet (350 °C setting, 0.761 kg/m³ at the core), lighter than ambient",
                 lab_rig(Gas::Air, None, LAB_JET_GRID),
                 vec![Phantom::Jet(j)],
             )
@@ -246,7 +246,7 @@ pub fn builtin_scene(name: &str) -> Result<Scene> {
             };
             scene(
                 name,
-                "two asymmetric blobs: 50 % CO2 (denser) and 80 C air (lighter), off axis",
+                "two asymmetric blobs: 50 % CO2 (denser) and 80 °C air (lighter), off axis",
                 lab_rig(Gas::Co2, None, recon),
                 blobs,
             )
