@@ -5,51 +5,9 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-/// Two cameras of 160×120 px and a grid of 5 slices (Z = −10, −5, 0, 5, 10 mm).
-const SMALL: &str = r#"
-[scene]
-name = "small-verbosity"
-width_px = 160
-height_px = 120
-misalignment = "none"
-
-[ambient]
-temperature_c = 22.0
-pressure_pa = 96800.0
-relative_humidity = 0.56
-
-[plume]
-gas = "co2"
-
-[reconstruction]
-diameter_mm = 60.0
-voxel_mm = 1.0
-z_range_mm = [-10.0, 10.0]
-dz_mm = 5.0
-
-[[camera]]
-name = "left"
-angle_deg = 45.0
-focal_length_mm = 16.0
-pixel_pitch_um = 39.28
-distance_to_axis_mm = 1000.0
-axis_to_background_mm = 800.0
-
-[[camera]]
-name = "right"
-angle_deg = 135.0
-focal_length_mm = 16.0
-pixel_pitch_um = 39.28
-distance_to_axis_mm = 1000.0
-axis_to_background_mm = 800.0
-
-[[phantom]]
-kind = "jet"
-profile = "tophat"
-co2_fraction = 1.0
-radius_mm = 11.0
-edge_mm = 1.0
-"#;
+#[path = "common/small_scene.rs"]
+mod small_scene;
+use small_scene::SMALL;
 
 fn gsis(args: &[&str]) -> Output {
     let o = Command::new(env!("CARGO_BIN_EXE_gsis")).args(args).output().unwrap();
@@ -90,7 +48,7 @@ fn quiet_and_verbose_mean_the_same_on_every_command() {
     assert!(err.contains("] simulate: truth (5 steps)"), "{err}");
     assert_eq!(timed(&err, "simulate: cameras"), 1, "{err}");
     assert!(text(&o.stdout).starts_with(&format!(
-        "wrote {} (small-verbosity: 2 cameras, 1 frame(s), 160×120 px)",
+        "wrote {} (small-two-cameras: 2 cameras, 1 frame(s), 160×120 px)",
         ds.display()
     )));
     // run: -v adds the options and each stage's wall time on stderr; stdout keeps the results.
