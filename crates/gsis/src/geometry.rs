@@ -406,7 +406,7 @@ impl Rig {
 
 /// Memory the machine can give a run, bytes, and where the figure comes from: `MemAvailable`
 /// of `/proc/meminfo`, else a fixed 16 GiB.
-pub fn available_memory_bytes() -> (u64, &'static str) {
+pub(crate) fn available_memory_bytes() -> (u64, &'static str) {
     let from_proc = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
         t.lines()
             .find_map(|l| l.strip_prefix("MemAvailable:"))

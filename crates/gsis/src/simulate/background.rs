@@ -84,7 +84,7 @@ impl DotBackground {
 
     /// A background of the given dot centres `(u, v)` px (dots outside the image plus margin
     /// are dropped); the pattern's density is ignored.
-    pub fn from_dots(
+    pub(crate) fn from_dots(
         dots: Vec<[f64; 2]>,
         width: usize,
         height: usize,
@@ -144,7 +144,7 @@ impl DotBackground {
 
     /// Mean intensity (fraction of full scale) over the unit pixel square centred at `(u, v)`:
     /// each dot's Gaussian integrated exactly, `∫∫ g = ¼·Δerf_u·Δerf_v` scaled to peak `contrast`.
-    pub fn pixel_value(&self, u: f64, v: f64) -> f64 {
+    pub(crate) fn pixel_value(&self, u: f64, v: f64) -> f64 {
         let k = 1.0 / (std::f64::consts::SQRT_2 * self.sigma_px);
         // Peak-normalised Gaussian integrates to 2πσ²; ¼·Δerf·Δerf is the fraction in the pixel.
         let amp = self.contrast * 2.0 * std::f64::consts::PI * self.sigma_px * self.sigma_px * 0.25;

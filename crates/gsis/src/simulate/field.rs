@@ -32,7 +32,7 @@
 //!
 //! `knocked = true` adds [`KNOCK_MOTION_PX`] and [`KNOCK_ROLL_DEG`] to the motion (a camera
 //! bumped after its reference); `swap_with = "camX"` exchanges the two cameras' frame files
-//! (the "cabled to the wrong port" case). `truth/field.json` ([`Field::truth_json`]) lists
+//! (the "cabled to the wrong port" case). `truth/field.json` (`Field::truth_json`) lists
 //! what was applied, in the format of the shared example.
 
 use std::collections::BTreeMap;
@@ -331,7 +331,7 @@ pub struct Applied {
 impl Applied {
     /// Whether the frames' pixels come out exactly as without field conditions (a swap only
     /// exchanges files).
-    pub fn leaves_pixels(&self) -> bool {
+    pub(crate) fn leaves_pixels(&self) -> bool {
         self.motion_px == [0.0, 0.0]
             && self.roll_deg == 0.0
             && self.gain == 1.0
@@ -351,7 +351,7 @@ impl Applied {
 
     /// Reference position `q` (aligned frame) of the content seen at frame position `p`:
     /// the inverse of `p = R(roll)(q − c) + c + motion_px`.
-    pub fn source_of(&self, p: [f64; 2], c: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn source_of(&self, p: [f64; 2], c: [f64; 2]) -> [f64; 2] {
         let (sn, cs) = self.roll_deg.to_radians().sin_cos();
         let (du, dv) = (p[0] - c[0] - self.motion_px[0], p[1] - c[1] - self.motion_px[1]);
         [cs * du + sn * dv + c[0], -sn * du + cs * dv + c[1]]
@@ -365,7 +365,7 @@ impl Applied {
     }
 
     /// This camera's entry of `truth/field.json`'s `applied`.
-    pub fn truth_json(&self) -> Value {
+    pub(crate) fn truth_json(&self) -> Value {
         let mut m = serde_json::Map::new();
         m.insert("motion_px".into(), json!(self.motion_px));
         m.insert("roll_deg".into(), json!(self.roll_deg));
@@ -549,7 +549,7 @@ impl Field {
 
     /// `truth/field.json`: the conventions and, per camera, what was applied (a swap's partner
     /// written on both cameras).
-    pub fn truth_json(&self, names: &[String]) -> Value {
+    pub(crate) fn truth_json(&self, names: &[String]) -> Value {
         let mut applied = serde_json::Map::new();
         let swaps = self.swaps(names);
         for (k, n) in names.iter().enumerate() {
@@ -658,7 +658,7 @@ pub struct FrameGeometry {
 impl FrameGeometry {
     /// The raw position in the ideal frame whose content appears at raw pixel `x` of the moved
     /// frame: the motion is defined in the aligned frame, so `x → A(x) → q → A⁻¹(q)`.
-    pub fn source_raw(&self, a: &Applied, x: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn source_raw(&self, a: &Applied, x: [f64; 2]) -> [f64; 2] {
         let m = &self.misalignment;
         if m.is_identity() {
             a.source_of(x, self.centre_px)
@@ -673,7 +673,7 @@ impl FrameGeometry {
     /// shows the background at `x − d`: the frame shows what the ideal frame shows at
     /// `s = source_raw(x)`, the background at `s − w_raw(s)`, so `d = x − s + w_raw(s)`.
     /// `w_raw` is the plume's displacement at a raw position (traced there, not interpolated).
-    pub fn background_shift(
+    pub(crate) fn background_shift(
         &self,
         a: &Applied,
         x: [f64; 2],
@@ -794,7 +794,7 @@ pub fn resample(image: &Array2<f64>, src: impl Fn(usize, usize) -> [f64; 2] + Sy
 
 /// The discrete Gaussian kernel `T(n) = e^{−t}·I_n(t)`, `t = σ²`, for `n = −r..=r`,
 /// normalised over the taps kept (beyond r = ⌈6σ⌉ + 4 the tail is below 1e-9).
-pub fn discrete_gaussian(sigma_px: f64) -> Vec<f64> {
+pub(crate) fn discrete_gaussian(sigma_px: f64) -> Vec<f64> {
     let t = sigma_px * sigma_px;
     let r = (6.0 * sigma_px).ceil() as usize + 4;
     // I_n(t)·e^{−t} = Σ_k exp((2k+n)·ln(t/2) − ln k! − ln (k+n)! − t), summed in log space.
@@ -880,7 +880,7 @@ fn body_value(o: &Occluder, lattice: &[f64], cols: usize, u: usize, v: usize) ->
 /// Applies the motion, occluder, photometry, blur and extra noise of `a` to an image `ideal`
 /// (intensity, fraction of full scale, raw frame), the motion by [`resample`]. Simulated
 /// frames take the motion exactly instead (the background evaluated at the moved positions,
-/// [`FrameGeometry::background_shift`]) and the rest from [`apply_after_motion`]. `seed`
+/// `FrameGeometry::background_shift`) and the rest from `apply_after_motion`. `seed`
 /// gives the noise (one per frame); `body_seed` the body's texture (one per camera).
 pub fn apply_intensity(
     ideal: &Array2<f64>,
@@ -899,7 +899,7 @@ pub fn apply_intensity(
 
 /// The occluder, photometry, blur and extra noise of `a` (steps 2–5 of the module's list) on a
 /// frame that already holds the camera motion.
-pub fn apply_after_motion(moved: Array2<f64>, a: &Applied, seed: u64, body_seed: u64) -> Array2<f64> {
+pub(crate) fn apply_after_motion(moved: Array2<f64>, a: &Applied, seed: u64, body_seed: u64) -> Array2<f64> {
     let (h, w) = moved.dim();
     let mut img = moved;
     if let Some(o) = &a.occluder {
@@ -931,7 +931,7 @@ pub fn apply_after_motion(moved: Array2<f64>, a: &Applied, seed: u64, body_seed:
 
 /// Requantises stored counts to `a.bit_depth` levels and passes them through a JPEG of
 /// `a.jpeg_quality` (8-bit, decoded back to the dataset's full scale `full`).
-pub fn requantise(counts: Array2<f32>, a: &Applied, full: f64) -> Array2<f32> {
+pub(crate) fn requantise(counts: Array2<f32>, a: &Applied, full: f64) -> Array2<f32> {
     let (h, w) = counts.dim();
     let mut counts = counts;
     let to8 = |x: f32| ((x as f64 / full) * 255.0).round().clamp(0.0, 255.0);
@@ -957,7 +957,7 @@ pub fn requantise(counts: Array2<f32>, a: &Applied, full: f64) -> Array2<f32> {
 /// The stored field frame from a frame `moved` that already holds the camera motion:
 /// [`apply_after_motion`], the sensor's noise and quantisation of `pattern` ([`to_counts`]
 /// with the frame's `seed`), then [`requantise`].
-pub fn render_frame(
+pub(crate) fn render_frame(
     moved: Array2<f64>,
     a: &Applied,
     pattern: &DotPattern,

@@ -43,7 +43,7 @@ impl CameraView {
     }
 
     /// (Z, t) in mm of the ray of (aligned) pixel `(u, v)`.
-    pub fn ray_coords_mm(&self, u: f64, v: f64) -> (f64, f64) {
+    pub(crate) fn ray_coords_mm(&self, u: f64, v: f64) -> (f64, f64) {
         ((u - self.centre_px[0]) * self.s_mm, (v - self.centre_px[1]) * self.s_mm)
     }
 }
@@ -119,7 +119,7 @@ pub fn trace(view: &CameraView, phantoms: &[Phantom], u: f64, v: f64) -> RaySamp
 }
 
 /// Whether the ray of aligned pixel `(u, v)` meets any component's support (cheap pre-test).
-pub fn meets_support(view: &CameraView, phantoms: &[Phantom], u: f64, v: f64) -> bool {
+pub(crate) fn meets_support(view: &CameraView, phantoms: &[Phantom], u: f64, v: f64) -> bool {
     let (z, t) = view.ray_coords_mm(u, v);
     phantoms.iter().any(|comp| {
         comp.support(z).is_some_and(|s| {
@@ -148,7 +148,7 @@ pub fn solve_w(view: &CameraView, phantoms: &[Phantom], q: [f64; 2]) -> [f64; 2]
 /// `∂w_ray/∂p` near `q` (`[[∂w_u/∂u, ∂w_u/∂v], [∂w_v/∂u, ∂w_v/∂v]]`, e.g. from neighbouring
 /// pixels); the Jacobian is re-measured by finite differences whenever a step fails to halve
 /// the residual, so a poor guess costs time, never accuracy.
-pub fn solve_w_from(
+pub(crate) fn solve_w_from(
     view: &CameraView,
     phantoms: &[Phantom],
     q: [f64; 2],
@@ -166,7 +166,7 @@ pub fn solve_w_from(
 
 /// [`solve_w_from`] for any ray model: `w_ray_at(u, v)` gives `w_ray` of a pixel and
 /// `meets_q()` whether the ray of `q` meets the phantom at all.
-pub fn solve_w_with(
+pub(crate) fn solve_w_with(
     w_ray_at: impl Fn(f64, f64) -> [f64; 2],
     meets_q: impl FnOnce() -> bool,
     q: [f64; 2],

@@ -63,19 +63,19 @@ impl Misalignment {
 
     /// A displacement in the raw frame from one in the aligned frame: `w_raw = R(−a)·w_al/scale`
     /// (section 5 carries `w_al = scale·R(a)·w_raw`).
-    pub fn w_to_raw(&self, w_al: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn w_to_raw(&self, w_al: [f64; 2]) -> [f64; 2] {
         let (sn, cs) = self.rotation_deg.to_radians().sin_cos();
         [(cs * w_al[0] + sn * w_al[1]) / self.scale, (-sn * w_al[0] + cs * w_al[1]) / self.scale]
     }
 
     /// Whether this is the identity map.
-    pub fn is_identity(&self) -> bool {
+    pub(crate) fn is_identity(&self) -> bool {
         self.rotation_deg == 0.0 && self.scale == 1.0 && self.shift_px == [0.0, 0.0]
     }
 
     /// The built-in small misalignment of camera `k` (≤ 0.61°, ≤ 0.7 %, ≤ 3.5 px): what a
     /// rigid truss leaves after mounting (paper, Sect. 2.5).
-    pub fn default_for(k: usize) -> Self {
+    pub(crate) fn default_for(k: usize) -> Self {
         const TABLE: [(f64, f64, [f64; 2]); 6] = [
             (0.35, 1.004, [2.1, -1.3]),
             (-0.52, 0.996, [-3.0, 0.8]),

@@ -82,7 +82,7 @@ impl RayProjector {
     }
 
     /// The rays (rows of `A`) of view `k`.
-    pub fn view_rays(&self, k: usize) -> Range<usize> {
+    pub(crate) fn view_rays(&self, k: usize) -> Range<usize> {
         self.views[k].clone()
     }
 
@@ -152,7 +152,7 @@ impl RayProjector {
 /// pixel size of the axis (a ray at column `u` crosses the axis at `Z ≈ (u − u_c)·s`), and
 /// every row whose ray meets the reconstruction cylinder. Returns the pixels `[u, v]` and
 /// their rays, in the same order.
-pub fn camera_rays(
+pub(crate) fn camera_rays(
     cam: &crate::geometry::pinhole::PinholeCamera,
     s_mm: f64,
     grid: &Grid,
@@ -191,7 +191,7 @@ pub fn sart(proj: &RayProjector, b_kg_m2: &[f64], p: &super::SartParams) -> Resu
 }
 
 /// [`sart`] from the volume `x0` (Δρ, kg/m³, `(nz, n, n)` row-major) instead of zeros.
-pub fn sart_from(
+pub(crate) fn sart_from(
     proj: &RayProjector,
     b_kg_m2: &[f64],
     p: &super::SartParams,
@@ -286,7 +286,7 @@ pub fn sart_from(
 impl RayProjector {
     /// Per ray, `(∫|x| dl, ∫|x|·l dl)` with `l` the distance from the ray's origin (mm): their
     /// ratio is where along the ray the volume's content lies, on average.
-    pub fn depth_moments(&self, x: &[f64]) -> Vec<(f64, f64)> {
+    pub(crate) fn depth_moments(&self, x: &[f64]) -> Vec<(f64, f64)> {
         assert_eq!(x.len(), self.voxels(), "volume size");
         let (n, nz) = (self.grid.n, self.grid.nz);
         self.samples

@@ -94,7 +94,7 @@ impl std::str::FromStr for FigureFormat {
 pub const SIGNIFICANT_DIGITS: usize = 4;
 
 /// Escapes text for HTML (also inside double-quoted attributes).
-pub fn escape(s: &str) -> String {
+pub(crate) fn escape(s: &str) -> String {
     let mut o = String::with_capacity(s.len());
     for c in s.chars() {
         match c {
@@ -124,7 +124,7 @@ pub fn href(path: &str) -> String {
 
 /// `v` to [`SIGNIFICANT_DIGITS`] significant digits, with the typographic minus (U+2212);
 /// plain decimals from 10⁻³ to 10⁶, else `1.234e−5`.
-pub fn format_number(v: f64) -> String {
+pub(crate) fn format_number(v: f64) -> String {
     if !v.is_finite() {
         return "–".into();
     }

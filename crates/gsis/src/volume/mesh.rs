@@ -67,7 +67,7 @@ impl Mesh {
     }
 
     /// Unit normal of triangle `k` (right-hand rule; outward), zero for a degenerate one.
-    pub fn face_normal(&self, k: usize) -> [f32; 3] {
+    pub(crate) fn face_normal(&self, k: usize) -> [f32; 3] {
         let [a, b, c] = self.triangles[k].map(|i| f64x3(self.vertices[i as usize]));
         let n = cross(sub(b, a), sub(c, a));
         let l = dot(n, n).sqrt();

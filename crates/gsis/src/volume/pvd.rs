@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 pub const PVD_FILE: &str = "density.pvd";
 
 /// The `.pvd` XML of `frames` (`(time step, file relative to the .pvd)`).
-pub fn pvd_xml(frames: &[(f64, String)]) -> String {
+pub(crate) fn pvd_xml(frames: &[(f64, String)]) -> String {
     let mut xml = String::from(
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
     );
@@ -24,7 +24,7 @@ pub fn pvd_xml(frames: &[(f64, String)]) -> String {
 /// Rewrites `out_dir/density.pvd` (atomically) over every frame folder of `out_dir` that holds
 /// a `density.vti`, in name order (frames are named in capture order), time step = position;
 /// hidden folders (frames still being staged) are left out.
-pub fn write_stream_collection(out_dir: &Path) -> Result<()> {
+pub(crate) fn write_stream_collection(out_dir: &Path) -> Result<()> {
     let entries = std::fs::read_dir(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let mut names: Vec<String> = entries
         .filter_map(|e| e.ok())

@@ -71,7 +71,7 @@ fn chord(ray: &PixelRay, comp: &Phantom) -> Option<(f64, f64, f64)> {
 }
 
 /// Whether the ray of pixel `(u, v)` meets any component's support (cheap pre-test).
-pub fn meets_support(view: &PinholeView, phantoms: &[Phantom], u: f64, v: f64) -> bool {
+pub(crate) fn meets_support(view: &PinholeView, phantoms: &[Phantom], u: f64, v: f64) -> bool {
     let ray = view.camera.ray(u, v);
     phantoms.iter().any(|comp| chord(&ray, comp).is_some())
 }
@@ -115,7 +115,12 @@ pub fn trace(view: &PinholeView, phantoms: &[Phantom], u: f64, v: f64) -> RaySam
 /// `Δ_px` of section 9 from `∫(L_B − l)·∇Δρ dl` along `ray`: its part perpendicular to the
 /// ray, times `G/n0`, is δ (mm); carried along the ray into the background plane it is Δ,
 /// whose components along `(r, e)` over the background pixel are `Δ_px`.
-pub fn background_shift_px(cam: &PinholeCamera, ray: &PixelRay, lever: [f64; 3], g_over_n0: f64) -> [f64; 2] {
+pub(crate) fn background_shift_px(
+    cam: &PinholeCamera,
+    ray: &PixelRay,
+    lever: [f64; 3],
+    g_over_n0: f64,
+) -> [f64; 2] {
     let a = ray.direction;
     let delta = scale(sub(lever, scale(a, dot(lever, a))), g_over_n0);
     // Δ = δ − λ·a with Δ·d = 0: the point P_B + δ slid along the ray onto the plane.

@@ -28,7 +28,7 @@ pub struct HistogramPanel<'a> {
 
 /// Bin edges (`bins + 1`, from the smallest to the largest finite value) and counts; the
 /// largest value falls in the last bin.
-pub fn histogram(values: &[f32], bins: usize) -> (Vec<f64>, Vec<u64>) {
+pub(crate) fn histogram(values: &[f32], bins: usize) -> (Vec<f64>, Vec<u64>) {
     let bins = bins.max(1);
     let (lo, mut hi) = finite_range(values.iter().copied());
     if !(hi > lo) {

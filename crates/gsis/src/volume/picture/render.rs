@@ -212,7 +212,7 @@ pub fn render_mesh(mesh: &Mesh, view: &MeshView, segments: &[Segment]) -> (u32, 
 }
 
 /// A scale bar's length: 1, 2 or 5 × 10^k mm, the largest not over `max_mm`.
-pub fn scale_bar_mm(max_mm: f64) -> f64 {
+pub(crate) fn scale_bar_mm(max_mm: f64) -> f64 {
     if !(max_mm > 0.0 && max_mm.is_finite()) {
         return 1.0;
     }
