@@ -301,6 +301,8 @@ impl Run<'_> {
     ) -> Result<(Vec<plume::FrameFigures>, Option<plume::FrameFigures>)> {
         let st = &self.st;
         let frac = self.opts.threshold;
+        // A pinhole rig's intervals are the jackknife alone: its re-projection would need the
+        // ray-driven projector's two-pass depth correction too, and is not made.
         if rig.rig.model == RayModel::Pinhole {
             if line_integrals.len() < 2 {
                 return Ok((Vec::new(), None));
@@ -327,19 +329,15 @@ impl Run<'_> {
         if views < 2 {
             return Ok((Vec::new(), None));
         }
-        let again = if volume.dim().1 == geom.n {
-            let proj = tomo::Projector::new(&geom);
-            let mut re = Array3::<f32>::zeros(sinos.dim());
-            re.outer_iter_mut()
-                .into_par_iter()
-                .zip(volume.outer_iter().into_par_iter())
-                // The projector integrates kg/m³ over mm; ρ* is in kg/m².
-                .for_each(|(mut dst, x)| dst.assign(&(proj.project(x) * 1e-3)));
-            let vol = tomo::reconstruct_batch(re.view(), &geom, st.tomo_method, &self.opts.tomo_params)?;
-            Some(plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)?)
-        } else {
-            None
-        };
+        let proj = tomo::Projector::new(&geom);
+        let mut re = Array3::<f32>::zeros(sinos.dim());
+        re.outer_iter_mut()
+            .into_par_iter()
+            .zip(volume.outer_iter().into_par_iter())
+            // The projector integrates kg/m³ over mm; ρ* is in kg/m².
+            .for_each(|(mut dst, x)| dst.assign(&(proj.project(x) * 1e-3)));
+        let vol = tomo::reconstruct_batch(re.view(), &geom, st.tomo_method, &self.opts.tomo_params)?;
+        let again = Some(plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)?);
         let loo = (0..views)
             .map(|k| {
                 let keep: Vec<usize> = (0..views).filter(|&i| i != k).collect();
