@@ -1,5 +1,6 @@
 """Table of bench/field/mustshow.sh: figures against truth, corrections against field.json."""
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -20,6 +21,39 @@ def figures(s, t):
     return (peak_err, dia / t["diameter_mm"] - 1, path_err)
 
 
+W, H = 640, 480
+
+
+def sums(u0, u1, v0, v1):
+    """Pixel count and the sums of u and v over integer u0 <= u < u1, v0 <= v < v1."""
+    nu, nv = max(u1 - u0, 0), max(v1 - v0, 0)
+    return nu * nv, nv * (u0 + u1 - 1) * nu / 2, nu * (v0 + v1 - 1) * nv / 2
+
+
+def background_gain(a, w, h):
+    """Section 8's gain of a camera whose frame is `gain * L(u, v) * reference`: the frame's mean
+    brightness over the reference's over the background, i.e. `gain` times the mean of the
+    illumination L (linear across the image, as `simulate::field` writes it) over the pixels no
+    body covers (the reference's texture taken as uniform on average)."""
+    g = a.get("gain", 1.0)
+    il = a.get("illumination")
+    if not il:
+        return g
+    n, su, sv = sums(0, w, 0, h)
+    rect = a.get("occluder_rect")
+    if rect is None and a.get("occluded"):
+        rect = [0.0, a["occluded"][0], a["occluded"][1], 1.0]
+    if rect:
+        ceil = lambda x: int(-(-x // 1))
+        m, mu, mv = sums(ceil(rect[0] * w), ceil(rect[2] * w), ceil(rect[1] * h), ceil(rect[3] * h))
+        n, su, sv = n - m, su - mu, sv - mv
+    s, c = math.sin(math.radians(il["angle_deg"])), math.cos(math.radians(il["angle_deg"]))
+    corners = [x * c + y * s for x in (0, w - 1) for y in (0, h - 1)]
+    lo, hi = min(corners), max(corners)
+    mean_p = (su * c + sv * s) / n
+    return g * (il["from"] + (il["to"] - il["from"]) * (mean_p - lo) / (hi - lo))
+
+
 def corrections(s, field):
     worst = [0.0, 0.0, 0.0]
     if not field:
@@ -32,7 +66,7 @@ def corrections(s, field):
         for i in range(2):
             worst[0] = max(worst[0], abs(c["motion_px"][i] - a.get("motion_px", [0, 0])[i]))
         worst[1] = max(worst[1], abs(c["roll_deg"] - a.get("roll_deg", 0.0)))
-        worst[2] = max(worst[2], abs(c["gain"] / a.get("gain", 1.0) - 1))
+        worst[2] = max(worst[2], abs(c["gain"] / background_gain(a, W, H) - 1))
     return worst
 
 

@@ -2,7 +2,8 @@
 # Field conditions (issue 23) against truth: each base scene is simulated clean and with every
 # family of conditions at the issue's limits (shifts up to 1.5 px, rolls up to 0.25°, exposure
 # ×0.7–1.3, illumination ramps ±15 %, blur up to σ 0.7 px, a body over up to a quarter of each view,
-# and all of them together), then run; the figures are compared with the scene's truth and the
+# and all of them together; beyond the issue's list, 1 % frame noise alone and with all of them),
+# then run; the figures are compared with the scene's truth and the
 # reported corrections with truth/field.json.  Knocks (10 px, 1°, 25 px + 2°) and swapped frames
 # must be named.  Prints one Markdown table; scenes are cached in CACHE.
 # Usage: bench/field/mustshow.sh [CACHE_DIR] [SEEDS]   (default /tmp/gsis-field 1 2)
@@ -20,7 +21,9 @@ declare -A FAM=(
   [ramp]="--illumination-ramp 0.15"
   [blur]="--blur-px 0.7"
   [body]="--occluder-frac 0.25"
-  [all]="--shift-px 1.5 --roll-deg 0.25 --gain-range 0.7,1.3 --illumination-ramp 0.15 --blur-px 0.7 --occluder-frac 0.25 --frame-noise 0.01"
+  [all]="--shift-px 1.5 --roll-deg 0.25 --gain-range 0.7,1.3 --illumination-ramp 0.15 --blur-px 0.7 --occluder-frac 0.25"
+  [all-noise]="--shift-px 1.5 --roll-deg 0.25 --gain-range 0.7,1.3 --illumination-ramp 0.15 --blur-px 0.7 --occluder-frac 0.25 --frame-noise 0.01"
+  [noise]="--frame-noise 0.01"
   [knock25]="--knock cam2"
   [swap]="--swap cam1,cam4"
 )
@@ -34,7 +37,7 @@ roll_deg = 1.0
 T
 FAM[knock10]="--field $CACHE/knock10.toml"
 FAM[knock1deg]="--field $CACHE/knock1deg.toml"
-ORDER=${FAMILIES:-"clean shift-roll exposure ramp blur body all knock10 knock1deg knock25 swap"}
+ORDER=${FAMILIES:-"clean shift-roll exposure ramp blur body all noise all-noise knock10 knock1deg knock25 swap"}
 for base in $BASES; do
   for seed in $SEEDS; do
     for fam in $ORDER; do

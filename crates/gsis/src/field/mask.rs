@@ -20,6 +20,24 @@ pub(crate) fn flow_ncc(
     w: ArrayView3<f32>,
     blocks: &Blocks,
 ) -> Vec<f64> {
+    let mut out = Vec::with_capacity(blocks.len());
+    for iv in 0..blocks.nv {
+        for iu in 0..blocks.nu {
+            out.push(window_match(reference, frame, w, blocks.range(iu, iv)).0);
+        }
+    }
+    out
+}
+
+/// Over the pixels `[u0, u1) × [v0, v1)`: the normalised cross-correlation of `reference(q)`
+/// and `frame(q + w(q))` (bilinear look-up; 0 without contrast in either), and the frame's
+/// contrast there over the reference's (standard deviations; 0 without reference contrast).
+fn window_match(
+    reference: ArrayView2<f32>,
+    frame: ArrayView2<f32>,
+    w: ArrayView3<f32>,
+    (u0, u1, v0, v1): (usize, usize, usize, usize),
+) -> (f64, f64) {
     let (h, wd) = reference.dim();
     let sample = |x: f64, y: f64| -> f64 {
         let x = x.clamp(0.0, (wd - 1) as f64);
@@ -31,35 +49,75 @@ pub(crate) fn flow_ncc(
         let b = frame[[y1, x0]] as f64 * (1.0 - fx) + frame[[y1, x1]] as f64 * fx;
         a * (1.0 - fy) + b * fy
     };
-    let mut out = Vec::with_capacity(blocks.len());
-    for iv in 0..blocks.nv {
-        for iu in 0..blocks.nu {
-            let (u0, u1, v0, v1) = blocks.range(iu, iv);
-            let (mut sr, mut sf, mut srr, mut sff, mut srf, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0f64);
-            for v in v0..v1 {
-                for u in u0..u1 {
-                    let (du, dv) = (w[[v, u, 0]] as f64, w[[v, u, 1]] as f64);
-                    if !(du.is_finite() && dv.is_finite()) {
-                        continue;
-                    }
-                    let r = reference[[v, u]] as f64;
-                    let f = sample(u as f64 + du, v as f64 + dv);
-                    sr += r;
-                    sf += f;
-                    srr += r * r;
-                    sff += f * f;
-                    srf += r * f;
-                    n += 1.0;
-                }
-            }
-            if n < 2.0 {
-                out.push(0.0);
+    let (mut sr, mut sf, mut srr, mut sff, mut srf, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0f64);
+    for v in v0..v1 {
+        for u in u0..u1 {
+            let (du, dv) = (w[[v, u, 0]] as f64, w[[v, u, 1]] as f64);
+            if !(du.is_finite() && dv.is_finite()) {
                 continue;
             }
-            let vr = srr - sr * sr / n;
-            let vf = sff - sf * sf / n;
-            let cov = srf - sr * sf / n;
-            out.push(if vr > 0.0 && vf > 0.0 { cov / (vr * vf).sqrt() } else { 0.0 });
+            let r = reference[[v, u]] as f64;
+            let f = sample(u as f64 + du, v as f64 + dv);
+            sr += r;
+            sf += f;
+            srr += r * r;
+            sff += f * f;
+            srf += r * f;
+            n += 1.0;
+        }
+    }
+    if n < 2.0 {
+        return (0.0, 0.0);
+    }
+    let vr = srr - sr * sr / n;
+    let vf = sff - sf * sf / n;
+    let cov = srf - sr * sf / n;
+    let ncc = if vr > 0.0 && vf > 0.0 { cov / (vr * vf).sqrt() } else { 0.0 };
+    let contrast = if vr > 0.0 { (vf.max(0.0) / vr).sqrt() } else { 0.0 };
+    (ncc, contrast)
+}
+
+/// The cells (half a block a side, pixel ranges) of the usable blocks next to an unusable one
+/// that fail the block tests at that finer scale: the frame's contrast collapsed against the
+/// reference's (`params.min_contrast`; `frame` is at the reference's brightness) or the
+/// compensated correlation fell under `params.min_ncc`. A body's edge that crosses a block
+/// leaves it with the step's contrast and enough matching texture to pass as a whole, while
+/// the displacement over the body's part is meaningless; the cells find that part, and the
+/// mask then widens it like a whole block. `informative[i]`: block `i` of the reference has
+/// contrast (a cell without it in the reference is not tested).
+pub(crate) fn edge_cells(
+    reference: ArrayView2<f32>,
+    frame: ArrayView2<f32>,
+    w: ArrayView3<f32>,
+    blocks: &Blocks,
+    unusable: &[bool],
+    informative: &[bool],
+    params: &FieldParams,
+) -> Vec<(usize, usize, usize, usize)> {
+    let (nu, nv) = (blocks.nu, blocks.nv);
+    let mut out = Vec::new();
+    for iv in 0..nv {
+        for iu in 0..nu {
+            let i = iv * nu + iu;
+            if unusable[i] || !informative[i] {
+                continue;
+            }
+            let near_unusable = (iv.saturating_sub(1)..(iv + 2).min(nv))
+                .any(|jv| (iu.saturating_sub(1)..(iu + 2).min(nu)).any(|ju| unusable[jv * nu + ju]));
+            if !near_unusable {
+                continue;
+            }
+            let (u0, u1, v0, v1) = blocks.range(iu, iv);
+            let (um, vm) = ((u0 + u1) / 2, (v0 + v1) / 2);
+            for (a, b) in [(v0, vm), (vm, v1)] {
+                for (c, d) in [(u0, um), (um, u1)] {
+                    let cell = (c, d, a, b);
+                    let (ncc, contrast) = window_match(reference, frame, w, cell);
+                    if contrast < params.min_contrast || ncc < params.min_ncc {
+                        out.push(cell);
+                    }
+                }
+            }
         }
     }
     out
@@ -67,15 +125,30 @@ pub(crate) fn flow_ncc(
 
 /// The pixel mask of usable pixels (`true`) from the unusable blocks, each widened by
 /// `params.dilate_px`; `None` when every block is usable.
+#[cfg(test)]
 pub(crate) fn pixel_mask(blocks: &Blocks, unusable: &[bool], params: &FieldParams) -> Option<Array2<bool>> {
-    if !unusable.iter().any(|&x| x) {
+    pixel_mask_with_cells(blocks, unusable, &[], params)
+}
+
+/// [`pixel_mask`] with the unusable `cells` of [`edge_cells`] masked and widened too.
+pub(crate) fn pixel_mask_with_cells(
+    blocks: &Blocks,
+    unusable: &[bool],
+    cells: &[(usize, usize, usize, usize)],
+    params: &FieldParams,
+) -> Option<Array2<bool>> {
+    if !unusable.iter().any(|&x| x) && cells.is_empty() {
         return None;
     }
     let (w, h) = (blocks.w, blocks.h);
     let d = params.dilate_px;
     let mut valid = Array2::from_elem((h, w), true);
-    for (i, _) in unusable.iter().enumerate().filter(|(_, &x)| x) {
-        let (u0, u1, v0, v1) = blocks.range(i % blocks.nu, i / blocks.nu);
+    let whole = unusable
+        .iter()
+        .enumerate()
+        .filter(|(_, &x)| x)
+        .map(|(i, _)| blocks.range(i % blocks.nu, i / blocks.nu));
+    for (u0, u1, v0, v1) in whole.chain(cells.iter().copied()) {
         for v in v0.saturating_sub(d)..(v1 + d).min(h) {
             for u in u0.saturating_sub(d)..(u1 + d).min(w) {
                 valid[[v, u]] = false;
@@ -214,6 +287,56 @@ mod tests {
         let expect = ((64 + 8) * (64 + 8)) as f64 / (w * h) as f64;
         assert!((share - expect).abs() < 1e-9, "{share} {expect}");
         assert!(pixel_mask(&blocks, &vec![false; blocks.len()], &p).is_none());
+    }
+
+    /// A dark body whose edge runs through a row of blocks, 10 of their 16 rows: those blocks
+    /// keep part of the reference's texture and the edge's step, and where they pass the block
+    /// test as a whole (as the windowed estimate's smeared values over a body make such
+    /// a block do in practice; set so here) the blocks
+    /// alone leave the body's rows above the widened body blocks usable. The cells of half a
+    /// block find them: every body pixel ends up masked, and nothing beyond the cells'
+    /// widening (`dilate_px` past the body's 8-px cells) is.
+    #[test]
+    fn a_body_edge_inside_a_block_is_masked_to_its_pixels() {
+        let (w, h) = (256, 192);
+        let r = texture(w, h);
+        let (top, right) = (102usize, 128usize); // body: rows >= 102 (block 96..112), columns < 128
+        let mut f = r.clone();
+        for v in top..h {
+            for u in 0..right {
+                f[[v, u]] = 0.03;
+            }
+        }
+        let wf = Array3::<f32>::zeros((h, w, 2));
+        let blocks = Blocks::new(w, h, 16);
+        let p = FieldParams::default();
+        let ncc = flow_ncc(r.view(), f.view(), wf.view(), &blocks);
+        let sd: Vec<(f64, f64)> = super::super::block_stats(r.view(), &blocks);
+        let informative: Vec<bool> = sd.iter().map(|&(m, s)| m > 0.0 && s > 0.0).collect();
+        // The edge row of blocks (96..112) passed, as it does under the windowed estimate's
+        // smeared values; the rest as the block test finds it.
+        let unusable: Vec<bool> =
+            ncc.iter().enumerate().map(|(i, &c)| i / blocks.nu != 6 && c < p.min_ncc).collect();
+        // The blocks alone: the edge row of blocks passes, and rows 102..104 of the body stay usable.
+        let blocks_only = pixel_mask(&blocks, &unusable, &p).unwrap();
+        assert!(
+            blocks_only[[102, 88]],
+            "the block test alone masks the edge row: the case is not the one meant"
+        );
+        let cells = edge_cells(r.view(), f.view(), wf.view(), &blocks, &unusable, &informative, &p);
+        let valid = pixel_mask_with_cells(&blocks, &unusable, &cells, &p).unwrap();
+        for v in top..h {
+            for u in 0..right {
+                assert!(!valid[[v, u]], "body pixel ({u}, {v}) left usable");
+            }
+        }
+        // Nothing is masked further than dilate_px beyond the body's 8-px cells.
+        let reach = 8 + p.dilate_px;
+        for ((v, u), &ok) in valid.indexed_iter() {
+            if v + reach < top || u >= right + reach {
+                assert!(ok, "({u}, {v}) masked far from the body");
+            }
+        }
     }
 
     /// One invalid pixel widens to the square of side 2r + 1 around it, clipped at the border.

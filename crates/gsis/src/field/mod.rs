@@ -347,7 +347,9 @@ pub fn correct(
         (0..n).map(|i| informative[i] && (photo.unusable[i] || ncc[i] < params.min_ncc)).collect();
     let n_inf = informative.iter().filter(|&&x| x).count().max(1);
     let lost_share = unusable.iter().filter(|&&x| x).count() as f64 / n_inf as f64;
-    let valid = mask::pixel_mask(blocks, &unusable, params);
+    let cells =
+        mask::edge_cells(fref.image.view(), frame_n, w.view(), blocks, &unusable, &informative, params);
+    let valid = mask::pixel_mask_with_cells(blocks, &unusable, &cells, params);
     let masked_fraction =
         valid.as_ref().map(|v| mask::masked_share(v, (0, blocks.w), (0, blocks.h))).unwrap_or(0.0);
     let mut report = CameraField {
