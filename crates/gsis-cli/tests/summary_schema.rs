@@ -19,7 +19,7 @@ fn minimal() -> serde_json::Value {
         "options": {"threshold": 0.5, "binning": 1, "pictures": true, "figure_format": "svg", "refine": "full",
             "intervals": false, "flow": {"method": "farneback", "params": {}}, "tomo": {"method": "tv", "params": {}},
             "refine_params": null,
-            "field_params": {"block_px": 16, "border_px": 16, "min_ncc": 0.4, "min_contrast": 0.3, "dilate_px": 8,
+            "field_params": {"enabled": true, "block_px": 16, "border_px": 16, "min_ncc": 0.4, "min_contrast": 0.3, "dilate_px": 8,
                 "min_motion_px": 0.005, "min_gain_change": 0.003, "max_motion_px": 10.0, "max_roll_deg": 1.0,
                 "max_masked_fraction": 0.5, "max_masked_in_plume": 0.02,
                 "blur_tolerance": 0.02, "min_blur_px": 0.2, "init_margin_px": 24}},

@@ -30,7 +30,8 @@ pyo3::create_exception!(
 );
 
 /// The library's error as a Python exception carrying the command line's message.
-fn err(e: gsis::Error) -> PyErr {
+fn err(e: impl Into<gsis::Error>) -> PyErr {
+    let e = e.into();
     match &e {
         gsis::Error::Io { error, .. } if error.kind() == std::io::ErrorKind::NotFound => {
             PyFileNotFoundError::new_err(e.to_string())
@@ -212,7 +213,7 @@ fn ray_displacement<'py>(
         (dims2(&rv, "reference", "(H, W) of luminance")?, dims2(&fv, "image", "(H, W) of luminance")?);
     check_pair(&rv, &fv)?;
     let w_ray = py
-        .detach(|| -> gsis::Result<_> {
+        .detach(|| -> gsis::flow::Result<_> {
             let w = gsis::flow::displacement(rv, fv, &m)?;
             let inverted = gsis::flow::ray_from_measured(&w);
             if refine {

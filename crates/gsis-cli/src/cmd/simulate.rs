@@ -177,9 +177,10 @@ fn apply_field_options(scene: &mut Scene, a: &Args) -> anyhow::Result<()> {
     if !flags.cameras.is_empty() {
         scene.field = scene.field.overridden_by(&flags);
     }
-    scene.field.validate(&names).map_err(|e| match (&a.field, e) {
-        (Some(p), gsis::Error::Param { name, reason }) => gsis::Error::config(p, name, reason),
-        (_, e) => e,
+    scene.field.validate(&names).map_err(|e| match (&a.field, e.into_param()) {
+        (Some(p), Ok((name, reason))) => gsis::Error::config(p, name, reason),
+        (_, Ok((name, reason))) => gsis::Error::param(name, reason),
+        (_, Err(e)) => e,
     })?;
     Ok(())
 }

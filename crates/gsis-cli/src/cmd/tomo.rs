@@ -89,7 +89,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 tomo::reconstruct_with(&proj, sino.view(), method, &params)
                     .map(|_| t0.elapsed().as_secs_f64() * 1e3)
             })
-            .collect::<gsis::Result<_>>()?;
+            .collect::<gsis::tomo::Result<_>>()?;
         ms.sort_by(|a, b| a.total_cmp(b));
         println!("tomo {method}: median {:.3} ms per slice over {k} runs, projector set up once", ms[k / 2]);
     }

@@ -2,7 +2,7 @@
 //! marker centroids on the axis row `v = v_c` at the rig's spacing (docs/dataset.md section 5).
 
 use super::{Alignment, MAX_RESIDUAL_PX, MAX_ROTATION_DEG, MAX_SCALE_ERROR};
-use crate::error::{Error, Result};
+use crate::align::{Error, Result};
 use crate::geometry::{AlignmentSpec, Camera};
 
 /// Fits the raw → aligned similarity of `camera` (images `width × height`) to the marker

@@ -4,7 +4,7 @@
 
 use ndarray::{Array2, ArrayView2, ArrayView3};
 
-use crate::error::{Error, Result};
+use crate::align::{Error, Result};
 use crate::geometry::{AlignmentSpec, MarkerColor};
 
 /// Radius of the box that estimates the local background of dark/bright markers, pixels.

@@ -13,11 +13,12 @@ mod warp;
 use ndarray::{ArrayView2, ArrayView3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
 use crate::geometry::{AlignmentSpec, Camera};
 pub use fit::fit;
 pub use markers::{find_markers, find_markers_with_reference};
 pub use warp::{apply_to_displacement, apply_to_displacements, apply_to_image};
+
+crate::error::stage_error!("alignment");
 
 /// Largest rotation the contract accepts, degrees.
 pub const MAX_ROTATION_DEG: f64 = 45.0;

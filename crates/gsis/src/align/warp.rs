@@ -5,7 +5,7 @@ use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
 use rayon::prelude::*;
 
 use super::Alignment;
-use crate::error::{Error, Result};
+use crate::align::{Error, Result};
 
 /// Bilinear sample of channel `k` of `a` (H, W, K) at `(u, v)`, the position clamped into the
 /// image (aligned pixels that map outside the raw image take the nearest edge value).

@@ -11,7 +11,7 @@ use rustfft::{Fft, FftPlanner};
 
 use super::farneback::FlowPlanes;
 use super::filters::{bspline_prefilter, bspline_weights, cubic_index, Plane};
-use crate::error::{Error, Result};
+use crate::flow::{Error, Result};
 
 /// Parameters of [`dic`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use super::filters::{box_half, bspline_prefilter, gaussian_half, resize_bilinear, smooth, Plane};
 use super::poly::{Coeffs, PolyBasis};
-use crate::error::{Error, Result};
+use crate::flow::{Error, Result};
 use final_smooth::final_smoothing;
 use lookup::{sample, warp_image};
 

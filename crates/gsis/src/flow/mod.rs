@@ -17,12 +17,16 @@ use std::str::FromStr;
 
 use ndarray::{Array3, ArrayView2};
 
-use crate::error::{Error, Result};
 pub use dic::DicParams;
 pub use farneback::{FarnebackParams, Interp};
 use filters::Plane;
 pub use ray::ray_from_measured;
 pub use refine::RefineParams;
+
+crate::error::stage_error!("optical-flow", wraps {
+    /// The refinement's Poisson solve (the shared spectral solver) failed.
+    Poisson(crate::poisson::Error),
+});
 
 /// The estimator and its parameters.
 #[derive(Debug, Clone, PartialEq)]

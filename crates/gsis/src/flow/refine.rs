@@ -24,7 +24,7 @@ use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
 use rayon::prelude::*;
 
 use super::filters::{gaussian_half, smooth, HalfKernel, Plane};
-use crate::error::{Error, Result};
+use crate::flow::{Error, Result};
 use crate::poisson::fast::neumann32::NeumannSpectral32;
 use crate::poisson::fast::{AxisBc, FastPoisson};
 use crate::poisson::rhs::{divergence_flat, EdgeData};

@@ -16,7 +16,8 @@ use crate::{align, field, flow, poisson};
 /// can read a gain change as a displacement, and the optics blur of reference and frame
 /// matched (field::blur), before either estimator compares their textures.
 pub(super) struct Light {
-    photo: field::photometry::Photometry,
+    /// `None`: the field corrections are off and the frame is used as read.
+    photo: Option<field::photometry::Photometry>,
     /// `None`: the frame's brightness already matches and the image is used as read.
     normalised: Option<Array2<f32>>,
     /// Relative blur, σ px (> 0: the frame is the blurrier).
@@ -35,6 +36,11 @@ struct BlurredReference {
 }
 
 impl Light {
+    /// The frame as read, for a run without the field corrections.
+    pub(super) fn as_taken() -> Light {
+        Light { photo: None, normalised: None, blur_px: 0.0, blurred_frame: None, blurred_reference: None }
+    }
+
     /// The image the later stages read: blurred to match, normalised, or `raw` as read.
     pub(super) fn image<'a>(&'a self, raw: &'a Array2<f32>) -> &'a Array2<f32> {
         self.blurred_frame.as_ref().or(self.normalised.as_ref()).unwrap_or(raw)
@@ -99,7 +105,7 @@ pub(super) fn brightness(st: &Setup, k: usize, img: &Array2<f32>) -> Result<Ligh
         field::blur::relative_blur_px(&st.field_refs[k], frame.view(), &photo.inlier, p.blur_tolerance);
     let blurred_frame =
         (blur_px <= -p.min_blur_px).then(|| field::blur::gaussian_blur(frame.view(), -blur_px));
-    let mut light = Light { photo, normalised, blur_px, blurred_frame, blurred_reference: None };
+    let mut light = Light { photo: Some(photo), normalised, blur_px, blurred_frame, blurred_reference: None };
     if blur_px >= p.min_blur_px {
         let image = field::blur::gaussian_blur(st.field_refs[k].image.view(), blur_px);
         let flow = flow::Reference::new(image.view(), &st.flow_method)?;
@@ -143,10 +149,33 @@ pub(super) fn field_corrections(
     measured: Measured,
 ) -> Corrected {
     let Measured { mut w, plane } = measured;
-    let mut corr =
-        field::correct(&st.field_refs, k, cam, frame, img.view(), &light.photo, &mut w, &st.field_params);
+    let Some(photo) = &light.photo else {
+        return Corrected { w, plane, corr: uncorrected(cam) };
+    };
+    let mut corr = field::correct(&st.field_refs, k, cam, frame, img.view(), photo, &mut w, &st.field_params);
     corr.report.blur_px = light.blur_px;
     Corrected { w, plane, corr }
+}
+
+/// A camera's correction where the field corrections are off: nothing masked, no motion
+/// removed, the camera used; gain, blur and residual are not measured (NaN, `null` in
+/// summary.json, as for a run from displacement fields).
+fn uncorrected(cam: &str) -> field::Correction {
+    field::Correction {
+        applied: None,
+        valid: None,
+        report: field::CameraField {
+            camera: cam.into(),
+            motion_px: [0.0, 0.0],
+            roll_deg: 0.0,
+            gain: f64::NAN,
+            blur_px: f64::NAN,
+            masked_fraction: 0.0,
+            background_residual_px: f64::NAN,
+            used: true,
+        },
+        refusal: None,
+    }
 }
 
 /// The frame the refinement reads over columns `cols` where part of it is masked: the reference
@@ -184,13 +213,14 @@ pub(super) fn ray_displacement(
     if c.corr.refusal.is_some() && !c.corr.report.used {
         return Ok(Ray::LeftOut);
     }
-    let failed = |e: Error| Error::within(format!("flow ({cam}, {frame}, refinement)"), e);
+    let failed = |e: flow::Error| Error::within(format!("flow ({cam}, {frame}, refinement)"), e);
     let Some(prepared) = light.refine_ref(st, k) else {
         return Ok(Ray::Reference(flow::ray_from_measured(&c.w)));
     };
     let reference = light.reference(st, k);
     if let Some(m) = c.corr.applied {
-        return moved_ray_displacement(st, k, img, reference, c, m, prepared).map_err(failed);
+        return moved_ray_displacement(st, k, img, reference, c, m, prepared)
+            .map_err(|e| Error::within(format!("flow ({cam}, {frame}, refinement)"), e));
     }
     let mut init = flow::ray_from_measured(&c.w);
     let valid = c.corr.valid.as_ref();
@@ -315,7 +345,7 @@ pub(super) fn line_integral(
     a: Aligned,
 ) -> Result<CameraFrame> {
     let Aligned { w_meas, ray, valid, corr } = a;
-    let failed = |e: Error| Error::within(format!("poisson ({cam}, {frame})"), e);
+    let failed = |e: poisson::Error| Error::within(format!("poisson ({cam}, {frame})"), e);
     let params = poisson::PoissonParams { binning, valid, ..Default::default() };
     let line_integral = match ray {
         Ray::LeftOut => Array2::from_elem((w_meas.dim().0, w_meas.dim().1), f32::NAN),

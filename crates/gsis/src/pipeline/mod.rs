@@ -106,7 +106,12 @@ impl Run<'_> {
         // Sect. 2.3: the displacement w of the background between reference and frame, the
         // frame first brought to the reference's brightness; then what no longer matches is
         // masked and the camera's own motion removed (docs/dataset.md section 8).
-        let light = clock.stage("field", || each(&names, |k, _| camera::brightness(st, k, &images[k])))?;
+        let light = clock.stage("field", || {
+            each(&names, |k, _| match self.opts.field_corrections {
+                true => camera::brightness(st, k, &images[k]),
+                false => Ok(camera::Light::as_taken()),
+            })
+        })?;
         let img = |k: usize| light[k].image(&images[k]);
         let measured = clock.stage("flow", || {
             each(&names, |k, c| camera::displacement(st, k, c, frame, img(k), &light[k]))
@@ -318,7 +323,7 @@ impl Run<'_> {
                         .map(|(_, v)| v.view())
                         .collect();
                     let vol = self.reconstruct_pinhole(&views, &sub)?;
-                    plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
+                    Ok(plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)?)
                 })
                 .collect::<Result<Vec<_>>>()
                 .map(|loo| (loo, None));
@@ -352,7 +357,7 @@ impl Run<'_> {
                     geom.diameter_mm,
                 )?;
                 let vol = tomo::reconstruct_batch(sub.view(), &g, st.tomo_method, &self.opts.tomo_params)?;
-                plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)
+                Ok(plume::frame_figures(vol.view(), &st.grid, &rig.beams, frac, st.rho0_kg_m3)?)
             })
             .collect::<Result<Vec<_>>>()?;
         Ok((loo, again))

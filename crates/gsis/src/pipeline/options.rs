@@ -57,6 +57,11 @@ pub struct RunOptions {
     pub refine: Refine,
     /// The refinement's parameters (`[processing.refinement]`).
     pub refinement: flow::RefineParams,
+    /// Whether the field corrections run (`[processing.field] enabled`, default true). Off,
+    /// each frame is used as read: no brightness or blur matching, no mask, no motion removed,
+    /// no camera refused; gain, blur and residual are `null` in summary.json (docs/dataset.md
+    /// section 4.1).
+    pub field_corrections: bool,
     /// The field corrections' parameters (docs/dataset.md section 8; `[processing.field]`).
     pub field: field::FieldParams,
     /// Integer binning of the displacement before the Poisson solve (Sect. 2.4; `binning`,
@@ -91,6 +96,7 @@ impl Default for RunOptions {
             flow: flow::Method::default(),
             refine: Refine::Full,
             refinement: flow::RefineParams::default(),
+            field_corrections: true,
             field: field::FieldParams::default(),
             binning: 1,
             tomo: None,
@@ -197,9 +203,9 @@ impl Table<'_> {
 
     /// A parameter error of the stage reported at this table's key.
     fn param(&self, e: Error) -> Error {
-        match e {
-            Error::Param { name, reason } => self.error(&name, reason),
-            other => other,
+        match e.into_param() {
+            Ok((name, reason)) => self.error(&name, reason),
+            Err(other) => other,
         }
     }
 }
@@ -300,8 +306,10 @@ impl RunOptions {
                     blur_tolerance,
                     min_blur_px,
                     init_margin_px,
-                ]
+                ],
+                also["enabled"]
             );
+            sub.set("enabled", &mut o.field_corrections)?;
         }
         if let Some(sub) = t.sub("tv")? {
             let p = &mut o.tomo_params.tv;
@@ -372,12 +380,15 @@ impl RunOptions {
     /// Checks every range; the error is `(key, reason)`, the key dotted as in `[processing]`
     /// (`farneback.pyr_scale`).
     pub fn validate(&self) -> std::result::Result<(), (String, String)> {
-        let stage = |section: &str, r: Result<()>| {
-            r.map_err(|e| match e {
-                Error::Param { name, reason } => (format!("{section}.{name}"), reason),
-                other => (section.to_string(), other.to_string()),
+        fn stage<E: Into<Error>>(
+            section: &str,
+            r: std::result::Result<(), E>,
+        ) -> std::result::Result<(), (String, String)> {
+            r.map_err(|e| match e.into().into_param() {
+                Ok((name, reason)) => (format!("{section}.{name}"), reason),
+                Err(other) => (section.to_string(), other.to_string()),
             })
-        };
+        }
         match &self.flow {
             flow::Method::Farneback(p) => stage("farneback", p.validate())?,
             // The windows are checked against the image size when the reference is read.
@@ -445,9 +456,9 @@ fn sart_bounds(v: &toml::Value) -> std::result::Result<tomo::sart::Bounds, Strin
 
 /// A parameter error renamed to the key it was read from.
 fn rename(e: Error, key: &str) -> Error {
-    match e {
-        Error::Param { reason, .. } => Error::param(key, reason),
-        other => other,
+    match e.into_param() {
+        Ok((_, reason)) => Error::param(key, reason),
+        Err(other) => other,
     }
 }
 
@@ -470,6 +481,16 @@ mod tests {
         let e = read("treshold = 0.3").unwrap_err().to_string();
         assert!(e.contains("processing.treshold"), "{e}");
         assert!(read("threshold = 1.5").is_err());
+    }
+
+    #[test]
+    fn the_field_corrections_are_on_unless_rig_toml_turns_them_off() {
+        assert!(read("").unwrap().field_corrections);
+        let o = read("[processing.field]\nenabled = false\nblock_px = 24").unwrap();
+        assert!(!o.field_corrections);
+        assert_eq!(o.field.block_px, 24);
+        let e = read("[processing.field]\nenabled = \"no\"").unwrap_err();
+        assert!(matches!(&e, Error::Config { key, .. } if key == "processing.field.enabled"), "{e:?}");
     }
 
     #[test]

@@ -96,7 +96,7 @@ pub(super) fn write_report(
         .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
         .or_else(|| dataset.file_name().map(|n| n.to_string_lossy().into_owned()))
         .unwrap_or_else(|| "dataset".into());
-    volume::write_report(
+    Ok(volume::write_report(
         out_dir,
         &volume::Report {
             title: format!("gsis: {name}"),
@@ -104,7 +104,7 @@ pub(super) fn write_report(
             entries,
             figure_format: opts.figure_format,
         },
-    )
+    )?)
 }
 
 /// Each camera's `displacement.npy` and `line_integral.npy` (and pictures), the cameras in
@@ -126,14 +126,14 @@ pub(super) fn write_camera_files(
         if !opts.pictures {
             return Ok(Vec::new());
         }
-        volume::write_camera_pictures(
+        Ok(volume::write_camera_pictures(
             &cdir,
             &format!("{frame}/{}", cam.name),
             &cam.name,
             cf.displacement.view(),
             cf.line_integral.view(),
             Some(volume::ObjectPlane::of(cam, cf.line_integral.ncols(), cf.line_integral.nrows())),
-        )
+        )?)
     };
     let per_camera: Vec<Result<Vec<IndexEntry>>> = if parallel {
         rig.cameras.par_iter().zip(cameras).map(one).collect()

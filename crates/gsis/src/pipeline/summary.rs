@@ -177,6 +177,7 @@ pub(crate) fn options_used(
         "tomo": { "method": tomo_method.to_string(), "params": tomo_params(&opts.tomo_params, tomo_method) },
         "refine_params": if opts.refine == super::Refine::None { serde_json::Value::Null } else { refine_params },
         "field_params": {
+            "enabled": opts.field_corrections,
             "block_px": field.block_px,
             "border_px": field.border_px,
             "min_ncc": field.min_ncc,

@@ -18,8 +18,9 @@ use serde::{Deserialize, Serialize};
 pub use beam::{volume_chord, BeamFigures};
 pub use slice::{fill_holes, slice_figures, SliceFigures, PLUME_SIGMA};
 
-use crate::error::{Error, Result};
 use crate::geometry::{Beam, Grid};
+
+crate::error::stage_error!("plume-figure");
 
 /// The contract's default mask threshold, a fraction of the slice peak (`--threshold`).
 pub const DEFAULT_FRAC: f64 = 0.5;

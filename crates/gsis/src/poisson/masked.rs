@@ -12,7 +12,7 @@ use ndarray::{Array2, ArrayView3};
 use super::fast::{AxisBc, FastPoisson};
 use super::rhs::EdgeData;
 use super::{axis, PoissonParams};
-use crate::error::{Error, Result};
+use crate::poisson::{Error, Result};
 
 /// The weighted operator: edge weights and data along u (H, W−1) and v (H−1, W).
 struct Weighted {

@@ -28,11 +28,12 @@ pub mod rhs;
 
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3, Axis};
 
-use crate::error::{Error, Result};
 use crate::geometry::{Camera, Rig};
 use crate::physics;
 pub use fast::{AxisBc, FastPoisson};
 pub use rhs::EdgeData;
+
+crate::error::stage_error!("line-integral (Poisson)");
 
 /// Boundary data of the solve.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

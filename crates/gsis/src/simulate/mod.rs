@@ -29,3 +29,20 @@ pub use field::{CameraConditions, Field, RandomBounds};
 pub use phantom::{Blob, Jet, Phantom, Profile};
 pub use scene::{Misalignment, Scene};
 pub use write::write_dataset;
+
+crate::error::stage_error!("simulation", wraps {
+    /// A file, configuration or other stage's error met while simulating.
+    Other(Box<crate::Error>),
+});
+
+/// `?` on the library's error, or a stage's, keeps it whole under [`Error::Other`].
+macro_rules! other {
+    ($($from:ty),+) => {
+        $(impl From<$from> for Error {
+            fn from(e: $from) -> Self {
+                Error::Other(Box::new(e.into()))
+            }
+        })+
+    };
+}
+other!(crate::Error, crate::flow::Error, crate::poisson::Error, crate::tomo::Error, crate::align::Error);

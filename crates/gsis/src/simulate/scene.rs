@@ -276,9 +276,9 @@ impl Scene {
             frames: section.frames,
             field,
         };
-        let scene = scene.finish().map_err(|e| match e {
-            Error::Param { name, reason } => Error::config(path, name, reason),
-            other => other,
+        let scene = scene.finish().map_err(|e| match e.into_param() {
+            Ok((name, reason)) => Error::config(path, name, reason),
+            Err(other) => other,
         })?;
         Ok((scene, warnings))
     }

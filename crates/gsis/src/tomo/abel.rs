@@ -10,7 +10,7 @@ use ndarray::{Array2, ArrayView2};
 
 use super::geometry::Geometry;
 use super::regularised::data_sign;
-use crate::error::{Error, Result};
+use crate::tomo::{Error, Result};
 
 /// Parameters of [`reconstruct_two_view`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

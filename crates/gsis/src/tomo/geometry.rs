@@ -1,8 +1,8 @@
 //! Parallel-beam slice geometry of docs/dataset.md sections 1–2: view angles, detector bins on the
 //! projection coordinate `t = −X sin θ + Y cos θ`, and the `n × n` slice grid inside its disc.
 
-use crate::error::{Error, Result};
 use crate::geometry::Grid;
+use crate::tomo::{Error, Result};
 
 /// One slice's acquisition and reconstruction geometry, shared by every slice of a volume.
 ///

@@ -13,8 +13,6 @@ use std::str::FromStr;
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3, Axis};
 use rayon::prelude::*;
 
-use crate::error::{Error, Result};
-
 pub mod abel;
 mod fast;
 use fast::{batch, lanes};
@@ -39,6 +37,8 @@ pub use projector::{Projector, Support};
 pub use regularised::{TvParams, TvReport};
 pub use sart::{Bounds, Order, SartParams};
 pub use wedge::FillMode;
+
+crate::error::stage_error!("tomography");
 
 /// Reconstruction algorithm, chosen by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -7,7 +7,7 @@ use ndarray::{Array2, ArrayView2};
 use super::geometry::Geometry;
 use super::projector::Projector;
 use super::sart::{sart, Bounds, Order, SartParams};
-use crate::error::{Error, Result};
+use crate::tomo::{Error, Result};
 
 /// Parameters of [`paper`].
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,7 +7,7 @@ use ndarray::ArrayView2;
 use super::geometry::Geometry;
 use super::projector::{Projector, Support};
 use super::regularised::{visual_hull, TvParams};
-use crate::error::Result;
+use crate::tomo::Result;
 
 /// Buffers of the solver, reused from slice to slice of a batch (one per worker), so that no
 /// slice allocates its working arrays.
@@ -76,7 +76,7 @@ pub(crate) fn coarse_solve(
     work: &mut Work,
 ) -> Result<(Vec<f32>, Geometry, f32)> {
     let g = proj.geometry();
-    let pc = proj.coarse().ok_or_else(|| crate::error::Error::param("n", "grid too small to halve"))?;
+    let pc = proj.coarse().ok_or_else(|| crate::tomo::Error::param("n", "grid too small to halve"))?;
     let gc = pc.geometry();
     let (nc, bc) = (gc.n, gc.bins);
     // Coarse bins average the fine ones with a triangle of ±Δt (weights ¼, ½, ¼): their noise

@@ -15,8 +15,8 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use crate::error::{Error, Result};
 use crate::geometry::Grid;
+use crate::tomo::{Error, Result};
 
 /// A straight ray in world coordinates.
 #[derive(Debug, Clone, Copy, PartialEq)]

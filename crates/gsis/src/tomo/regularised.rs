@@ -11,7 +11,7 @@ use ndarray::{Array2, ArrayView2};
 
 use super::pdhg::{coarse_solve, pdhg, residual_rel, upsample_into, Discrepancy, Weights, Work};
 use super::projector::{Projector, Support};
-use crate::error::{Error, Result};
+use crate::tomo::{Error, Result};
 
 /// Parameters of the TV reconstruction.
 #[derive(Debug, Clone, PartialEq)]

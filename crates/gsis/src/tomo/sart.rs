@@ -7,7 +7,7 @@ use ndarray::{Array2, ArrayView2};
 
 use super::projector::{Projector, Support};
 use super::regularised::data_sign;
-use crate::error::{Error, Result};
+use crate::tomo::{Error, Result};
 
 /// Order in which views are visited within a sweep.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

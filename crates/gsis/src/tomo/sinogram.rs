@@ -5,8 +5,8 @@
 use ndarray::{Array3, ArrayView2, ArrayViewMut2};
 
 use super::geometry::Geometry;
-use crate::error::{Error, Result};
 use crate::geometry::{Camera, Grid};
+use crate::tomo::{Error, Result};
 
 /// Detector of the sinograms [`build`] makes.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

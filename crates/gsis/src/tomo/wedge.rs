@@ -10,7 +10,7 @@
 use ndarray::{Array2, ArrayView2};
 
 use super::geometry::Geometry;
-use crate::error::Result;
+use crate::tomo::Result;
 
 /// A view to add: its angle (degrees) and the two measured views `(k, mirrored, weight)`
 /// that it blends.

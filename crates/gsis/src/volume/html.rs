@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use super::picture::{line_figure_svg, write_line_figure_png, LineFigure, Panel, Series, SERIES_COLOURS};
-use crate::error::{Error, Result};
+use crate::volume::{Error, Result};
 
 /// One entry of the index page: a file written by the run, with a title.
 #[derive(Debug, Clone, PartialEq)]
@@ -682,7 +682,7 @@ pub fn write_index_html(out_dir: &Path, title: &str, entries: &[IndexEntry]) -> 
         s.push_str("</figure>\n");
     }
     s.push_str(&format!("<p><small>gsis {}</small></p>\n</body>\n</html>\n", crate::VERSION));
-    crate::io::atomic_write(&out_dir.join("index.html"), s.as_bytes())
+    Ok(crate::io::atomic_write(&out_dir.join("index.html"), s.as_bytes())?)
 }
 
 #[cfg(test)]

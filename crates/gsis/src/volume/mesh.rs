@@ -14,8 +14,8 @@ use std::path::Path;
 use ndarray::ArrayView3;
 use rayon::prelude::*;
 
-use crate::error::{Error, Result};
 use crate::geometry::Grid;
+use crate::volume::{Error, Result};
 
 /// A triangle mesh in world mm with outward unit vertex normals.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -321,5 +321,5 @@ pub fn write_stl(path: &Path, mesh: &Mesh) -> Result<()> {
         }
         b.extend_from_slice(&0u16.to_le_bytes());
     }
-    crate::io::atomic_write(path, &b)
+    Ok(crate::io::atomic_write(path, &b)?)
 }

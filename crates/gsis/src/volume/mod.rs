@@ -18,8 +18,18 @@ pub use vtk::{write_vti, write_vtp};
 
 use ndarray::{Array3, ArrayView2};
 
-use crate::error::{Error, Result};
 use crate::geometry::Grid;
+
+crate::error::stage_error!("volume", wraps {
+    /// A file or folder of the volume's outputs could not be read or written.
+    File(Box<crate::Error>),
+});
+
+impl From<crate::Error> for Error {
+    fn from(e: crate::Error) -> Self {
+        Error::File(Box::new(e))
+    }
+}
 
 /// Stacks reconstructed cross-sections `(n, n)` `[iy, ix]`, in increasing Z, into the volume
 /// `(nz, n, n)` `[iz, iy, ix]` of `grid` (the paper's Fig. 8).

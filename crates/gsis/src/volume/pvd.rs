@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::volume::Result;
 
 /// Name of the collection in a stream's output folder.
 pub const PVD_FILE: &str = "density.pvd";
@@ -25,7 +25,7 @@ pub(crate) fn pvd_xml(frames: &[(f64, String)]) -> String {
 /// a `density.vti`, in name order (frames are named in capture order), time step = position;
 /// hidden folders (frames still being staged) are left out.
 pub(crate) fn write_stream_collection(out_dir: &Path) -> Result<()> {
-    let entries = std::fs::read_dir(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    let entries = std::fs::read_dir(out_dir).map_err(|e| crate::Error::io(out_dir, e))?;
     let mut names: Vec<String> = entries
         .filter_map(|e| e.ok())
         .filter(|e| e.path().join("density.vti").is_file())
@@ -36,7 +36,7 @@ pub(crate) fn write_stream_collection(out_dir: &Path) -> Result<()> {
     names.sort();
     let frames: Vec<(f64, String)> =
         names.into_iter().enumerate().map(|(i, n)| (i as f64, format!("{n}/density.vti"))).collect();
-    crate::io::atomic_write(&out_dir.join(PVD_FILE), pvd_xml(&frames).as_bytes())
+    Ok(crate::io::atomic_write(&out_dir.join(PVD_FILE), pvd_xml(&frames).as_bytes())?)
 }
 
 #[cfg(test)]

@@ -13,9 +13,9 @@ use super::picture::{
     SecondaryAxes, Segment,
 };
 use super::vtk::write_vtp;
-use crate::error::{Error, Result};
 use crate::geometry::{Beam, Camera, Grid};
 use crate::plume::{volume_chord, FrameFigures};
+use crate::volume::{Error, Result};
 
 /// Pixels count as the plume's in the histogram's panel (b) where `|ρ*|` reaches this
 /// fraction of its largest magnitude: the rays that cross the plume.

@@ -30,7 +30,7 @@ use rustfft::FftPlanner;
 
 use dct_pair::DctPair;
 
-use crate::error::{Error, Result};
+use crate::poisson::{Error, Result};
 
 /// Boundary condition of one image axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -7,7 +7,7 @@ use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
 use super::dct_pair::DctPair;
-use crate::error::{Error, Result};
+use crate::poisson::{Error, Result};
 
 /// A planned f32 spectral operator on an `(height, width)` grid with Neumann (mirror)
 /// boundaries on all four edges.

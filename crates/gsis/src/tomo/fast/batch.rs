@@ -5,12 +5,12 @@
 use ndarray::{ArrayView2, ArrayView3, ArrayViewMut3, Axis};
 
 use super::lanes::{pdhg_lanes, Lane, LANES};
-use crate::error::Result;
 use crate::tomo::pdhg::Work;
 use crate::tomo::projector::{Projector, Support};
 use crate::tomo::regularised::{
     hull_threshold, slice_data, view_weights, visual_hull, warm_start, SliceData, TvParams,
 };
+use crate::tomo::Result;
 use crate::tomo::{check_sino, tv_slice_into, wedge, Geometry};
 
 /// One run of slices: where its results go and its sinograms (ρ*, kg/m², `(len, views, bins)`).

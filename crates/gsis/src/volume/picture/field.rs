@@ -11,7 +11,7 @@ use plotters::prelude::*;
 
 use super::colour::ColourMap;
 use super::{canvas_error, ensure_font, tick_label, FONT_FAMILY};
-use crate::error::{Error, Result};
+use crate::volume::{Error, Result};
 
 /// How to draw a field.
 #[derive(Debug, Clone, PartialEq)]

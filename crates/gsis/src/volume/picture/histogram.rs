@@ -7,7 +7,7 @@ use plotters::prelude::*;
 
 use super::field::finite_range;
 use super::{canvas_error, ensure_font, tick_label, FONT_FAMILY};
-use crate::error::{Error, Result};
+use crate::volume::{Error, Result};
 
 /// One panel of [`write_histograms_png`].
 #[derive(Debug, Clone, PartialEq)]
@@ -105,5 +105,5 @@ pub fn write_histograms_png(path: &Path, panels: &[HistogramPanel]) -> Result<()
         }
         root.present().map_err(|e| canvas_error(path, e))?;
     }
-    crate::io::image::write_png_rgb8(path, w as usize, h as usize, buf)
+    Ok(crate::io::image::write_png_rgb8(path, w as usize, h as usize, buf)?)
 }

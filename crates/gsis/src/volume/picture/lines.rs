@@ -8,7 +8,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::{canvas_error, ensure_font, tick_label, FONT_FAMILY};
-use crate::error::{Error, Result};
+use crate::volume::{Error, Result};
 
 /// One curve of a panel.
 #[derive(Debug, Clone, PartialEq)]
@@ -208,5 +208,5 @@ pub fn write_line_figure_png(path: &Path, fig: &LineFigure) -> Result<()> {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         draw(&root, fig).map_err(|e| canvas_error(path, e))?;
     }
-    crate::io::image::write_png_rgb8(path, w as usize, h as usize, buf)
+    Ok(crate::io::image::write_png_rgb8(path, w as usize, h as usize, buf)?)
 }

@@ -19,7 +19,7 @@ pub use render::{render_mesh, write_mesh_png, MeshView, Segment};
 use std::path::Path;
 use std::sync::OnceLock;
 
-use crate::error::{Error, Result};
+use crate::volume::{Error, Result};
 
 /// The font family name the pictures register and use.
 pub(crate) const FONT_FAMILY: &str = "sans-serif";

@@ -7,8 +7,8 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::{canvas_error, ensure_font, FONT_FAMILY};
-use crate::error::Result;
 use crate::volume::mesh::Mesh;
+use crate::volume::Result;
 
 /// Where the view looks from and what it shows.
 #[derive(Debug, Clone, PartialEq)]
@@ -267,5 +267,5 @@ pub fn write_mesh_png(path: &Path, mesh: &Mesh, view: &MeshView, segments: &[Seg
             .map_err(|e| canvas_error(path, e))?;
         root.present().map_err(|e| canvas_error(path, e))?;
     }
-    crate::io::image::write_png_rgb8(path, w as usize, h as usize, rgb)
+    Ok(crate::io::image::write_png_rgb8(path, w as usize, h as usize, rgb)?)
 }

@@ -6,9 +6,9 @@ use std::path::Path;
 use ndarray::ArrayView3;
 
 use super::mesh::Mesh;
-use crate::error::{Error, Result};
 use crate::geometry::Grid;
 use crate::io::pieces::Piece;
+use crate::volume::{Error, Result};
 
 /// One array of the appended block: its XML attributes and its bytes, which go straight from
 /// the array into the file's blocks (a volume's arrays are 45 MB each: no copy of them is
@@ -46,7 +46,7 @@ fn write_file(path: &Path, xml: &str, arrays: &[&Appended]) -> Result<()> {
         pieces.push(a.piece);
     }
     pieces.push(Piece::Bytes(CLOSE));
-    crate::io::atomic_write_pieces(path, &pieces)
+    Ok(crate::io::atomic_write_pieces(path, &pieces)?)
 }
 
 const HEADER: &str = "<?xml version=\"1.0\"?>\n";
