@@ -61,6 +61,7 @@ macro_rules! stage_error {
                 Error::Stage { stage: stage.into(), reason: reason.into() }
             }
             /// `Ok` where `ok` holds, else a parameter error on `name` with the reason `why` gives.
+            // Not every stage checks its ranges through it.
             #[allow(dead_code)]
             pub(crate) fn check(ok: bool, name: &str, why: impl FnOnce() -> String) -> Result<()> {
                 if ok {

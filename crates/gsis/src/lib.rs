@@ -21,6 +21,10 @@
 //! [`pipeline`] runs them in this order for every frame. Each stage's fast paths sit under it
 //! (`tomo::fast`, [`poisson::fast`]), behind the algorithm they implement.
 //!
+//! Each stage has its own error type (`flow::Error`, `tomo::Error`, ...: an invalid parameter
+//! with its name, a shape mismatch, a failure); [`Error`] holds it whole beside the errors of
+//! files and keys, under the camera and frame where the pipeline met it ([`Error::innermost`]).
+//!
 //! The contract (rig file, dataset layout, frames, signs, outputs) is `docs/dataset.md`; its
 //! conventions are restated in [`geometry`].
 #![deny(missing_docs)]
