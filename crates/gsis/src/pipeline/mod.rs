@@ -202,9 +202,10 @@ impl Run<'_> {
     }
 
     /// Δρ of one frame of a `pinhole` rig (docs/dataset.md section 9) from its cameras' ρ*:
-    /// every pixel whose ray crosses the volume is one row of the ray-driven projector
+    /// every run of pixels whose ray crosses the volume (as many columns as one slice spacing
+    /// spans, [`tomo::rays::column_bin`]) is one row of the ray-driven projector
     /// ([`tomo::rays`]), the rays crossing slices as they do, and SART solves the volume at
-    /// once.
+    /// once on the projector's stored matrix ([`tomo::rays::SparseRays`]).
     ///
     /// The Poisson step integrates each camera with its constant at the axis (pixel size `s`,
     /// lever `Z_MB`). Along a pinhole ray the bending happens where the plume is: at distance
@@ -224,10 +225,13 @@ impl Run<'_> {
             let (h, w) = img.dim();
             let pin = crate::geometry::pinhole::PinholeCamera::new(cam, w, h)
                 .map_err(|(key, why)| Error::param(format!("camera {}: {key}", cam.name), why))?;
-            let (pixels, rays) = tomo::rays::camera_rays(&pin, cam.object_pixel_mm(), grid, w, h);
-            b.extend(pixels.iter().map(|&[u, v]| img[[v, u]] as f64));
-            for &[u, v] in &pixels {
-                let r = pin.ray(u as f64, v as f64);
+            let s_mm = cam.object_pixel_mm();
+            let bin = tomo::rays::column_bin(grid, s_mm);
+            let (pixels, rays) = tomo::rays::camera_rays(&pin, s_mm, grid, w, h, bin);
+            for px in &pixels {
+                let sum: f64 = px.u.clone().map(|u| img[[px.v, u]] as f64).sum();
+                b.push(sum / px.u.len() as f64);
+                let r = pin.ray(0.5 * (px.u.start + px.u.end - 1) as f64, px.v as f64);
                 per_ray.push((r.background_length_mm, crate::geometry::pinhole::dot(r.direction, pin.d), k));
             }
             let c_axis_mm = cam.pixel_pitch_mm() * cam.object_pixel_mm() / cam.lever_mm();
@@ -235,8 +239,9 @@ impl Run<'_> {
             views.push(rays);
         }
         let proj = tomo::rays::RayProjector::new(grid, &views)?;
+        let matrix = tomo::rays::SparseRays::new(&proj)?;
         let p = &self.opts.tomo_params.sart;
-        let first = tomo::rays::sart(&proj, &b, p)?;
+        let first = tomo::rays::sart(&matrix, &b, p)?;
         let moments = proj.depth_moments(&first);
         let floor = 1e-3 * moments.iter().map(|m| m.0).fold(0.0, f64::max);
         let mut changed = false;
@@ -253,7 +258,7 @@ impl Run<'_> {
             *bi *= c_l / c_axis;
             changed = true;
         }
-        let x = if changed { tomo::rays::sart_from(&proj, &b, p, Some(&first))? } else { first };
+        let x = if changed { tomo::rays::sart_from(&matrix, &b, p, Some(&first))? } else { first };
         Ok(Array3::from_shape_vec((grid.nz, grid.n, grid.n), x.iter().map(|&v| v as f32).collect())
             .expect("the projector's volume is the grid's"))
     }

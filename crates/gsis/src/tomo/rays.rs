@@ -18,6 +18,47 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::geometry::Grid;
 
+mod sparse;
+pub use sparse::SparseRays;
+
+/// A matched pair `A`, `Aᵀ` over rays grouped in views and a volume `(nz, n, n)` on a
+/// [`Grid`]: what SART needs of a projector, so that one loop runs on the plain
+/// [`RayProjector`] and on its stored-matrix form [`SparseRays`].
+pub trait RayOperator: Sync {
+    /// The volume grid.
+    fn grid(&self) -> &Grid;
+    /// Number of views.
+    fn views(&self) -> usize;
+    /// The rays (rows of `A`) of view `k`; the views' rays follow one another in order.
+    fn view_rays(&self, k: usize) -> Range<usize>;
+    /// Number of rays (rows of `A`).
+    fn rays(&self) -> usize;
+    /// Number of voxels (columns of `A`).
+    fn voxels(&self) -> usize {
+        let g = self.grid();
+        g.nz * g.n * g.n
+    }
+    /// `A x` over the rays of `views` (`out` holds those rays, in order).
+    fn forward_views(&self, views: Range<usize>, x: &[f64], out: &mut [f64]);
+    /// `Aᵀ y` of the rays of view `k` alone, into `out` (overwritten).
+    fn adjoint_view(&self, k: usize, y: &[f64], out: &mut [f64]);
+    /// `A x` over every ray.
+    fn forward(&self, x: &[f64], out: &mut [f64]) {
+        self.forward_views(0..self.views(), x, out)
+    }
+    /// `Aᵀ y` over every ray: the views' back projections summed in view order (the same bits
+    /// on any number of threads).
+    fn adjoint(&self, y: &[f64], out: &mut [f64]) {
+        assert_eq!(y.len(), self.rays(), "rays");
+        out.iter_mut().for_each(|v| *v = 0.0);
+        let mut one = vec![0.0; self.voxels()];
+        for k in 0..self.views() {
+            self.adjoint_view(k, &y[self.view_rays(k)], &mut one);
+            out.iter_mut().zip(&one).for_each(|(o, a)| *o += a);
+        }
+    }
+}
+
 /// A straight ray in world coordinates.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ray {
@@ -70,34 +111,26 @@ impl RayProjector {
         }
         Ok(RayProjector { grid: *grid, views: ranges, samples })
     }
+}
 
-    /// The volume grid.
-    pub fn grid(&self) -> &Grid {
+impl RayOperator for RayProjector {
+    fn grid(&self) -> &Grid {
         &self.grid
     }
 
-    /// Number of views.
-    pub fn views(&self) -> usize {
+    fn views(&self) -> usize {
         self.views.len()
     }
 
-    /// The rays (rows of `A`) of view `k`.
-    pub(crate) fn view_rays(&self, k: usize) -> Range<usize> {
+    fn view_rays(&self, k: usize) -> Range<usize> {
         self.views[k].clone()
     }
 
-    /// Number of rays (rows of `A`).
-    pub fn rays(&self) -> usize {
+    fn rays(&self) -> usize {
         self.samples.len()
     }
 
-    /// Number of voxels (columns of `A`).
-    pub fn voxels(&self) -> usize {
-        self.grid.nz * self.grid.n * self.grid.n
-    }
-
-    /// `A x` over the rays of `views` (`out` holds those rays, in order).
-    pub fn forward_views(&self, views: Range<usize>, x: &[f64], out: &mut [f64]) {
+    fn forward_views(&self, views: Range<usize>, x: &[f64], out: &mut [f64]) {
         assert_eq!(x.len(), self.voxels(), "volume size");
         let rays = self.views[views.start].start..self.views[views.end - 1].end;
         assert_eq!(out.len(), rays.len(), "rays of the views");
@@ -109,13 +142,7 @@ impl RayProjector {
         });
     }
 
-    /// `A x` over every ray.
-    pub fn forward(&self, x: &[f64], out: &mut [f64]) {
-        self.forward_views(0..self.views(), x, out)
-    }
-
-    /// `Aᵀ y` of the rays of view `k` alone, into `out` (overwritten).
-    pub fn adjoint_view(&self, k: usize, y: &[f64], out: &mut [f64]) {
+    fn adjoint_view(&self, k: usize, y: &[f64], out: &mut [f64]) {
         let rays = self.views[k].clone();
         assert_eq!(y.len(), rays.len(), "rays of the view");
         assert_eq!(out.len(), self.voxels(), "volume size");
@@ -128,9 +155,8 @@ impl RayProjector {
         }
     }
 
-    /// `Aᵀ y` over every ray: the views' back projections in parallel, summed in view order
-    /// (the same bits on any number of threads).
-    pub fn adjoint(&self, y: &[f64], out: &mut [f64]) {
+    /// The views' back projections in parallel, summed in view order.
+    fn adjoint(&self, y: &[f64], out: &mut [f64]) {
         assert_eq!(y.len(), self.rays(), "rays");
         let per_view: Vec<Vec<f64>> = (0..self.views())
             .into_par_iter()
@@ -147,31 +173,60 @@ impl RayProjector {
     }
 }
 
+/// A run of pixels of one image row whose mean ρ* is one ray's line integral: columns `u` of
+/// row `v`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct PixelBin {
+    pub u: Range<usize>,
+    pub v: usize,
+}
+
+/// How many neighbouring image columns (along Z) one ray may stand for on `grid`, with `s_mm`
+/// the pixel size at the axis. The volume is linear in Z between slices `dz` apart, so the
+/// rows of `A` of rays that lie less than `dz` apart in Z are linear in their Z offset where
+/// they stay between the same two slices: the mean of their line integrals is then the line
+/// integral of their mean ray, and one ray through the bin's centre replaces them. Bins span
+/// at most `dz` at the axis, and `dz·l/l_axis` at distance `l` from the pupil (8 % more at
+/// the far side of a 480 mm cylinder seen from 3 m); a single slice, and pixels coarser than
+/// the slices, take one column per ray.
+pub(crate) fn column_bin(grid: &Grid, s_mm: f64) -> usize {
+    if grid.nz < 2 || !(s_mm > 0.0) {
+        return 1;
+    }
+    ((grid.dz_mm / s_mm).floor() as usize).max(1)
+}
+
 /// The pixels of a pinhole camera (aligned images of `width × height`) whose rays cross the
 /// volume: the columns from one before the lowest slice's to one after the highest's, at the
-/// pixel size of the axis (a ray at column `u` crosses the axis at `Z ≈ (u − u_c)·s`), and
-/// every row whose ray meets the reconstruction cylinder. Returns the pixels `[u, v]` and
-/// their rays, in the same order.
+/// pixel size of the axis (a ray at column `u` crosses the axis at `Z ≈ (u − u_c)·s`), in runs
+/// of `bin` columns (the last run of a row may be shorter), and every row whose ray meets the
+/// reconstruction cylinder. Returns the runs and the rays through their centres, in the same
+/// order.
 pub(crate) fn camera_rays(
     cam: &crate::geometry::pinhole::PinholeCamera,
     s_mm: f64,
     grid: &Grid,
     width: usize,
     height: usize,
-) -> (Vec<[usize; 2]>, Vec<Ray>) {
+    bin: usize,
+) -> (Vec<PixelBin>, Vec<Ray>) {
+    let bin = bin.max(1);
     let uc = cam.principal_px[0];
     let z_last = grid.z_mm(grid.nz - 1);
     let (z_lo, z_hi) = (grid.z0_mm.min(z_last), grid.z0_mm.max(z_last));
     let u_lo = ((uc + z_lo / s_mm).floor() - 1.0).max(0.0) as usize;
     let u_hi = ((uc + z_hi / s_mm).ceil() + 1.0).clamp(0.0, width as f64 - 1.0) as usize;
+    let u_end = (u_hi + 1).min(width);
     let radius = 0.5 * grid.diameter_mm;
     let (mut pixels, mut rays) = (Vec::new(), Vec::new());
     for v in 0..height {
-        for u in u_lo..=u_hi.min(width.saturating_sub(1)) {
-            let r = cam.ray(u as f64, v as f64);
+        for u0 in (u_lo..u_end).step_by(bin) {
+            let u = u0..(u0 + bin).min(u_end);
+            let centre = 0.5 * (u.start + u.end - 1) as f64;
+            let r = cam.ray(centre, v as f64);
             let p = r.at(r.nearest_axis_length_mm());
             if p[0].hypot(p[1]) < radius {
-                pixels.push([u, v]);
+                pixels.push(PixelBin { u, v });
                 rays.push(Ray { origin_mm: r.origin_mm, direction: r.direction });
             }
         }
@@ -186,13 +241,13 @@ pub(crate) fn camera_rays(
 /// the bounds; voxels outside the grid's disc stay 0. `b_kg_m2` holds ρ* of every ray in
 /// kg/m²; returns Δρ in kg/m³ `(nz, n, n)`, row-major. The slice warm start
 /// ([`super::SartParams::init`]) does not apply to a volume and is refused.
-pub fn sart(proj: &RayProjector, b_kg_m2: &[f64], p: &super::SartParams) -> Result<Vec<f64>> {
+pub fn sart<P: RayOperator + ?Sized>(proj: &P, b_kg_m2: &[f64], p: &super::SartParams) -> Result<Vec<f64>> {
     sart_from(proj, b_kg_m2, p, None)
 }
 
 /// [`sart`] from the volume `x0` (Δρ, kg/m³, `(nz, n, n)` row-major) instead of zeros.
-pub(crate) fn sart_from(
-    proj: &RayProjector,
+pub(crate) fn sart_from<P: RayOperator + ?Sized>(
+    proj: &P,
     b_kg_m2: &[f64],
     p: &super::SartParams,
     x0: Option<&[f64]>,
@@ -214,7 +269,7 @@ pub(crate) fn sart_from(
             found: vec![b_kg_m2.len()],
         });
     }
-    let g = proj.grid;
+    let g = *proj.grid();
     let (n, nv) = (g.n, proj.views());
     let plane: Vec<bool> = (0..n * n).map(|q| g.in_disc(q / n, q % n)).collect();
     let inside = |q: usize| plane[q % (n * n)];

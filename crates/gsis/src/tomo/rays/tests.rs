@@ -163,12 +163,86 @@ fn z_uniform_plume_seen_by_slanted_rays_and_a_ray_through_the_axis() {
     }
 }
 
+/// Adjoint identity `⟨A x, y⟩ = ⟨x, Aᵀ y⟩` of `p` with random data, relative to `‖A x‖‖y‖`.
+fn adjoint_gap(p: &dyn RayOperator, seed: u64) -> f64 {
+    let mut rng = Rng::new(seed);
+    let x: Vec<f64> = (0..p.voxels()).map(|_| rng.normal()).collect();
+    let y: Vec<f64> = (0..p.rays()).map(|_| rng.normal()).collect();
+    let mut ax = vec![0.0; p.rays()];
+    p.forward(&x, &mut ax);
+    let mut aty = vec![0.0; p.voxels()];
+    p.adjoint(&y, &mut aty);
+    let lhs: f64 = ax.iter().zip(&y).map(|(a, b)| a * b).sum();
+    let rhs: f64 = x.iter().zip(&aty).map(|(a, b)| a * b).sum();
+    let scale = ax.iter().map(|a| a * a).sum::<f64>().sqrt() * y.iter().map(|a| a * a).sum::<f64>().sqrt();
+    assert!(scale > 0.0 && lhs.abs() > 1e-3 * scale, "the test must exercise the operator");
+    (lhs - rhs).abs() / scale
+}
+
 #[test]
-fn sart_on_road_rig_rays_recovers_an_off_axis_column() {
-    // A hot Gaussian column (σ 45 mm) 72 mm off the axis seen by 8 pinhole cameras at
-    // 20–160°, its exact line integrals as data: each slice of the reconstruction holds the
-    // column's mass per length A·2πσ² (every view's projection integrates to it) centred where
-    // the column stands.
+fn stored_matrix_is_the_plain_projector_to_single_precision_weights() {
+    // Every entry of the stored matrix is the plain projector's weights of that voxel summed
+    // and rounded to f32 (relative error ≤ 2⁻²⁴), so per ray |A_s x − A x| ≤ 2⁻²⁴·(A|x|) and
+    // per voxel |A_sᵀ y − Aᵀ y| ≤ 2⁻²⁴·(Aᵀ|y|), up to f64 rounding: the bound uses the plain
+    // projector alone (its weights are positive).
+    let g = grid(60, 4.0, 7, 6.0);
+    let cams = cameras(&[20.0, 55.0, 90.0, 125.0, 160.0], 640, 480);
+    let p = RayProjector::new(&g, &views(&cams, 300..340, 480, 3)).unwrap();
+    let m = SparseRays::new(&p).unwrap();
+    assert_eq!((m.rays(), m.voxels(), m.views()), (p.rays(), p.voxels(), p.views()));
+    for k in 0..p.views() {
+        assert_eq!(m.view_rays(k), p.view_rays(k));
+    }
+    let mut rng = Rng::new(5);
+    let x: Vec<f64> = (0..p.voxels()).map(|_| rng.normal()).collect();
+    let y: Vec<f64> = (0..p.rays()).map(|_| rng.normal()).collect();
+    let abs = |v: &[f64]| v.iter().map(|a| a.abs()).collect::<Vec<f64>>();
+    let (mut ax, mut ax_s, mut bound) = (vec![0.0; p.rays()], vec![0.0; p.rays()], vec![0.0; p.rays()]);
+    p.forward(&x, &mut ax);
+    m.forward(&x, &mut ax_s);
+    p.forward(&abs(&x), &mut bound);
+    let tol = 2f64.powi(-24) * (1.0 + 1e-6);
+    let mut reached = 0;
+    for i in 0..p.rays() {
+        assert!((ax_s[i] - ax[i]).abs() <= tol * bound[i] + 1e-12, "ray {i}: {} vs {}", ax_s[i], ax[i]);
+        reached += (bound[i] > 0.0) as usize;
+    }
+    assert!(reached > p.rays() / 4, "{reached} of {} rays cross the volume", p.rays());
+    let (mut aty, mut aty_s, mut bound) =
+        (vec![0.0; p.voxels()], vec![0.0; p.voxels()], vec![0.0; p.voxels()]);
+    p.adjoint(&y, &mut aty);
+    m.adjoint(&y, &mut aty_s);
+    p.adjoint(&abs(&y), &mut bound);
+    for q in 0..p.voxels() {
+        assert!((aty_s[q] - aty[q]).abs() <= tol * bound[q] + 1e-12, "voxel {q}: {} vs {}", aty_s[q], aty[q]);
+    }
+    // One view's back projection alone, as SART uses it.
+    let (mut one, mut one_s) = (vec![0.0; p.voxels()], vec![1.0; p.voxels()]);
+    let k = 3;
+    p.adjoint_view(k, &y[p.view_rays(k)], &mut one);
+    m.adjoint_view(k, &y[p.view_rays(k)], &mut one_s);
+    p.adjoint_view(k, &abs(&y[p.view_rays(k)]), &mut bound);
+    for q in 0..p.voxels() {
+        assert!((one_s[q] - one[q]).abs() <= tol * bound[q] + 1e-12, "view {k}, voxel {q}");
+    }
+    assert!(adjoint_gap(&m, 17) < 1e-10);
+}
+
+/// Exact line integral (kg/m²) along `r` of a Z-uniform Gaussian column of Δρ `amp` (kg/m³),
+/// σ mm, centred at `c` in XY: `A·√(2π)·σ·exp(−b²/2σ²)/|a_xy|` (unit `a`).
+fn column_integral_kg_m2(r: &crate::geometry::pinhole::PixelRay, amp: f64, sigma: f64, c: [f64; 2]) -> f64 {
+    let a = r.direction;
+    let axy = a[0].hypot(a[1]);
+    let (ox, oy) = (r.origin_mm[0] - c[0], r.origin_mm[1] - c[1]);
+    let bb = (ox * a[1] - oy * a[0]).abs() / axy;
+    amp * (2.0 * PI).sqrt() * sigma * (-bb * bb / (2.0 * sigma * sigma)).exp() / axy * 1e-3
+}
+
+/// SART on the rays of 8 road cameras (columns in runs of `bin`, each run's data the mean of
+/// its pixels' exact line integrals) of a hot column (σ 45 mm) 72 mm off the axis: each
+/// slice of the reconstruction holds the column's mass per length `A·2πσ²` (every view's
+/// projection integrates to it) centred where the column stands.
+fn sart_recovers_an_off_axis_column(bin: usize, stored: bool) {
     let (amp, sigma, c) = (-0.35, 45.0, [60.0, -40.0]);
     let g = grid(100, 4.8, 3, 20.0);
     let angles: Vec<f64> = (0..8).map(|k| 20.0 + 20.0 * k as f64).collect();
@@ -177,19 +251,20 @@ fn sart_on_road_rig_rays_recovers_an_off_axis_column() {
     let mut b = Vec::new();
     for cam in &cams {
         let s = cam.pixel_at_depth_mm(3000.0);
-        let (_, rays) = camera_rays(cam, s, &g, 640, 480);
-        for r in &rays {
-            let a = r.direction;
-            let axy = a[0].hypot(a[1]);
-            let (ox, oy) = (r.origin_mm[0] - c[0], r.origin_mm[1] - c[1]);
-            let bb = (ox * a[1] - oy * a[0]).abs() / axy;
-            b.push(amp * (2.0 * PI).sqrt() * sigma * (-bb * bb / (2.0 * sigma * sigma)).exp() / axy * 1e-3);
+        let (pixels, rays) = camera_rays(cam, s, &g, 640, 480, bin);
+        for px in &pixels {
+            let sum: f64 =
+                px.u.clone()
+                    .map(|u| column_integral_kg_m2(&cam.ray(u as f64, px.v as f64), amp, sigma, c))
+                    .sum();
+            b.push(sum / px.u.len() as f64);
         }
         views.push(rays);
     }
     let p = RayProjector::new(&g, &views).unwrap();
     let params = crate::tomo::SartParams { iterations: 20, ..Default::default() };
-    let x = sart(&p, &b, &params).unwrap();
+    let x = if stored { sart(&SparseRays::new(&p).unwrap(), &b, &params) } else { sart(&p, &b, &params) }
+        .unwrap();
     assert!(x.iter().all(|&v| v <= 0.0), "sign bound of lighter-than-ambient data");
     let area = g.voxel_mm * g.voxel_mm;
     let want = amp * 2.0 * PI * sigma * sigma;
@@ -205,6 +280,20 @@ fn sart_on_road_rig_rays_recovers_an_off_axis_column() {
         assert!((mass / want - 1.0).abs() < 0.01, "slice {iz}: mass {mass} vs {want}");
         assert!((cx - c[0]).hypot(cy - c[1]) < 2.0, "slice {iz}: centre ({cx}, {cy})");
     }
+}
+
+#[test]
+fn sart_on_road_rig_rays_recovers_an_off_axis_column() {
+    sart_recovers_an_off_axis_column(1, false);
+}
+
+#[test]
+fn sart_on_the_stored_matrix_of_binned_columns_recovers_an_off_axis_column() {
+    // Slices 20 mm apart, 1.8 mm pixels at the axis: runs of 10 columns per ray.
+    let s = cameras(&[20.0], 640, 480)[0].pixel_at_depth_mm(3000.0);
+    let bin = column_bin(&grid(100, 4.8, 3, 20.0), s);
+    assert!(bin >= 10, "{bin} columns per ray at {s} mm per pixel");
+    sart_recovers_an_off_axis_column(bin, true);
 }
 
 #[test]
