@@ -88,9 +88,11 @@ pub struct RayProjector {
     samples: Vec<Samples>,
 }
 
-/// Sample spacing along a ray, in voxels: half a voxel, so that each voxel a ray crosses is
-/// read at least twice (the trilinear weights then vary smoothly with the ray's position).
-const STEP_VOXELS: f64 = 0.5;
+/// Sample spacing along a ray, in voxels of the X or Y axis the ray runs closer to (Joseph
+/// 1982): one sample per voxel column it crosses, so the linear weights of that axis sum to
+/// the same for every voxel column whatever the ray's offset (the hat functions at unit
+/// spacing add to one), and the other axis, read at most once per voxel, is interpolated.
+const STEP_VOXELS: f64 = 1.0;
 
 impl RayProjector {
     /// The projector of `views` (each a list of rays) over `grid`; rays are clipped to the
@@ -294,11 +296,15 @@ pub(crate) fn sart_from<P: RayOperator + ?Sized>(
     let ones: Vec<f64> = (0..voxels).map(|q| if inside(q) { 1.0 } else { 0.0 }).collect();
     let mut row_sum = vec![0.0; proj.rays()];
     proj.forward(&ones, &mut row_sum);
-    let col_sum: Vec<Vec<f64>> = (0..nv)
+    // Per view, λ/C_j where the view reaches voxel j inside the disc, 0 elsewhere (left as is).
+    let step: Vec<Vec<f64>> = (0..nv)
         .into_par_iter()
         .map(|k| {
             let mut c = vec![0.0; voxels];
             proj.adjoint_view(k, &vec![1.0; proj.view_rays(k).len()], &mut c);
+            c.iter_mut().enumerate().for_each(|(q, c)| {
+                *c = if *c > 1e-9 && inside(q) { p.relaxation / *c } else { 0.0 };
+            });
             c
         })
         .collect();
@@ -327,10 +333,9 @@ pub(crate) fn sart_from<P: RayOperator + ?Sized>(
                 r[j] = if rs > 1e-6 { (b[i] - r[j]) / rs } else { 0.0 };
             }
             proj.adjoint_view(k, &r, &mut upd);
-            let c = &col_sum[k];
-            x.par_iter_mut().enumerate().for_each(|(q, xq)| {
-                if c[q] > 1e-9 && inside(q) {
-                    *xq = (*xq + p.relaxation * upd[q] / c[q]).clamp(lo, hi);
+            x.par_iter_mut().zip(&upd).zip(&step[k]).for_each(|((xq, u), &s)| {
+                if s != 0.0 {
+                    *xq = (*xq + s * u).clamp(lo, hi);
                 }
             });
         }
@@ -391,9 +396,11 @@ fn clip(grid: &Grid, ray: &Ray) -> Result<Samples> {
         return Ok(empty);
     }
     let half = ((radius * radius - off2) / axy).sqrt();
-    let (l0, l1) = (lc - half, lc + half);
-    let count = ((l1 - l0) / (STEP_VOXELS * grid.voxel_mm)).ceil().max(1.0);
-    let dl = (l1 - l0) / count;
+    // Samples `dl` apart along the dominant axis' unit spacing, centred on the chord (the
+    // first and last half step may reach past the cylinder, where the volume is zero).
+    let dl = STEP_VOXELS * grid.voxel_mm / a[0].abs().max(a[1].abs());
+    let count = (2.0 * half / dl).ceil().max(1.0);
+    let l0 = lc - 0.5 * count * dl;
     let c = (grid.n as f64 - 1.0) / 2.0;
     let zscale = if grid.nz > 1 { 1.0 / grid.dz_mm } else { 0.0 };
     let index =

@@ -46,46 +46,52 @@ impl SparseRays {
             return Err(Error::param("grid", format!("{voxels} voxels do not fit 32-bit indices")));
         }
         let (n, nz) = (g.n, g.nz);
-        // Per thread: each voxel's weight so far and the voxels the current ray reached, in
-        // the order it reached them (which follows the ray, so the gathers stay local).
-        let rows: Vec<(Vec<u32>, Vec<f32>)> = proj
+        // Per task: each voxel's weight so far, and the voxels the current ray reached in the
+        // order it reached them (which follows the ray, so the gathers stay local). A few
+        // tasks per thread, each with its own scratch over the volume.
+        let tasks = 4 * rayon::current_num_threads();
+        let per_task = proj.samples.len().div_ceil(tasks).max(1);
+        let rows: Vec<(Vec<usize>, Vec<u32>, Vec<f32>)> = proj
             .samples
-            .par_iter()
-            .with_min_len(256)
-            .map_init(
-                || (vec![0.0f64; voxels], vec![false; voxels], Vec::<u32>::new()),
-                |(acc, seen, order), s| {
+            .par_chunks(per_task)
+            .map(|chunk| {
+                // Weights are positive: a voxel not yet reached holds 0 (one whose weight was
+                // exactly 0 is listed again when reached, and read once, as 0, afterwards).
+                let (mut acc, mut order) = (vec![0.0f64; voxels], Vec::new());
+                let (mut len, mut voxel, mut weight) =
+                    (Vec::with_capacity(chunk.len()), Vec::new(), Vec::new());
+                for s in chunk {
                     each_weight(s, n, nz, |q, w| {
-                        if !seen[q] {
-                            seen[q] = true;
+                        if acc[q] == 0.0 {
                             order.push(q as u32);
                         }
                         acc[q] += w;
                     });
-                    let mut voxel = Vec::with_capacity(order.len());
-                    let mut weight = Vec::with_capacity(order.len());
-                    for &q in order.iter() {
+                    let before = voxel.len();
+                    for &q in &order {
                         let w = acc[q as usize];
                         if w != 0.0 {
                             voxel.push(q);
                             weight.push(w as f32);
                         }
                         acc[q as usize] = 0.0;
-                        seen[q as usize] = false;
                     }
                     order.clear();
-                    (voxel, weight)
-                },
-            )
+                    len.push(voxel.len() - before);
+                }
+                (len, voxel, weight)
+            })
             .collect();
-        let mut row_start = Vec::with_capacity(rows.len() + 1);
+        let mut row_start = Vec::with_capacity(proj.samples.len() + 1);
         row_start.push(0usize);
-        for (v, _) in &rows {
-            row_start.push(row_start.last().unwrap() + v.len());
+        for (len, _, _) in &rows {
+            for l in len {
+                row_start.push(row_start.last().unwrap() + l);
+            }
         }
         let entries = *row_start.last().unwrap();
         let (mut voxel, mut weight_mm) = (Vec::with_capacity(entries), Vec::with_capacity(entries));
-        for (v, w) in rows {
+        for (_, v, w) in rows {
             voxel.extend_from_slice(&v);
             weight_mm.extend_from_slice(&w);
         }
@@ -163,11 +169,7 @@ impl RayOperator for SparseRays {
             for (j, o) in chunk.iter_mut().enumerate() {
                 let i = r0 + c * RAYS_PER_TASK + j;
                 let e = self.row_start[i]..self.row_start[i + 1];
-                let mut acc = 0.0;
-                for (&q, &w) in self.voxel[e.clone()].iter().zip(&self.weight_mm[e]) {
-                    acc += w as f64 * x[q as usize];
-                }
-                *o = acc;
+                *o = dot(&self.voxel[e.clone()], &self.weight_mm[e], x);
             }
         });
     }
@@ -214,4 +216,23 @@ impl RayOperator for SparseRays {
             }
         });
     }
+}
+
+/// `Σ w_e·x[q_e]` in four interleaved partial sums, so that consecutive gathers do not wait
+/// on one another's additions.
+#[inline]
+fn dot(q: &[u32], w: &[f32], x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (qc, wc) = (q.chunks_exact(4), w.chunks_exact(4));
+    let (qr, wr) = (qc.remainder(), wc.remainder());
+    for (q4, w4) in qc.zip(wc) {
+        for l in 0..4 {
+            acc[l] += w4[l] as f64 * x[q4[l] as usize];
+        }
+    }
+    let mut tail = 0.0;
+    for (&qi, &wi) in qr.iter().zip(wr) {
+        tail += wi as f64 * x[qi as usize];
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
