@@ -1,6 +1,6 @@
 //! [`RayProjector`]'s operator stored once as a sparse matrix, for the solvers that apply it
-//! tens of times: each ray's trilinear weights summed per voxel (a ray sampled every half
-//! voxel reads most voxels from several samples) into one row of compressed rows (`u32`
+//! tens of times: each ray's trilinear weights summed per voxel (at Joseph spacing each voxel
+//! a ray crosses is read by two consecutive samples) into one row of compressed rows (`u32`
 //! voxel, `f32` weight in mm), and each view's rows also transposed (compressed columns), so
 //! that `A x` gathers along rays and `Aᵀ y` gathers over the rays that cross each voxel, both
 //! in parallel without writes that collide and with the same bits on any number of threads.
@@ -20,22 +20,42 @@ use crate::geometry::Grid;
 pub struct SparseRays {
     grid: Grid,
     views: Vec<Range<usize>>,
-    /// Row `i` is entries `row_start[i]..row_start[i + 1]`.
+    /// Row `i` is entries `row_start[i]..row_start[i + 1]` of `rows`: (voxel, weight in mm).
     row_start: Vec<usize>,
-    voxel: Vec<u32>,
-    weight_mm: Vec<f32>,
+    rows: Vec<(u32, f32)>,
     /// Per view, its block of entries transposed: voxel `q` holds entries
-    /// `t_start[k][q]..t_start[k][q + 1]` of `t_ray` (the ray's index within the view) and
-    /// `t_weight_mm`, counted from the view's first entry.
+    /// `t_start[k][q]..t_start[k][q + 1]` of `cols` (the ray's index within the view, weight
+    /// in mm), counted from the view's first entry.
     t_start: Vec<Vec<u32>>,
-    t_ray: Vec<u32>,
-    t_weight_mm: Vec<f32>,
+    cols: Vec<(u32, f32)>,
 }
 
 /// Rays handled together by one task of the forward projection.
 const RAYS_PER_TASK: usize = 64;
 /// Voxels handled together by one task of the back projection.
 const VOXELS_PER_TASK: usize = 4096;
+
+/// One ray's row: its samples' trilinear weights in the order the ray reaches them (so the
+/// gathers follow the ray), a voxel read by the sample before summed into that sample's
+/// entry. At Joseph spacing a voxel column is read by two consecutive samples, so that merges
+/// nearly every repeat; one left over (a sample landing within rounding of a voxel boundary)
+/// stays a second entry of the same voxel, which the sums of `A x` and `Aᵀ y` take as it is.
+fn row(s: &super::Samples, n: usize, nz: usize, out: &mut Vec<(u32, f64)>) {
+    out.clear();
+    let mut prev = 0..0;
+    for i in 0..s.count {
+        let one = super::Samples { start: super::at(s, i), step: [0.0; 3], count: 1, ..*s };
+        let here = out.len();
+        each_weight(&one, n, nz, |q, w| {
+            let q = q as u32;
+            match out[prev.clone()].iter().position(|e| e.0 == q) {
+                Some(j) => out[prev.start + j].1 += w,
+                None => out.push((q, w)),
+            }
+        });
+        prev = here..out.len();
+    }
+}
 
 impl SparseRays {
     /// The matrix of `proj`.
@@ -46,54 +66,34 @@ impl SparseRays {
             return Err(Error::param("grid", format!("{voxels} voxels do not fit 32-bit indices")));
         }
         let (n, nz) = (g.n, g.nz);
-        // Per task: each voxel's weight so far, and the voxels the current ray reached in the
-        // order it reached them (which follows the ray, so the gathers stay local). A few
-        // tasks per thread, each with its own scratch over the volume.
         let tasks = 4 * rayon::current_num_threads();
         let per_task = proj.samples.len().div_ceil(tasks).max(1);
-        let rows: Vec<(Vec<usize>, Vec<u32>, Vec<f32>)> = proj
+        let parts: Vec<(Vec<usize>, Vec<(u32, f32)>)> = proj
             .samples
             .par_chunks(per_task)
             .map(|chunk| {
-                // Weights are positive: a voxel not yet reached holds 0 (one whose weight was
-                // exactly 0 is listed again when reached, and read once, as 0, afterwards).
-                let (mut acc, mut order) = (vec![0.0f64; voxels], Vec::new());
-                let (mut len, mut voxel, mut weight) =
+                let (mut len, mut entries, mut one) =
                     (Vec::with_capacity(chunk.len()), Vec::new(), Vec::new());
                 for s in chunk {
-                    each_weight(s, n, nz, |q, w| {
-                        if acc[q] == 0.0 {
-                            order.push(q as u32);
-                        }
-                        acc[q] += w;
-                    });
-                    let before = voxel.len();
-                    for &q in &order {
-                        let w = acc[q as usize];
-                        if w != 0.0 {
-                            voxel.push(q);
-                            weight.push(w as f32);
-                        }
-                        acc[q as usize] = 0.0;
-                    }
-                    order.clear();
-                    len.push(voxel.len() - before);
+                    row(s, n, nz, &mut one);
+                    let before = entries.len();
+                    entries.extend(one.iter().filter(|e| e.1 != 0.0).map(|&(q, w)| (q, w as f32)));
+                    len.push(entries.len() - before);
                 }
-                (len, voxel, weight)
+                (len, entries)
             })
             .collect();
         let mut row_start = Vec::with_capacity(proj.samples.len() + 1);
         row_start.push(0usize);
-        for (len, _, _) in &rows {
+        for (len, _) in &parts {
             for l in len {
                 row_start.push(row_start.last().unwrap() + l);
             }
         }
         let entries = *row_start.last().unwrap();
-        let (mut voxel, mut weight_mm) = (Vec::with_capacity(entries), Vec::with_capacity(entries));
-        for (_, v, w) in rows {
-            voxel.extend_from_slice(&v);
-            weight_mm.extend_from_slice(&w);
+        let mut rows = Vec::with_capacity(entries);
+        for (_, e) in parts {
+            rows.extend_from_slice(&e);
         }
         let views = proj.views.clone();
         for r in &views {
@@ -102,44 +102,41 @@ impl SparseRays {
             }
         }
         // Each view's block by voxel (a counting sort, rays ascending within a voxel).
-        let blocks: Vec<(Vec<u32>, Vec<u32>, Vec<f32>)> = views
+        let blocks: Vec<(Vec<u32>, Vec<(u32, f32)>)> = views
             .par_iter()
             .map(|r| {
                 let (e0, e1) = (row_start[r.start], row_start[r.end]);
                 let mut start = vec![0u32; voxels + 1];
-                for &q in &voxel[e0..e1] {
+                for &(q, _) in &rows[e0..e1] {
                     start[q as usize + 1] += 1;
                 }
                 for q in 0..voxels {
                     start[q + 1] += start[q];
                 }
                 let mut fill = start.clone();
-                let mut ray = vec![0u32; e1 - e0];
-                let mut w = vec![0f32; e1 - e0];
+                let mut col = vec![(0u32, 0f32); e1 - e0];
                 for (j, i) in r.clone().enumerate() {
-                    for e in row_start[i]..row_start[i + 1] {
-                        let slot = &mut fill[voxel[e] as usize];
-                        ray[*slot as usize] = j as u32;
-                        w[*slot as usize] = weight_mm[e];
+                    for &(q, w) in &rows[row_start[i]..row_start[i + 1]] {
+                        let slot = &mut fill[q as usize];
+                        col[*slot as usize] = (j as u32, w);
                         *slot += 1;
                     }
                 }
-                (start, ray, w)
+                (start, col)
             })
             .collect();
         let mut t_start = Vec::with_capacity(views.len());
-        let (mut t_ray, mut t_weight_mm) = (Vec::with_capacity(entries), Vec::with_capacity(entries));
-        for (s, r, w) in blocks {
+        let mut cols = Vec::with_capacity(entries);
+        for (s, c) in blocks {
             t_start.push(s);
-            t_ray.extend_from_slice(&r);
-            t_weight_mm.extend_from_slice(&w);
+            cols.extend_from_slice(&c);
         }
-        Ok(SparseRays { grid: g, views, row_start, voxel, weight_mm, t_start, t_ray, t_weight_mm })
+        Ok(SparseRays { grid: g, views, row_start, rows, t_start, cols })
     }
 
     /// Stored entries (non-zeros of `A`).
     pub fn entries(&self) -> usize {
-        self.voxel.len()
+        self.rows.len()
     }
 }
 
@@ -169,7 +166,7 @@ impl RayOperator for SparseRays {
             for (j, o) in chunk.iter_mut().enumerate() {
                 let i = r0 + c * RAYS_PER_TASK + j;
                 let e = self.row_start[i]..self.row_start[i + 1];
-                *o = dot(&self.voxel[e.clone()], &self.weight_mm[e], x);
+                *o = dot(&self.rows[e], x);
             }
         });
     }
@@ -184,11 +181,7 @@ impl RayOperator for SparseRays {
             for (j, o) in chunk.iter_mut().enumerate() {
                 let q = c * VOXELS_PER_TASK + j;
                 let e = base + start[q] as usize..base + start[q + 1] as usize;
-                let mut acc = 0.0;
-                for (&i, &w) in self.t_ray[e.clone()].iter().zip(&self.t_weight_mm[e]) {
-                    acc += w as f64 * y[i as usize];
-                }
-                *o = acc;
+                *o = self.cols[e].iter().map(|&(i, w)| w as f64 * y[i as usize]).sum();
             }
         });
     }
@@ -206,11 +199,7 @@ impl RayOperator for SparseRays {
                     let base = self.row_start[rays.start];
                     let e = base + self.t_start[k][q] as usize..base + self.t_start[k][q + 1] as usize;
                     let yk = &y[rays.clone()];
-                    let mut acc = 0.0;
-                    for (&i, &w) in self.t_ray[e.clone()].iter().zip(&self.t_weight_mm[e]) {
-                        acc += w as f64 * yk[i as usize];
-                    }
-                    sum += acc;
+                    sum += self.cols[e].iter().map(|&(i, w)| w as f64 * yk[i as usize]).sum::<f64>();
                 }
                 *o = sum;
             }
@@ -221,18 +210,17 @@ impl RayOperator for SparseRays {
 /// `Σ w_e·x[q_e]` in four interleaved partial sums, so that consecutive gathers do not wait
 /// on one another's additions.
 #[inline]
-fn dot(q: &[u32], w: &[f32], x: &[f64]) -> f64 {
+fn dot(e: &[(u32, f32)], x: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
-    let (qc, wc) = (q.chunks_exact(4), w.chunks_exact(4));
-    let (qr, wr) = (qc.remainder(), wc.remainder());
-    for (q4, w4) in qc.zip(wc) {
-        for l in 0..4 {
-            acc[l] += w4[l] as f64 * x[q4[l] as usize];
-        }
-    }
+    let chunks = e.chunks_exact(4);
     let mut tail = 0.0;
-    for (&qi, &wi) in qr.iter().zip(wr) {
-        tail += wi as f64 * x[qi as usize];
+    for &(q, w) in chunks.remainder() {
+        tail += w as f64 * x[q as usize];
+    }
+    for c in chunks {
+        for l in 0..4 {
+            acc[l] += c[l].1 as f64 * x[c[l].0 as usize];
+        }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
