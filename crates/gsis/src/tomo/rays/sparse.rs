@@ -22,13 +22,16 @@ pub struct SparseRays {
     views: Vec<Range<usize>>,
     /// Row `i` is entries `row_start[i]..row_start[i + 1]` of `rows`: (voxel, weight in mm).
     row_start: Vec<usize>,
-    rows: Vec<(u32, f32)>,
+    rows: Vec<Entry>,
     /// Per view, its block of entries transposed: voxel `q` holds entries
     /// `t_start[k][q]..t_start[k][q + 1]` of `cols` (the ray's index within the view, weight
     /// in mm), counted from the view's first entry.
     t_start: Vec<Vec<u32>>,
-    cols: Vec<(u32, f32)>,
+    cols: Vec<Entry>,
 }
+
+/// One stored entry: a voxel (or a ray of a view) and its weight, mm.
+type Entry = (u32, f32);
 
 /// Rays handled together by one task of the forward projection.
 const RAYS_PER_TASK: usize = 64;
@@ -68,7 +71,7 @@ impl SparseRays {
         let (n, nz) = (g.n, g.nz);
         let tasks = 4 * rayon::current_num_threads();
         let per_task = proj.samples.len().div_ceil(tasks).max(1);
-        let parts: Vec<(Vec<usize>, Vec<(u32, f32)>)> = proj
+        let parts: Vec<(Vec<usize>, Vec<Entry>)> = proj
             .samples
             .par_chunks(per_task)
             .map(|chunk| {
@@ -102,7 +105,7 @@ impl SparseRays {
             }
         }
         // Each view's block by voxel (a counting sort, rays ascending within a voxel).
-        let blocks: Vec<(Vec<u32>, Vec<(u32, f32)>)> = views
+        let blocks: Vec<(Vec<u32>, Vec<Entry>)> = views
             .par_iter()
             .map(|r| {
                 let (e0, e1) = (row_start[r.start], row_start[r.end]);
@@ -210,7 +213,7 @@ impl RayOperator for SparseRays {
 /// `Σ w_e·x[q_e]` in four interleaved partial sums, so that consecutive gathers do not wait
 /// on one another's additions.
 #[inline]
-fn dot(e: &[(u32, f32)], x: &[f64]) -> f64 {
+fn dot(e: &[Entry], x: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let chunks = e.chunks_exact(4);
     let mut tail = 0.0;
