@@ -148,6 +148,9 @@ pub enum Error {
     /// The alignment stage's error (markers and the camera's pose).
     #[error(transparent)]
     Align(#[from] crate::align::Error),
+    /// The field-correction stage's error (brightness, blur, mask and camera motion).
+    #[error(transparent)]
+    Field(#[from] crate::field::Error),
     /// The line-integral stage's error (the Poisson solve, paper eq. 4).
     #[error(transparent)]
     Poisson(#[from] crate::poisson::Error),
@@ -195,14 +198,6 @@ impl Error {
     pub fn dataset(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
         Error::Dataset { path: path.into(), reason: reason.into() }
     }
-    /// `Ok` where `ok` holds, else a parameter error on `name` with the reason `why` gives.
-    pub(crate) fn check(ok: bool, name: &str, why: impl FnOnce() -> String) -> Result<()> {
-        if ok {
-            Ok(())
-        } else {
-            Err(Error::param(name, why()))
-        }
-    }
     /// `error` met at `context` (a stage with its camera and frame, or a file), kept whole.
     pub fn within(context: impl std::fmt::Display, error: impl Into<Error>) -> Self {
         Error::In { context: context.to_string(), error: Box::new(error.into()) }
@@ -224,6 +219,7 @@ impl Error {
         match self.innermost() {
             Error::Flow(e) => Some(e),
             Error::Align(e) => Some(e),
+            Error::Field(e) => Some(e),
             Error::Poisson(e) => Some(e),
             Error::Tomo(e) => Some(e),
             Error::Volume(e) => Some(e),
@@ -235,11 +231,12 @@ impl Error {
     /// The name and reason of an invalid parameter, of the run or of any stage; any other
     /// error back as it was.
     pub fn into_param(self) -> std::result::Result<(String, String), Error> {
-        use crate::{align, flow, plume, poisson, simulate, tomo, volume};
+        use crate::{align, field, flow, plume, poisson, simulate, tomo, volume};
         match self {
             Error::Param { name, reason }
             | Error::Flow(flow::Error::Param { name, reason })
             | Error::Align(align::Error::Param { name, reason })
+            | Error::Field(field::Error::Param { name, reason })
             | Error::Poisson(poisson::Error::Param { name, reason })
             | Error::Tomo(tomo::Error::Param { name, reason })
             | Error::Volume(volume::Error::Param { name, reason })

@@ -27,6 +27,8 @@ pub mod mask;
 pub mod motion;
 pub mod photometry;
 
+crate::error::stage_error!("field-correction");
+
 use ndarray::{Array2, ArrayView2};
 use serde::{Deserialize, Serialize};
 
@@ -94,8 +96,7 @@ impl Default for FieldParams {
 
 impl FieldParams {
     /// Checks every field's range; errors name the field.
-    pub fn validate(&self) -> crate::error::Result<()> {
-        use crate::error::Error;
+    pub fn validate(&self) -> Result<()> {
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         let share = |v: f64| v.is_finite() && (0.0..=1.0).contains(&v);
         Error::check(self.block_px >= 4, "block_px", || {
@@ -561,6 +562,18 @@ pub(crate) fn tukey(r: f64, c: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A correlation bar outside [−1, 1) is the field stage's own parameter error, named, and
+    /// the library's error reaches it as that type.
+    #[test]
+    fn a_bad_field_parameter_is_the_field_stages_own_error() {
+        let p = FieldParams { min_ncc: 2.0, ..FieldParams::default() };
+        let e: crate::Error = p.validate().unwrap_err().into();
+        let typed = e.stage_error().and_then(|s| s.downcast_ref::<Error>());
+        assert!(matches!(typed, Some(Error::Param { name, .. }) if name == "min_ncc"), "{e:?}");
+        assert!(e.to_string().starts_with("invalid parameter min_ncc: "), "{e}");
+        assert!(FieldParams::default().validate().is_ok());
+    }
 
     #[test]
     fn dense_solve_and_median() {
