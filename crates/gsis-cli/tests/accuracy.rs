@@ -197,8 +197,8 @@ fn road_kidney_two_cameras_is_flagged_or_bracketed() {
 /// Issue 28: the 8-camera road rig at 3 m (docs/dataset.md section 9's pinhole rays, a hot
 /// round plume of σ 45 mm 72 mm off the axis) with `model = "pinhole"`: both beams' path
 /// lengths and the mean diameter within 2 % of the truth, the issue's goal. A coarser grid
-/// and a shorter Z range than `data/scenes/road-round-8.toml` keep it to CI's scale (measured
-/// there: path −1.6 / +1.6 %, diameter +0.5 %; BENCHMARKS.md has the full-size figures).
+/// and a shorter Z range than `data/scenes/road-round-8.toml` keep it to CI's scale
+/// (BENCHMARKS.md has the full-size figures).
 #[test]
 fn road_pinhole_eight_cameras_path_and_diameter_within_2_percent() {
     let scenes = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/scenes");

@@ -219,8 +219,7 @@ pub(super) fn ray_displacement(
     };
     let reference = light.reference(st, k);
     if let Some(m) = c.corr.applied {
-        return moved_ray_displacement(st, k, img, reference, c, m, prepared)
-            .map_err(|e| Error::within(format!("flow ({cam}, {frame}, refinement)"), e));
+        return moved_ray_displacement(st, k, img, reference, c, m, prepared).map_err(failed);
     }
     let mut init = flow::ray_from_measured(&c.w);
     let valid = c.corr.valid.as_ref();
@@ -270,7 +269,7 @@ fn moved_ray_displacement(
     c: &Corrected,
     m: Motion,
     prepared: &flow::refine::RefineReference,
-) -> Result<Ray> {
+) -> flow::Result<Ray> {
     let valid = c.corr.valid.as_ref().map(|v| field::motion::mask_to_frame_grid(v, &m));
     let mut init = field::motion::to_frame_grid(flow::ray_from_measured(&c.w).view(), &m);
     field::mask::zero_where_masked(&mut init, valid.as_ref(), st.field_params.init_margin_px);

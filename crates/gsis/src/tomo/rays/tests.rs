@@ -47,18 +47,11 @@ fn adjoint_matches_forward_to_rounding() {
     let g = grid(60, 4.0, 7, 6.0);
     let cams = cameras(&[20.0, 55.0, 90.0, 125.0, 160.0], 640, 480);
     let p = RayProjector::new(&g, &views(&cams, 300..340, 480, 3)).unwrap();
-    let mut rng = Rng::new(11);
-    let x: Vec<f64> = (0..p.voxels()).map(|_| rng.normal()).collect();
+    assert!(adjoint_gap(&p, 11) < 1e-10);
+    let mut rng = Rng::new(12);
     let y: Vec<f64> = (0..p.rays()).map(|_| rng.normal()).collect();
-    let mut ax = vec![0.0; p.rays()];
-    p.forward(&x, &mut ax);
     let mut aty = vec![0.0; p.voxels()];
     p.adjoint(&y, &mut aty);
-    let lhs: f64 = ax.iter().zip(&y).map(|(a, b)| a * b).sum();
-    let rhs: f64 = x.iter().zip(&aty).map(|(a, b)| a * b).sum();
-    let scale = ax.iter().map(|a| a * a).sum::<f64>().sqrt() * y.iter().map(|a| a * a).sum::<f64>().sqrt();
-    assert!(scale > 0.0 && lhs.abs() > 1e-3 * scale, "the test must exercise the operator");
-    assert!((lhs - rhs).abs() < 1e-10 * scale, "⟨Ax,y⟩ {lhs} vs ⟨x,Aᵀy⟩ {rhs}");
     // Each view's adjoint alone sums to the whole.
     let mut sum = vec![0.0; p.voxels()];
     let mut one = vec![0.0; p.voxels()];
